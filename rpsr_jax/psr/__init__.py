@@ -1,0 +1,1 @@
+"""rpsr_jax.psr."""
