@@ -1,0 +1,112 @@
+"""The DQN of SPEC section 6: epsilon-greedy acting, squared TD loss, update, target sync.
+
+Mnih et al. 2015, "Human-level control through deep reinforcement learning".
+The loss is written for one transition and batched with ``jax.vmap``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+
+
+class Transition(NamedTuple):
+    """One transition ``(s_tm1, a_tm1, r_t, s_t, terminal_t)`` of the agent's state.
+
+    ``terminal_t`` is 1 for a true termination only: a time-limit truncation
+    bootstraps (SPEC section 6).
+    """
+
+    s_tm1: jnp.ndarray  # [d]
+    a_tm1: jnp.ndarray  # [], int32
+    r_t: jnp.ndarray  # []
+    s_t: jnp.ndarray  # [d]
+    terminal_t: jnp.ndarray  # [], float
+
+
+class DQNState(NamedTuple):
+    params: chex.ArrayTree
+    target_params: chex.ArrayTree
+    opt_state: optax.OptState
+    updates: jnp.ndarray  # shape=(), int32: gradient updates done so far
+
+
+def td_error(q_tm1: jnp.ndarray, a_tm1, r_t, discount_t, q_t_target: jnp.ndarray) -> jnp.ndarray:
+    """``r_t + discount_t * max_a Q_target(s_t, a) - Q(s_tm1, a_tm1)`` for one stream.
+
+    Args:
+        q_tm1: ``[A]`` online values at ``s_tm1``.
+        a_tm1: ``[]`` action taken.
+        r_t: ``[]`` reward.
+        discount_t: ``[]`` ``gamma * (1 - terminal_t)``.
+        q_t_target: ``[A]`` target-network values at ``s_t``.
+    """
+    chex.assert_rank([q_tm1, a_tm1, r_t, discount_t, q_t_target], [1, 0, 0, 0, 1])
+    target = jax.lax.stop_gradient(r_t + discount_t * jnp.max(q_t_target))
+    return target - q_tm1[a_tm1]
+
+
+def linear_epsilon(updates: jnp.ndarray, eps_min: float, decay_updates: int) -> jnp.ndarray:
+    """Epsilon from 1.0 linearly to ``eps_min`` over ``decay_updates`` updates, then flat."""
+    frac = jnp.clip(updates / jnp.maximum(decay_updates, 1), 0.0, 1.0)
+    return 1.0 + frac * (eps_min - 1.0)
+
+
+def epsilon_greedy(key: jax.Array, q_values: jnp.ndarray, epsilon: jnp.ndarray) -> jnp.ndarray:
+    """An action index for one stream: uniform with probability ``epsilon``, else greedy.
+
+    Args:
+        q_values: ``[A]``.
+    Returns:
+        ``[]`` int32.
+    """
+    chex.assert_rank(q_values, 1)
+    k_explore, k_action = jax.random.split(key)
+    greedy = jnp.argmax(q_values).astype(jnp.int32)
+    rand = jax.random.randint(k_action, (), 0, q_values.shape[0], dtype=jnp.int32)
+    return jnp.where(jax.random.uniform(k_explore) < epsilon, rand, greedy)
+
+
+class DQN(NamedTuple):
+    init: Callable[[jax.Array, jnp.ndarray], DQNState]
+    loss: Callable[..., jnp.ndarray]
+    update: Callable[[DQNState, Transition], tuple[DQNState, jnp.ndarray]]
+
+
+def make_dqn(apply_fn: Callable, init_fn: Callable, *, lr: float, gamma: float, target_sync: int) -> DQN:
+    """A DQN learner over a Q-network given as flax ``init``/``apply`` functions.
+
+    Args:
+        apply_fn: ``apply_fn(params, s[..., d]) -> q[..., A]``.
+        init_fn: ``init_fn(key, s_example) -> params``.
+        lr: Adam learning rate (betas 0.9, 0.999).
+        gamma: discount.
+        target_sync: copy the online network to the target every this many updates.
+    """
+    optimiser = optax.adam(lr, b1=0.9, b2=0.999)
+
+    def init(key: jax.Array, s_example: jnp.ndarray) -> DQNState:
+        params = init_fn(key, s_example)
+        return DQNState(params, params, optimiser.init(params), jnp.zeros((), jnp.int32))
+
+    def loss(params, target_params, batch: Transition) -> jnp.ndarray:
+        q_tm1 = apply_fn(params, batch.s_tm1)
+        q_t = apply_fn(target_params, batch.s_t)
+        discount = gamma * (1.0 - batch.terminal_t)
+        err = jax.vmap(td_error)(q_tm1, batch.a_tm1, batch.r_t, discount, q_t)
+        return jnp.mean(jnp.square(err))
+
+    def update(state: DQNState, batch: Transition) -> tuple[DQNState, jnp.ndarray]:
+        value, grads = jax.value_and_grad(loss)(state.params, state.target_params, batch)
+        upd, opt_state = optimiser.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, upd)
+        updates = state.updates + 1
+        sync = (updates % target_sync) == 0
+        target = jax.tree.map(lambda t, p: jnp.where(sync, p, t), state.target_params, params)
+        return DQNState(params, target, opt_state, updates), value
+
+    return DQN(init, loss, update)

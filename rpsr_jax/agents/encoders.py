@@ -1,0 +1,67 @@
+"""Agent-state encoders: what the Q-network sees, updated after every action/observation.
+
+An encoder is three pure functions over an explicit parameter pytree (which
+may be empty) and a per-stream state:
+
+* ``init(params, o_0) -> s_0``: the state at an episode's first observation;
+* ``update(params, s, a_ctrl, o) -> s'``: condition on the control vector
+  ``a_ctrl`` just taken and then on the observation ``o`` it produced (SPEC
+  section 2's time indexing);
+* ``features(params, s) -> x``: the Q-network's input ``[d]``.
+
+RPSR-DQN's encoder is the predictive state filter (SPEC section 6); the
+baselines of SPEC section 9 encode the current observation or a window of the
+last k observations and actions.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax.numpy as jnp
+
+from rpsr_jax import psr
+
+
+class Encoder(NamedTuple):
+    init: Callable[[Any, jnp.ndarray], Any]
+    update: Callable[[Any, Any, jnp.ndarray, jnp.ndarray], Any]
+    features: Callable[[Any, Any], jnp.ndarray]
+
+
+def observation_encoder() -> Encoder:
+    """DQN-1frame: the state is the current (masked) observation ``[d_o]``."""
+    return Encoder(
+        init=lambda params, o0: o0,
+        update=lambda params, s, a, o: o,
+        features=lambda params, s: s,
+    )
+
+
+def kframes_encoder(k: int, act_dim: int) -> Encoder:
+    """DQN-kframes: the last ``k`` observations and the actions that produced them.
+
+    The state is ``[k, d_o + act_dim]``, newest last; an episode starts with
+    zeros before its first observation (whose action is 0).
+    """
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+
+    def init(params, o0):
+        row = jnp.concatenate([o0, jnp.zeros((act_dim,), o0.dtype)])
+        return jnp.zeros((k, row.shape[0]), o0.dtype).at[-1].set(row)
+
+    def update(params, s, a, o):
+        row = jnp.concatenate([o, a.astype(o.dtype)])
+        return jnp.concatenate([s[1:], row[None]], axis=0)
+
+    return Encoder(init=init, update=update, features=lambda params, s: s.reshape(-1))
+
+
+def psr_encoder() -> Encoder:
+    """RPSR-DQN: the predictive state ``q_t [p]`` of a fitted, frozen filter (``params`` = RPSRModel)."""
+    return Encoder(
+        init=lambda model, o0: psr.initial_state(model, o0),
+        update=lambda model, q, a, o: psr.model_update(model, q, o, a),
+        features=lambda model, q: q,
+    )
