@@ -1,0 +1,27 @@
+# RPSR-DQN (SPEC secs. 2-6). null = the task default from
+# rpsr_jax.train.config.TASK_DEFAULTS; every other value is the SPEC's.
+name: rpsr_dqn
+psr:
+  p: null
+  kw: null
+  past_len: 10
+  fut_len: 10
+  num_rff: 1000
+  reg: 0.01
+  scale_inputs: false
+  explore_episodes: null
+  explore_max_len: null
+  refine: true
+  refine_epochs: 100
+  refine_lr: 1.0e-4
+dqn:
+  hidden: null
+  lr: null
+  eps_min: null
+  batch_size: null
+  eps_decay_updates: 100000
+  buffer_capacity: 50000
+  target_sync: 1001
+  learning_starts_episodes: 50
+  gamma: 0.99
+  replay_ratio: 1

@@ -1,0 +1,30 @@
+# Top-level experiment config. The composed config is converted with
+# rpsr_jax.train.config.from_dict, which validates every value.
+defaults:
+  - env: cartpole
+  - algo: rpsr_dqn
+  - _self_
+  - override hydra/job_logging: none   # leave logging alone, write no log file
+
+train:
+  episodes: null         # per seed; null = task default
+  chunk_steps: 1000
+  checkpoint_every: 10
+  progress: true
+
+seeds: 3
+seed: 0
+run_dir: null            # null = runs/<env>-<algo>-<timestamp>
+resume: false
+overwrite: false
+
+hydra:
+  job:
+    chdir: false
+  output_subdir: null    # no .hydra/ folder; the run dir gets config.yaml itself
+  run:
+    dir: .               # nothing created by hydra for a single run
+  sweep:
+    # --multirun: one subdir per job under run_dir (or runs/multirun-<time>).
+    dir: ${rpsr_or:${run_dir},runs/multirun-${now:%Y%m%d-%H%M%S}}
+    subdir: ${hydra.job.num}-${env.name}-${algo.name}
