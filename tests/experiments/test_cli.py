@@ -1,0 +1,215 @@
+"""Tests for the Hydra CLI, experiments/run.py.
+
+Three kinds, each checked from exit codes and the files written:
+
+* parsing and validation (no trainer needed): bad overrides fail before any
+  work with the field named on stderr; an existing run dir is refused;
+* directories with a stand-in trainer (``fake_loop``): the default run dir,
+  ``--multirun`` subdirs, no Hydra clutter in the working directory;
+* real training with a tiny budget through ``rpsr_jax.train.loop.train``
+  (skipped, with the reason, while the trainer is not importable).
+"""
+
+import csv
+import importlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+
+from rpsr_jax.train.config import EnvConfig, ExperimentConfig, from_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+CONFIGS = ROOT / "experiments" / "configs"
+
+TINY = [
+    "train.episodes=3",
+    "algo.psr.explore_episodes=60",
+    "algo.psr.explore_max_len=40",
+    "seeds=2",
+    "algo.dqn.learning_starts_episodes=1",
+    "train.chunk_steps=50",
+    "train.progress=false",
+]
+
+
+def cli(args, cwd, fake=False, timeout=600):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=os.pathsep.join([str(ROOT), str(HERE)]))
+    env.pop("HYDRA_FULL_ERROR", None)
+    if fake:
+        code = (
+            "import sys, fake_loop; fake_loop.install(); "
+            f"sys.argv = ['run'] + {list(args)!r}; "
+            "from experiments.run import main; main()"
+        )
+        cmd = [sys.executable, "-c", code]
+    else:
+        cmd = [sys.executable, "-m", "experiments.run", *args]
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def read_rows(run_dir):
+    with open(run_dir / "episodes.csv") as f:
+        return list(csv.DictReader(f))
+
+
+# -- the yaml files match the typed defaults --------------------------------
+
+
+@pytest.mark.parametrize("env", ["cartpole", "swimmer", "reacher"])
+def test_yaml_configs_compose_to_the_typed_defaults(env):
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        dcfg = compose(config_name="config", overrides=[f"env={env}"])
+    cfg = from_dict(OmegaConf.to_container(dcfg, resolve=True))
+    assert cfg == ExperimentConfig(env=EnvConfig(name=env))
+
+
+# -- parsing and validation: no trainer ------------------------------------
+
+
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("seeds=a", "seeds must be an int >= 1, got 'a'"),
+        ("seeds=0", "seeds must be an int >= 1, got 0"),
+        ("algo.dqn.lr=-1", "algo.dqn.lr must be a finite float > 0"),
+        ("env.obs_mask=half", "env.obs_mask must be one of"),
+        ("+algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr"),
+        ("algo.dqn.lrr=3", "algo.dqn.lrr"),  # Hydra's own struct error
+        ("env=pong", "env/pong"),
+        ("algo.psr.explore_max_len=5", "algo.psr.explore_max_len must be an int >= 21"),
+        ("resume=true", "holds no run to resume"),
+    ],
+)
+def test_bad_override_fails_before_any_work(tmp_path, override, message):
+    r = cli([override], tmp_path, fake=True)
+    assert r.returncode != 0
+    assert message in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []  # nothing written, no hydra clutter
+
+
+def test_bad_value_exits_2_with_error_prefix(tmp_path):
+    r = cli(["train.episodes=0"], tmp_path, fake=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1] == "error: train.episodes must be an int >= 1 or None, got 0"
+
+
+def test_refuses_existing_run_dir_unless_overwrite(tmp_path):
+    r = cli(["run_dir=out", "train.episodes=2", "seeds=1"], tmp_path, fake=True)
+    assert r.returncode == 0, r.stderr
+    first = (tmp_path / "out" / "config.json").read_text()
+    r = cli(["run_dir=out", "train.episodes=2", "seeds=1"], tmp_path, fake=True)
+    assert r.returncode == 2
+    assert "exists and is not empty" in r.stderr and "overwrite=true" in r.stderr
+    assert (tmp_path / "out" / "config.json").read_text() == first
+    r = cli(["run_dir=out", "train.episodes=4", "seeds=1", "overwrite=true"], tmp_path, fake=True)
+    assert r.returncode == 0, r.stderr
+    assert len(read_rows(tmp_path / "out")) == 4
+
+
+# -- directories with the stand-in trainer ----------------------------------
+
+
+def test_default_run_dir_and_overrides_reach_the_config(tmp_path):
+    r = cli(["env=reacher", "seeds=2", "train.episodes=5", "algo.dqn.lr=3e-4", "algo.dqn.hidden=[8,4]"],
+            tmp_path, fake=True)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]  # no outputs/, .hydra, logs
+    (run,) = list((tmp_path / "runs").iterdir())
+    assert run.name.startswith("reacher-rpsr_dqn-")
+    cfg = from_dict(yaml.safe_load((run / "config.yaml").read_text()))
+    assert (cfg.env.name, cfg.seeds, cfg.train.episodes) == ("reacher", 2, 5)
+    assert cfg.algo.dqn.lr == 3e-4 and cfg.algo.dqn.hidden == (8, 4)
+    assert cfg.algo.dqn.batch_size == 8  # resolved task default
+    assert cfg.run_dir == str(Path("runs") / run.name)
+    assert json.loads((run / "fake_train_called.json").read_text())["seeds"] == 2
+    assert f"run directory: runs/{run.name}" in r.stdout
+
+
+def test_multirun_one_subdir_per_job(tmp_path):
+    r = cli(["--multirun", "seeds=1,2", "train.episodes=3"], tmp_path, fake=True)
+    assert r.returncode == 0, r.stderr
+    (sweep,) = list((tmp_path / "runs").iterdir())
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir())
+    assert [p.name for p in jobs] == ["0-cartpole-rpsr_dqn", "1-cartpole-rpsr_dqn"]
+    for job, seeds in zip(jobs, (1, 2)):
+        assert from_dict(json.loads((job / "config.json").read_text())["config"]).seeds == seeds
+        assert {row["seed"] for row in read_rows(job)} == {str(s) for s in range(seeds)}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]
+
+
+def test_multirun_under_explicit_run_dir(tmp_path):
+    r = cli(["--multirun", "run_dir=sweep", "env=cartpole,reacher", "train.episodes=2", "seeds=1"],
+            tmp_path, fake=True)
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in (tmp_path / "sweep").iterdir() if p.is_dir())
+    assert names == ["0-cartpole-rpsr_dqn", "1-reacher-rpsr_dqn"]
+
+
+# -- real training, tiny budget ---------------------------------------------
+
+
+def _trainer_missing():
+    try:
+        mod = importlib.import_module("rpsr_jax.train.loop")
+    except Exception as e:  # noqa: BLE001 - report whatever stops the import
+        return f"rpsr_jax.train.loop not importable yet: {type(e).__name__}: {e}"
+    return None if hasattr(mod, "train") else "rpsr_jax.train.loop has no train() yet"
+
+
+needs_trainer = pytest.mark.skipif(_trainer_missing() is not None, reason=str(_trainer_missing()))
+
+
+def check_complete(run_dir, seeds, episodes):
+    rows = read_rows(run_dir)
+    per = {}
+    for row in rows:
+        per.setdefault(int(row["seed"]), []).append(int(row["episode"]))
+    assert sorted(per) == list(range(seeds))
+    for s, eps in per.items():
+        assert eps == list(range(len(eps))), (s, eps)  # contiguous, no duplicates
+        assert len(eps) >= episodes
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert set(summary["per_seed"]) == {str(s) for s in range(seeds)}
+    for name in ("config.yaml", "config.json", "curves_episodes.png", "curves_steps.png"):
+        assert (run_dir / name).is_file(), name
+    return rows
+
+
+@needs_trainer
+def test_real_default_run_tiny_budget(tmp_path):
+    r = cli(TINY + ["run_dir=run"], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    check_complete(tmp_path / "run", 2, 3)
+
+
+@needs_trainer
+def test_real_resume_same_run_dir(tmp_path):
+    r = cli(TINY + ["run_dir=run"], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    before = check_complete(tmp_path / "run", 2, 3)
+    r = cli(TINY + ["run_dir=run", "resume=true"], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    after = check_complete(tmp_path / "run", 2, 3)
+    assert after[: len(before)] == before  # nothing rewritten or duplicated
+    # Another config on the same run dir is refused.
+    r = cli(TINY + ["run_dir=run", "resume=true", "seed=5"], tmp_path)
+    assert r.returncode != 0 and "another config" in r.stderr
+
+
+@needs_trainer
+def test_real_multirun_two_values(tmp_path):
+    args = [a for a in TINY if not a.startswith("seeds=")]
+    r = cli(["--multirun", "seeds=1,2", "run_dir=sweep", *args], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    check_complete(tmp_path / "sweep" / "0-cartpole-rpsr_dqn", 1, 3)
+    check_complete(tmp_path / "sweep" / "1-cartpole-rpsr_dqn", 2, 3)
