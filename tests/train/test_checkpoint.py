@@ -1,5 +1,6 @@
 """Tests for rpsr_jax.train.checkpoint: round trips and every refusal."""
 
+import gc
 import os
 import signal
 import subprocess
@@ -139,6 +140,9 @@ def _array_files(step_dir: Path) -> list[Path]:
     return [p for p in files if "/d/" in str(p)]
 
 
+# Orbax leaves a tensorstore future behind when a read fails; collecting it
+# inside the test keeps its "event loop is closed" noise out of other tests.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_refuses_truncated_array_files(tmp_path):
     ck = Checkpointer(tmp_path, "h")
     ck.save(1, make_state(), {})
@@ -150,6 +154,7 @@ def test_refuses_truncated_array_files(tmp_path):
             fh.truncate(size // 2)
     with pytest.raises(CheckpointError, match="step 1"):
         Checkpointer(tmp_path, "h").restore(make_state())
+    gc.collect()
 
 
 def test_refuses_flipped_bytes(tmp_path):
