@@ -5,8 +5,14 @@ put into it (`set_state` / `state`), both run the same 200 random actions
 (CartPole: until termination, which must come at the same step; Reacher
 with its time limit off), and full observation and reward must agree step by
 step to 1e-6 in rel_err = |ours - gym| / max(|gym|, 1). x64 is switched on
-only inside these tests (`jax.enable_x64` context).
+only for these tests: each runs in a child pytest process with
+JAX_ENABLE_X64=1 (switching x64 inside a process that already compiled MJX
+in float32 fails in this jax: a cached float32 `jnp.tril` is reused).
 """
+
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -40,7 +46,17 @@ def _ours(env, keys, actions):
 
 @pytest.mark.parametrize("name", envs.ENV_NAMES)
 def test_float64_trajectory_parity(name):
-  with jax.enable_x64(True):
+  if not jax.config.jax_enable_x64:
+    child_env = dict(os.environ, JAX_ENABLE_X64="1")
+    res = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider",
+         f"{__file__}::test_float64_trajectory_parity[{name}]"],
+        env=child_env, capture_output=True, text=True, timeout=900)
+    print(res.stdout[-3000:])
+    assert res.returncode == 0, res.stdout[-6000:] + res.stderr[-3000:]
+    assert "1 passed" in res.stdout
+    return
+  if True:
     env = envs.make(name, max_steps=0)
     assert env.dtype == jnp.float64 and env.action_values.dtype == jnp.float64
     rng = np.random.default_rng(123)
