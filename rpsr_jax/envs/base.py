@@ -20,6 +20,13 @@ State fields (one unbatched env):
            termination), 'truncation' [] float (time limit, brax convention:
            1 only when the limit ends a non-terminated episode), 'steps' []
            int32 step counter.
+
+brax's `VmapWrapper` and `AutoResetWrapper` apply unchanged (the env's own
+time limit makes brax's `EpisodeWrapper` unnecessary). brax's
+`EpisodeWrapper` also works, but it adds `action_repeat` to the
+`info['steps']` that our step has already advanced, so episodes end after
+about half its `episode_length`: under it, build the env with `max_steps=0`
+and expect the counter to run at twice the rate.
 """
 
 from __future__ import annotations
