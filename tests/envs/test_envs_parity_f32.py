@@ -110,7 +110,10 @@ def test_controls_outside_range_clipped_for_dynamics_not_cost(case):
     out = jax.device_get(one_step(jnp.asarray(p, jnp.float32), jnp.tile(jnp.array([1, 7, -3], jnp.int32), 4)))
     full = out.info["full_obs"].reshape(4, 3, -1)
     np.testing.assert_array_equal(full[:, 0], full[:, 1])   # 7 -> 1
-    assert np.abs(full[:, 2] - full[:, 0]).min() > 0        # -3 -> 0 (the other force)
+    # -3 -> 0, the other force (Euler: only the velocities change in one step)
+    assert np.abs(full[:, 2, 1] - full[:, 0, 1]).min() > 0.1
+    ref = jax.device_get(one_step(jnp.asarray(phys[:4], jnp.float32), jnp.zeros(4, jnp.int32)))
+    np.testing.assert_array_equal(full[:, 2], ref.info["full_obs"])
     return
   av = np.asarray(env.action_values)
   hi = int(np.flatnonzero((av == 1.4).all(1))[0])   # (1.4, 1.4): beyond ctrlrange [-1, 1]
