@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import logging
 import sys
 from pathlib import Path
 from typing import Any
@@ -90,6 +91,9 @@ def _fail(msg: str) -> None:
 
 @hydra.main(version_base="1.3", config_path="configs", config_name="config")
 def main(dcfg: DictConfig) -> dict:
+    # Hydra's own logging config leaves the root logger at INFO, which lets
+    # orbax/absl print pages per checkpoint; keep library logs to warnings.
+    logging.getLogger().setLevel(logging.WARNING)
     container = OmegaConf.to_container(dcfg, resolve=True)
     hc = HydraConfig.get()
     multirun_dir = hc.runtime.output_dir if hc.mode == RunMode.MULTIRUN else None

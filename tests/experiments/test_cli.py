@@ -166,7 +166,13 @@ def _trainer_missing():
     return None if hasattr(mod, "train") else "rpsr_jax.train.loop has no train() yet"
 
 
-needs_trainer = pytest.mark.skipif(_trainer_missing() is not None, reason=str(_trainer_missing()))
+_skip = pytest.mark.skipif(_trainer_missing() is not None, reason=str(_trainer_missing()))
+
+
+def needs_trainer(f):
+    # Real training runs: a tiny budget still took > 5 minutes per run on the
+    # 2-core CPU (explore + 2SR + BPTT + jit), so opt in with -m slow.
+    return pytest.mark.slow(_skip(f))
 
 
 def check_complete(run_dir, seeds, episodes):
