@@ -1,0 +1,295 @@
+"""The kernel-Bayes-rule filter update q' = f(q, o, a) (SPEC sec. 4).
+
+`filter_update` is the one-stream maths; callers add batch/seed axes with
+`jax.vmap`. `filter_update_batched` is the same maths restructured into
+large matrix products plus a batched Cholesky solve, for throughput (tested
+against `vmap(filter_update)`).
+
+Non-finite states. Inside a jitted training loop, carry the cheap flag
+returned by `model_update_checked` / `checked_filter_scan` (a bool or the
+first bad step index, an int32 with -1 for "all finite") and inspect it
+outside jit at chunk boundaries. For debugging or one-off evaluation use
+`checkify_filter_scan`, which raises a `checkify` error naming the step.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+from jax.experimental import checkify
+
+from rpsr_jax.psr.features import apply_features, kron_rows
+from rpsr_jax.psr.linalg import spd_solve
+
+
+class FilterParams(NamedTuple):
+    """Parameters of the filter (SPEC sec. 3-4). Sizes: K_efo = K_efa = K_oo = p by default."""
+
+    W_s2ex: jax.Array  # [p, K_efo*K_efa]: state -> extended state
+    W_s2oo: jax.Array  # [p, K_oo*K_a]: state -> obs second moment given action
+    U_efa: jax.Array  # [K_a*K_fa, K_efa]: extended future action basis (phi_a major)
+    U_efo: jax.Array  # [K_fo*K_o, K_efo]: extended future obs basis (shifted future major)
+    U_oo: jax.Array  # [K_o*K_o, K_oo]: expanded (symmetric) obs second-moment basis
+    U_st: jax.Array  # [K_fo*K_fa, p]: predictive state basis
+    reg: float = 0.01  # lam of the regularised solve
+
+
+def _sizes(params: FilterParams, k_o: int, k_a: int):
+    k_efa = params.U_efa.shape[1]
+    k_fa = params.U_efa.shape[0] // k_a
+    k_efo = params.U_efo.shape[1]
+    k_fo = params.U_efo.shape[0] // k_o
+    k_oo = params.U_oo.shape[1]
+    return k_efo, k_efa, k_fo, k_fa, k_oo
+
+
+def _check_params(params: FilterParams, p: int, k_o: int, k_a: int) -> None:
+    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
+    chex.assert_shape(params.W_s2ex, (p, k_efo * k_efa))
+    chex.assert_shape(params.W_s2oo, (p, k_oo * k_a))
+    chex.assert_shape(params.U_efa, (k_a * k_fa, k_efa))
+    chex.assert_shape(params.U_efo, (k_fo * k_o, k_efo))
+    chex.assert_shape(params.U_oo, (k_o * k_o, k_oo))
+    chex.assert_shape(params.U_st, (k_fo * k_fa, p))
+
+
+def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
+                  act_feat: jax.Array) -> jax.Array:
+    """One filter step for ONE stream, exactly SPEC sec. 4.
+
+    Conditions on the action a_t, then on the observation o_t it produced.
+
+    Args:
+      params: FilterParams.
+      q: [p] state.
+      obs_feat: [K_o] phi_o(o_t).
+      act_feat: [K_a] phi_a(a_t).
+    Returns:
+      [p] next state.
+    """
+    chex.assert_rank([q, obs_feat, act_feat], 1)
+    p, k_o, k_a = q.shape[0], obs_feat.shape[0], act_feat.shape[0]
+    _check_params(params, p, k_o, k_a)
+    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
+    # 1. extended state, rows efo, columns efa.
+    c_ex = (q @ params.W_s2ex).reshape(k_efo, k_efa)
+    # 2. condition on the action.
+    b = jnp.einsum("ijr,i->rj", params.U_efa.reshape(k_a, k_fa, k_efa), act_feat)
+    c_efo_fa = c_ex @ b  # [K_efo, K_fa]
+    # 3. observation covariance after the action (symmetric by construction).
+    c = (q @ params.W_s2oo).reshape(k_oo, k_a) @ act_feat  # [K_oo]
+    c_oo = (params.U_oo @ c).reshape(k_o, k_o)
+    # 4. condition on the observation: v = (phi_o C)(C^T C + lam I)^{-1}.
+    g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
+    rhs = obs_feat @ c_oo
+    v = spd_solve(g, rhs, unroll=k_o <= 32)  # Cholesky: G is SPD (lam > 0)
+    # 5.-6. project the shifted future and read the new state.
+    a = jnp.einsum("jir,i->jr", params.U_efo.reshape(k_fo, k_o, k_efo), v)  # [K_fo, K_efo]
+    return (a @ c_efo_fa).reshape(-1) @ params.U_st
+
+
+def filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
+                act_feats: jax.Array) -> jax.Array:
+    """Run the filter over one stream with lax.scan.
+
+    Args:
+      q0: [p] initial state.
+      obs_feats: [T, K_o]; act_feats: [T, K_a] (step t conditions on a_t then o_t).
+    Returns:
+      states [T+1, p]: states[0] = q0, states[t+1] = f(states[t], o_t, a_t).
+    """
+    chex.assert_rank([q0, obs_feats, act_feats], [1, 2, 2])
+
+    def step(q, x):
+        q1 = filter_update(params, q, x[0], x[1])
+        return q1, q1
+
+    _, qs = jax.lax.scan(step, q0, (obs_feats, act_feats))
+    return jnp.concatenate([q0[None], qs], axis=0)
+
+
+def checked_filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
+                        act_feats: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """filter_scan plus the first step whose output is non-finite.
+
+    Cheap and jittable; carry the index out of a jitted loop and raise outside.
+
+    Returns:
+      (states [T+1, p], first_bad int32 []): first_bad = t such that
+      states[t+1] = f(states[t], o_t, a_t) is the first non-finite state, -1 if none
+      (a non-finite q0 reports 0 as well).
+    """
+    states = filter_scan(params, q0, obs_feats, act_feats)
+    bad = ~jnp.all(jnp.isfinite(states[1:]), axis=-1)
+    bad = bad.at[0].set(bad[0] | ~jnp.all(jnp.isfinite(q0)))
+    first = jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32)
+    return states, first
+
+
+def _checkify_scan(params, q0, obs_feats, act_feats):
+    def step(carry, x):
+        q, t = carry
+        q1 = filter_update(params, q, x[0], x[1])
+        checkify.check(jnp.all(jnp.isfinite(q1)), "non-finite filter state at step {t}", t=t)
+        return (q1, t + 1), q1
+
+    _, qs = jax.lax.scan(step, (q0, jnp.int32(0)), (obs_feats, act_feats))
+    return jnp.concatenate([q0[None], qs], axis=0)
+
+
+def checkify_filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
+                         act_feats: jax.Array) -> jax.Array:
+    """filter_scan that raises (checkify) with the first step giving a non-finite state.
+
+    For debugging/evaluation outside the hot loop; jit-compiled internally.
+    Raises:
+      checkify.JaxRuntimeError: "non-finite filter state at step t".
+    """
+    err, states = jax.jit(checkify.checkify(_checkify_scan))(params, q0, obs_feats, act_feats)
+    err.throw()
+    return states
+
+
+# ----------------------------------------------------------------------------
+# Batched fast path: same maths as filter_update, restructured.
+
+
+def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
+    """Solve g x = rhs for a batch of small SPD matrices, batch on the minor axis.
+
+    An unrolled Cholesky-Banachiewicz factorisation and two triangular solves
+    written as elementwise ops over the batch, which XLA:CPU vectorises
+    (LAPACK's per-matrix calls cost microseconds each at n = 20).
+
+    Args:
+      g: [B, n, n] SPD.
+      rhs: [B, n].
+    Returns:
+      [B, n].
+    """
+    n = g.shape[-1]
+    gt = jnp.moveaxis(g, 0, -1)  # [n, n, B]
+    r = jnp.moveaxis(rhs, 0, -1)  # [n, B]
+    cols = []  # cols[j]: [n - j, B], L[j:, j]
+    diag = []
+    for j in range(n):
+        s = gt[j:, j]  # [n-j, B]
+        for k in range(j):
+            s = s - cols[k][j - k:] * cols[k][j - k]
+        d = jnp.sqrt(s[0])
+        cols.append(jnp.concatenate([d[None], s[1:] / d], axis=0))
+        diag.append(d)
+    # forward: L y = r
+    y = []
+    for i in range(n):
+        acc = r[i]
+        for k in range(i):
+            acc = acc - cols[k][i - k] * y[k]
+        y.append(acc / diag[i])
+    # backward: L^T x = y
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc = acc - cols[i][k - i] * x[k]
+        x[i] = acc / diag[i]
+    return jnp.stack(x, axis=-1)  # [B, n]
+
+
+def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
+                          act_feat: jax.Array, *, solver: str = "unrolled") -> jax.Array:
+    """filter_update for a batch of streams, as large matrix products.
+
+    Same maths as SPEC sec. 4 (and `filter_update`); the shared weight products
+    (q W_s2ex, phi_a U_efa, q W_s2oo, c U_oo^T, v U_efo, vec(.) U_st) become
+    [B, .] @ [., .] matrix products.
+
+    Args:
+      q: [B, p]; obs_feat: [B, K_o]; act_feat: [B, K_a].
+      solver: "unrolled" (batched_cholesky_solve) or "lapack" (jnp cho_solve).
+    Returns:
+      [B, p].
+    """
+    chex.assert_rank([q, obs_feat, act_feat], 2)
+    bsz, p = q.shape
+    k_o, k_a = obs_feat.shape[1], act_feat.shape[1]
+    _check_params(params, p, k_o, k_a)
+    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
+    c_ex = (q @ params.W_s2ex).reshape(bsz, k_efo, k_efa)
+    bm = (act_feat @ params.U_efa.reshape(k_a, k_fa * k_efa)).reshape(bsz, k_fa, k_efa)
+    c_efo_fa = jnp.einsum("brs,bjs->brj", c_ex, bm)  # [B, K_efo, K_fa]
+    wq = (q @ params.W_s2oo).reshape(bsz, k_oo, k_a)
+    c = jnp.einsum("bri,bi->br", wq, act_feat)
+    c_oo = (c @ params.U_oo.T).reshape(bsz, k_o, k_o)
+    g = jnp.einsum("bki,bkj->bij", c_oo, c_oo) + params.reg * jnp.eye(k_o, dtype=q.dtype)
+    rhs = jnp.einsum("bi,bij->bj", obs_feat, c_oo)
+    if solver == "unrolled":
+        v = batched_cholesky_solve(g, rhs)
+    elif solver == "lapack":
+        v = jax.vmap(lambda gg, rr: jax.scipy.linalg.cho_solve(
+            jax.scipy.linalg.cho_factor(gg, lower=True), rr))(g, rhs)
+    else:
+        raise ValueError(f"solver must be 'unrolled' or 'lapack', got {solver!r}")
+    u_efo = params.U_efo.reshape(k_fo, k_o, k_efo).transpose(1, 0, 2).reshape(k_o, k_fo * k_efo)
+    a = (v @ u_efo).reshape(bsz, k_fo, k_efo)
+    m = jnp.einsum("bjr,brl->bjl", a, c_efo_fa)
+    return m.reshape(bsz, k_fo * k_fa) @ params.U_st
+
+
+def filter_scan_batched(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
+                        act_feats: jax.Array, **kw) -> jax.Array:
+    """Batched scan. q0 [B, p]; obs_feats [T, B, K_o]; act_feats [T, B, K_a] -> final [B, p]."""
+
+    def step(q, x):
+        return filter_update_batched(params, q, x[0], x[1], **kw), None
+
+    q, _ = jax.lax.scan(step, q0, (obs_feats, act_feats))
+    return q
+
+
+# ----------------------------------------------------------------------------
+# Model-level convenience (raw observations/actions in). `model` is an
+# RPSRModel (rpsr_jax.psr.regression); only its fields are used here.
+
+
+def obs_features(model, o: jax.Array) -> jax.Array:
+    """phi_o(o): o [d_o] -> [K_o]."""
+    return apply_features(model.obs_map, o)
+
+
+def act_features(model, a: jax.Array) -> jax.Array:
+    """phi_a(a): a [d_a] -> [K_a]."""
+    return apply_features(model.act_map, a)
+
+
+def model_update(model, q: jax.Array, o: jax.Array, a: jax.Array) -> jax.Array:
+    """q' = f(q, phi_o(o_t), phi_a(a_t)) from raw o_t [d_o] and a_t [d_a]; q [p]."""
+    return filter_update(model.filter, q, obs_features(model, o), act_features(model, a))
+
+
+def model_update_checked(model, q: jax.Array, o: jax.Array,
+                         a: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """model_update plus a cheap bool flag `ok` (all entries of q' finite)."""
+    q1 = model_update(model, q, o, a)
+    return q1, jnp.all(jnp.isfinite(q1))
+
+
+def initial_state(model, o0: jax.Array) -> jax.Array:
+    """Episode start (SPEC sec. 6): f(q0, phi_o(o_0), phi_a(0)). o0 [d_o] -> [p]."""
+    d_a = model.act_map.V.shape[0]
+    return model_update(model, model.q0, o0, jnp.zeros((d_a,), o0.dtype))
+
+
+def predict_one_step(model, q: jax.Array, a: jax.Array) -> jax.Array:
+    """o_hat_t = kron(q_t, phi_a(a_t)) W_1s (SPEC sec. 3). q [p], a [d_a] -> [d_o]."""
+    return kron_rows(q, act_features(model, a)) @ model.W_1s
+
+
+def predict_horizon(model, q: jax.Array, a_seq: jax.Array) -> jax.Array:
+    """o_hat_{t..t+k-1} = kron(q_t, phi_fa(a_{t..t+k-1})) W_h. q [p], a_seq [k, d_a] -> [k, d_o]."""
+    chex.assert_rank(a_seq, 2)
+    out = kron_rows(q, apply_features(model.fut_act_map, a_seq.reshape(-1))) @ model.W_h
+    return out.reshape(a_seq.shape[0], -1)

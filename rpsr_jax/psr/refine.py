@@ -1,0 +1,218 @@
+"""Refinement of the 2SR filter by back-propagation through time (SPEC sec. 5).
+
+`refine` is one pure function of fixed-shape arrays: a lax.while_loop over
+epochs, a lax.scan over trajectories inside each epoch, and the schedule
+logic as selects, so it jits with a static config and vmaps over seeds:
+
+    refine_seeds = jax.jit(jax.vmap(lambda m, o, a, l: refine(m, o, a, l, rcfg)))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+
+from rpsr_jax.psr.features import apply_features, kron_rows
+from rpsr_jax.psr.filter import filter_scan
+from rpsr_jax.psr.regression import RPSRModel
+
+
+@dataclasses.dataclass(frozen=True)
+class RefineConfig:
+    """BPTT settings (SPEC sec. 5 defaults)."""
+
+    lr: float = 1e-4  # Adam effective step
+    b1: float = 0.9
+    b2: float = 0.999
+    max_epochs: int = 100
+    num_val: int = 10  # the last num_val trajectories validate
+    check_every: int = 5  # epochs between validation checks
+    tol: float = 1e-3  # 0.1 %: rise -> halve & revert; change below -> stop
+    min_lr: float = 1e-5  # floor: stop when halving would go below it
+
+    def __post_init__(self):
+        for name in ("max_epochs", "num_val", "check_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"RefineConfig.{name} must be a positive int, got {v!r}")
+        for name in ("lr", "tol", "min_lr"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"RefineConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("b1", "b2"):
+            if not 0.0 <= float(getattr(self, name)) < 1.0:
+                raise ValueError(f"RefineConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+        if self.min_lr > self.lr:
+            raise ValueError(f"RefineConfig.min_lr={self.min_lr} exceeds lr={self.lr}")
+
+
+class Trainable(NamedTuple):
+    """The refined parameters (SPEC sec. 5); everything else stays frozen."""
+
+    W_h: jax.Array  # [p*K_fa, k*d_o]
+    W_s2ex: jax.Array  # [p, K_efo*K_efa]
+    W_s2oo: jax.Array  # [p, K_oo*K_a]
+    q0: jax.Array  # [p]
+
+
+class RefineHistory(NamedTuple):
+    """Fixed-size refinement record (NaN where an epoch did not run / no check)."""
+
+    train_loss: jax.Array  # [E] mean per-trajectory training loss during epoch e
+    val_loss: jax.Array  # [E] validation loss (sum over trajectories) after epoch e, at checks
+    lr: jax.Array  # [E] step used in epoch e
+    val_init: jax.Array  # [] validation loss of the 2SR start
+    best_val: jax.Array  # [] best validation loss (the returned parameters)
+    num_epochs: jax.Array  # [] int32 epochs run
+
+
+class TrajData(NamedTuple):
+    """Per-trajectory precomputed (frozen) features, [N, ...]."""
+
+    obs_feats: jax.Array  # [N, T-k, K_o] phi_o(o_t), t < T-k (steps needed for q_0..q_{T-k})
+    act_feats: jax.Array  # [N, T-k, K_a]
+    fut_act_feats: jax.Array  # [N, T-k+1, K_fa] phi_fa(a_{t..t+k-1})
+    targets: jax.Array  # [N, T-k+1, k*d_o] o_{t..t+k-1}
+    mask: jax.Array  # [N, T-k+1] float: t + k <= len
+
+
+def _trainable(model: RPSRModel) -> Trainable:
+    return Trainable(W_h=model.W_h, W_s2ex=model.filter.W_s2ex, W_s2oo=model.filter.W_s2oo,
+                     q0=model.q0)
+
+
+def _with(model: RPSRModel, tp: Trainable) -> RPSRModel:
+    filt = model.filter._replace(W_s2ex=tp.W_s2ex, W_s2oo=tp.W_s2oo)
+    return model._replace(filter=filt, W_h=tp.W_h, q0=tp.q0)
+
+
+def fut_len_of(model: RPSRModel) -> int:
+    """k, from the shapes of the horizon predictor and the observation map."""
+    return model.W_h.shape[1] // model.obs_map.V.shape[0]
+
+
+def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array) -> TrajData:
+    """Precompute the frozen features of padded trajectories [N, T, .]."""
+    chex.assert_rank([obs, act, lengths], [3, 3, 1])
+    k = fut_len_of(model)
+    n, t_max, d_o = obs.shape
+    if t_max < k + 1:
+        raise ValueError(f"T={t_max} must be at least fut_len + 1 = {k + 1}")
+    obs = obs.astype(jnp.float32)
+    act = act.astype(jnp.float32)
+    nw = t_max - k + 1
+    idx = jnp.arange(nw)[:, None] + jnp.arange(k)[None, :]  # [nw, k]
+    fut_a = act[:, idx].reshape(n, nw, -1)
+    fut_o = obs[:, idx].reshape(n, nw, -1)
+    mask = (jnp.arange(nw)[None, :] + k <= lengths[:, None]).astype(jnp.float32)
+    return TrajData(obs_feats=apply_features(model.obs_map, obs[:, :t_max - k]),
+                    act_feats=apply_features(model.act_map, act[:, :t_max - k]),
+                    fut_act_feats=apply_features(model.fut_act_map, fut_a), targets=fut_o,
+                    mask=mask)
+
+
+def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData) -> jax.Array:
+    """sum_t mask_t ||kron(q_t, phi_fa(a_{t..t+k-1})) W_h - o_{t..t+k-1}||^2 for one trajectory."""
+    m = _with(model, tp)
+    states = filter_scan(m.filter, tp.q0, d.obs_feats, d.act_feats)  # [T-k+1, p]
+    pred = kron_rows(states, d.fut_act_feats) @ tp.W_h
+    err = jnp.sum((pred - d.targets) ** 2, axis=-1)
+    return jnp.sum(jnp.where(d.mask > 0, err, 0.0))
+
+
+def horizon_losses(model: RPSRModel, obs, act, lengths) -> tuple[jax.Array, jax.Array]:
+    """Per-trajectory horizon loss of SPEC sec. 5 and number of valid t. -> ([N], [N])."""
+    d = prepare(model, obs, act, lengths)
+    tp = _trainable(model)
+    losses = jax.vmap(lambda dd: _traj_loss(model, tp, dd))(d)
+    return losses, jnp.sum(d.mask, axis=1)
+
+
+def _tree_where(c, a, b):
+    return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
+
+
+def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
+           config: RefineConfig = RefineConfig()) -> tuple[RPSRModel, RefineHistory]:
+    """BPTT refinement of W_h, W_s2ex, W_s2oo, q0 (SPEC sec. 5).
+
+    One Adam step per training trajectory (trajectories without a valid t are
+    skipped), validation on the last `num_val` trajectories every
+    `check_every` epochs with the halve-and-revert / stop schedule; the best
+    parameters are returned. Jittable (config static) and vmappable.
+
+    Args:
+      model: fitted RPSRModel.
+      obs: [N, T, d_o]; act: [N, T, d_a]; lengths: [N].
+      config: RefineConfig.
+    Returns:
+      (refined model, RefineHistory).
+    """
+    cfg = config
+    n = obs.shape[0]
+    if n <= cfg.num_val:
+        raise ValueError(f"refine needs more than RefineConfig.num_val={cfg.num_val} "
+                         f"trajectories, got {n}")
+    data = prepare(model, obs, act, lengths)
+    train = jax.tree.map(lambda x: x[:n - cfg.num_val], data)
+    val = jax.tree.map(lambda x: x[n - cfg.num_val:], data)
+    usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]
+    n_usable = jnp.maximum(jnp.sum(usable), 1)
+    adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
+    loss_grad = jax.value_and_grad(lambda tp, d: _traj_loss(model, tp, d))
+
+    def val_loss(tp):
+        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d))(val))
+
+    def epoch(tp, opt, lr):
+        def step(carry, xs):
+            tp, opt = carry
+            d, ok = xs
+            loss, g = loss_grad(tp, d)
+            upd, opt1 = adam.update(g, opt, tp)
+            tp1 = jax.tree.map(lambda p, u: p - lr * u, tp, upd)
+            return (_tree_where(ok, tp1, tp), _tree_where(ok, opt1, opt)), loss
+
+        (tp, opt), losses = jax.lax.scan(step, (tp, opt), (train, usable))
+        return tp, opt, jnp.sum(losses) / n_usable
+
+    tp0 = _trainable(model)
+    v0 = val_loss(tp0)
+    e_max = cfg.max_epochs
+    nan = jnp.full((e_max,), jnp.nan, jnp.float32)
+    state0 = dict(e=jnp.int32(0), tp=tp0, opt=adam.init(tp0), best=tp0, best_val=v0, prev=v0,
+                  lr=jnp.float32(cfg.lr), done=jnp.bool_(False), tr=nan, va=nan, lrs=nan)
+
+    def cond(s):
+        return (s["e"] < e_max) & ~s["done"]
+
+    def body(s):
+        e = s["e"]
+        tp, opt, tr = epoch(s["tp"], s["opt"], s["lr"])
+        check = (e + 1) % cfg.check_every == 0
+        v = jax.lax.cond(check, val_loss, lambda _: jnp.float32(jnp.nan), tp)
+        rise = check & (v > s["best_val"] * (1.0 + cfg.tol))
+        improve = check & ~rise & (v < s["best_val"])
+        flat = check & ~rise & (jnp.abs(v - s["prev"]) < cfg.tol * jnp.abs(s["prev"]))
+        lr_half = s["lr"] * 0.5
+        best = _tree_where(improve, tp, s["best"])
+        best_val = jnp.where(improve, v, s["best_val"])
+        tp = _tree_where(rise, s["best"], tp)  # revert to the best parameters
+        lr = jnp.where(rise, jnp.maximum(lr_half, cfg.min_lr), s["lr"])
+        done = flat | (rise & (lr_half < cfg.min_lr))
+        prev = jnp.where(check, jnp.where(rise, s["best_val"], v), s["prev"])
+        return dict(e=e + 1, tp=tp, opt=opt, best=best, best_val=best_val, prev=prev, lr=lr,
+                    done=done, tr=s["tr"].at[e].set(tr), va=s["va"].at[e].set(v),
+                    lrs=s["lrs"].at[e].set(s["lr"]))
+
+    s = jax.lax.while_loop(cond, body, state0)
+    hist = RefineHistory(train_loss=s["tr"], val_loss=s["va"], lr=s["lrs"], val_init=v0,
+                         best_val=s["best_val"], num_epochs=s["e"])
+    return _with(model, s["best"]), hist
+
+
+refine_jit = jax.jit(refine, static_argnames=("config",))

@@ -1,0 +1,271 @@
+"""Two-stage regression (2SR) of the RFF-PSR (SPEC sec. 3, s1_method='joint').
+
+`fit` is pure, static-shaped and mask-based: jit it with a static config and
+vmap it over (key, obs, act, lengths) to fit one model per seed at once:
+
+    fit_seeds = jax.jit(jax.vmap(lambda k, o, a, l: fit(k, o, a, l, cfg)))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rpsr_jax.psr.features import (FeatureMap, apply_features, extract_windows, fit_feature_map,
+                                   kron_rows, lowertri_index, randomized_basis)
+from rpsr_jax.psr.filter import FilterParams
+from rpsr_jax.psr.linalg import spd_solve
+
+
+@dataclasses.dataclass(frozen=True)
+class PSRConfig:
+    """Static configuration of the RFF-PSR fit (SPEC sec. 2-3).
+
+    Every feature size defaults to p (None means "p").
+    """
+
+    p: int = 20  # state dimension
+    K_h: int | None = None  # past-window features
+    K_o: int | None = None  # observation features
+    K_a: int | None = None  # action features
+    K_fo: int | None = None  # future-observation-window features
+    K_fa: int | None = None  # future-action-window features
+    K_efo: int | None = None  # projected extended future observation
+    K_efa: int | None = None  # projected extended future action
+    K_oo: int | None = None  # projected observation second moment
+    past_len: int = 10  # L
+    fut_len: int = 10  # k
+    num_rff: int = 1000  # D
+    kw: float = 90.0  # bandwidth percentile
+    reg: float = 0.01  # every ridge / condop / filter lam
+    power_iters: int = 2
+    oversample: int = 20
+    max_bandwidth_rows: int = 10000
+    scale_inputs: bool = False  # scale each input block before the RFF (SPEC sec. 2)
+    max_windows: int | None = None  # compact valid windows into this many rows (static)
+
+    def __post_init__(self):
+        def pos_int(name, allow_none=False):
+            v = getattr(self, name)
+            if v is None and allow_none:
+                return
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"PSRConfig.{name} must be a positive int, got {v!r}")
+
+        for name in ("p", "past_len", "fut_len", "num_rff", "oversample", "max_bandwidth_rows"):
+            pos_int(name)
+        if isinstance(self.power_iters, bool) or not isinstance(self.power_iters, int) \
+                or self.power_iters < 0:
+            raise ValueError(f"PSRConfig.power_iters must be an int >= 0, got {self.power_iters!r}")
+        for name in ("K_h", "K_o", "K_a", "K_fo", "K_fa", "K_efo", "K_efa", "K_oo", "max_windows"):
+            pos_int(name, allow_none=True)
+        if not (0.0 <= float(self.kw) <= 100.0):
+            raise ValueError(f"PSRConfig.kw must be in [0, 100], got {self.kw!r}")
+        if not (float(self.reg) > 0.0):
+            raise ValueError(f"PSRConfig.reg must be > 0, got {self.reg!r}")
+        if not isinstance(self.scale_inputs, bool):
+            raise ValueError(f"PSRConfig.scale_inputs must be a bool, got {self.scale_inputs!r}")
+        d2 = 2 * self.num_rff
+        for name in ("K_h", "K_o", "K_a", "K_fo", "K_fa"):
+            if self.size(name) > d2:
+                raise ValueError(f"PSRConfig.{name}={self.size(name)} exceeds 2*num_rff={d2}")
+        checks = {"K_efo": self.size("K_fo") * self.size("K_o"),
+                  "K_efa": self.size("K_a") * self.size("K_fa"),
+                  "K_oo": self.size("K_o") * (self.size("K_o") + 1) // 2,
+                  "p": self.size("K_fo") * self.size("K_fa")}
+        for name, limit in checks.items():
+            if self.size(name) > limit:
+                raise ValueError(f"PSRConfig.{name}={self.size(name)} exceeds the dimension "
+                                 f"{limit} it is projected from")
+
+    def size(self, name: str) -> int:
+        """Resolved feature size (None -> p)."""
+        v = getattr(self, name)
+        return self.p if v is None else int(v)
+
+
+class RPSRModel(NamedTuple):
+    """A fitted RFF-PSR: feature maps, filter and predictors (SPEC sec. 2-3)."""
+
+    past_map: FeatureMap  # L*(d_o+d_a) -> K_h
+    obs_map: FeatureMap  # d_o -> K_o
+    act_map: FeatureMap  # d_a -> K_a
+    fut_obs_map: FeatureMap  # k*d_o -> K_fo
+    fut_act_map: FeatureMap  # k*d_a -> K_fa
+    filter: FilterParams
+    q0: jax.Array  # [p] initial state (mean of the stage-2 states)
+    W_1s: jax.Array  # [p*K_a, d_o] one-step predictor
+    W_h: jax.Array  # [p*K_fa, k*d_o] horizon predictor
+
+
+def ridge(x: jax.Array, y: jax.Array, lam: float) -> jax.Array:
+    """(X^T X + lam I)^{-1} X^T Y with an absolute lam. Masked rows of x must be zero.
+
+    x [M, n], y [M, m] -> [n, m].
+    """
+    g = x.T @ x + lam * jnp.eye(x.shape[1], dtype=x.dtype)
+    return spd_solve(g, x.T @ y)
+
+
+def condop(c_ab: jax.Array, c_bb: jax.Array, lam: float) -> jax.Array:
+    """C_AB C_BB (C_BB^T C_BB + lam I)^{-1} (SPEC sec. 3). [KA, KB], [KB, KB] -> [KA, KB]."""
+    g = c_bb.T @ c_bb + lam * jnp.eye(c_bb.shape[0], dtype=c_bb.dtype)
+    x = c_ab @ c_bb
+    return spd_solve(g, x.T).T
+
+
+def _stage1(h, a, b, lam):
+    """Joint stage 1: ridge of [vec(A (x) B), vec(B (x) B)] on h, then per-sample condop.
+
+    h [M, K_h], a [M, KA], b [M, KB] -> [M, KA, KB].
+    """
+    ka, kb = a.shape[1], b.shape[1]
+    y = jnp.concatenate([kron_rows(a, b), kron_rows(b, b)], axis=1)
+    pred = h @ ridge(h, y, lam)
+    c_ab = pred[:, :ka * kb].reshape(-1, ka, kb)
+    c_bb = pred[:, ka * kb:].reshape(-1, kb, kb)
+    return jax.vmap(condop, in_axes=(0, 0, None))(c_ab, c_bb, lam)
+
+
+def validate_data(obs, act, lengths, config: PSRConfig) -> dict:
+    """Check the padded data before any work; raise ValueError with a clear message.
+
+    Args:
+      obs: [N, T, d_o]; act: [N, T, d_a]; lengths: [N] ints in [0, T].
+    Returns:
+      dict(num_windows, num_episodes (usable), num_dropped, num_trajectories).
+    """
+    obs, act, lengths = np.asarray(obs), np.asarray(act), np.asarray(lengths)
+    if obs.ndim != 3:
+        raise ValueError(f"obs must have rank 3 [N, T, d_o], got shape {obs.shape}")
+    if act.ndim != 3:
+        raise ValueError(f"act must have rank 3 [N, T, d_a], got shape {act.shape}")
+    if lengths.ndim != 1:
+        raise ValueError(f"lengths must have rank 1 [N], got shape {lengths.shape}")
+    if not (obs.shape[0] == act.shape[0] == lengths.shape[0]):
+        raise ValueError(f"mismatched N: obs {obs.shape[0]}, act {act.shape[0]}, "
+                         f"lengths {lengths.shape[0]}")
+    if obs.shape[1] != act.shape[1]:
+        raise ValueError(f"mismatched T: obs {obs.shape[1]}, act {act.shape[1]}")
+    if not np.issubdtype(lengths.dtype, np.integer):
+        raise ValueError(f"lengths must be integers, got dtype {lengths.dtype}")
+    n, t_max = obs.shape[:2]
+    if np.any(lengths < 0) or np.any(lengths > t_max):
+        bad = int(np.flatnonzero((lengths < 0) | (lengths > t_max))[0])
+        raise ValueError(f"lengths must lie in [0, T={t_max}]; lengths[{bad}] = {lengths[bad]}")
+    L, k = config.past_len, config.fut_len
+    if t_max <= L + k:
+        raise ValueError(f"T={t_max} must exceed past_len + fut_len = {L + k}")
+    valid = np.arange(t_max)[None, :] < lengths[:, None]
+    for name, x in (("obs", obs), ("act", act)):
+        if not np.all(np.isfinite(x[valid])):
+            i, t = np.argwhere(~np.all(np.isfinite(x), axis=-1) & valid)[0]
+            raise ValueError(f"{name} is not finite within the valid steps (first at [{i}, {t}])")
+    windows = np.maximum(lengths - L - k, 0)
+    num_windows = int(windows.sum())
+    usable = int((windows > 0).sum())
+    if num_windows == 0:
+        raise ValueError(f"no usable window: every episode is shorter than past_len + fut_len + 1 "
+                         f"= {L + k + 1} steps (longest has {int(lengths.max(initial=0))})")
+    if config.max_windows is not None and num_windows > config.max_windows:
+        raise ValueError(f"{num_windows} usable windows exceed PSRConfig.max_windows="
+                         f"{config.max_windows}; raise it or pass fewer episodes")
+    return dict(num_windows=num_windows, num_episodes=usable, num_dropped=n - usable,
+                num_trajectories=n)
+
+
+def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
+        config: PSRConfig) -> RPSRModel:
+    """Fit features and the 2SR filter (SPEC sec. 2-3) on padded trajectories.
+
+    Jittable (config static) and vmappable over (key, obs, act, lengths).
+
+    Args:
+      key: PRNG key.
+      obs: [N, T, d_o]; act: [N, T, d_a]: index t holds (a_t, o_t), a_0 = 0.
+      lengths: [N] valid steps; windows at t in [L, len - k).
+      config: PSRConfig.
+    Returns:
+      RPSRModel.
+    """
+    chex.assert_rank([obs, act, lengths], [3, 3, 1])
+    cfg = config
+    lam = cfg.reg
+    L, k = cfg.past_len, cfg.fut_len
+    p = cfg.p
+    obs = obs.astype(jnp.float32)
+    act = act.astype(jnp.float32)
+    d_o, d_a = obs.shape[2], act.shape[2]
+    win = extract_windows(obs, act, lengths, L, k)
+    rows = jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), win)
+    if cfg.max_windows is not None and cfg.max_windows < rows.mask.shape[0]:
+        idx = jnp.argsort(~rows.mask, stable=True)[:cfg.max_windows]
+        rows = jax.tree.map(lambda x: x[idx], rows)
+    mask = rows.mask
+    m = mask.astype(jnp.float32)[:, None]
+    keys = jax.random.split(key, 9)
+
+    common = dict(num_rff=cfg.num_rff, kw=cfg.kw, max_rows=cfg.max_bandwidth_rows,
+                  power_iters=cfg.power_iters, oversample=cfg.oversample)
+
+    def fmap(kk, x, size, blocks):
+        return fit_feature_map(kk, x, mask, size, block_sizes=blocks if cfg.scale_inputs else None,
+                               **common)
+
+    past_map = fmap(keys[0], rows.past, cfg.size("K_h"), [L * d_o, L * d_a])
+    obs_map = fmap(keys[1], rows.obs, cfg.size("K_o"), [d_o])
+    act_map = fmap(keys[2], rows.act, cfg.size("K_a"), [d_a])
+    fo_map = fmap(keys[3], rows.fut_obs, cfg.size("K_fo"), [k * d_o])
+    fa_map = fmap(keys[4], rows.fut_act, cfg.size("K_fa"), [k * d_a])
+
+    h = apply_features(past_map, rows.past) * m
+    po = apply_features(obs_map, rows.obs) * m
+    pa = apply_features(act_map, rows.act) * m
+    fo = apply_features(fo_map, rows.fut_obs) * m
+    fa = apply_features(fa_map, rows.fut_act) * m
+    sfo = apply_features(fo_map, rows.sfut_obs) * m
+    sfa = apply_features(fa_map, rows.sfut_act) * m
+
+    # Derived features, projected again by randomized SVD.
+    efo_raw = kron_rows(sfo, po)  # [M, K_fo*K_o], shifted future major
+    U_efo = randomized_basis(keys[5], efo_raw, cfg.size("K_efo"), cfg.power_iters, cfg.oversample)
+    efo = efo_raw @ U_efo
+    efa_raw = kron_rows(pa, sfa)  # [M, K_a*K_fa], current action major
+    U_efa = randomized_basis(keys[6], efa_raw, cfg.size("K_efa"), cfg.power_iters, cfg.oversample)
+    efa = efa_raw @ U_efa
+    k_o = cfg.size("K_o")
+    tr, tc, expand = lowertri_index(k_o)
+    oo_lt = po[:, tr] * po[:, tc]  # [M, K_o(K_o+1)/2]
+    U_lt = randomized_basis(keys[7], oo_lt, cfg.size("K_oo"), cfg.power_iters, cfg.oversample)
+    oo = oo_lt @ U_lt
+    U_oo = U_lt[expand]  # [K_o^2, K_oo]
+
+    # Stage 1 (joint) and per-sample conditional operators.
+    states = _stage1(h, fo, fa, lam) * m[:, :, None]  # [M, K_fo, K_fa]
+    ex_states = _stage1(h, efo, efa, lam) * m[:, :, None]  # [M, K_efo, K_efa]
+    im_states = _stage1(h, oo, pa, lam) * m[:, :, None]  # [M, K_oo, K_a]
+
+    # Stage 2.
+    st = states.reshape(states.shape[0], -1)
+    U_st = randomized_basis(keys[8], st, p, cfg.power_iters, cfg.oversample)
+    q = st @ U_st  # [M, p], zero on masked rows
+    W_s2ex = ridge(q, ex_states.reshape(q.shape[0], -1), lam)
+    W_s2oo = ridge(q, im_states.reshape(q.shape[0], -1), lam)
+    q0 = jnp.sum(q, 0) / jnp.maximum(jnp.sum(m), 1.0)
+
+    # Predictors.
+    W_1s = ridge(kron_rows(q, pa), po, lam) @ ridge(po, rows.obs * m, lam)
+    W_h = ridge(kron_rows(q, fa), fo, lam) @ ridge(fo, rows.fut_obs * m, lam)
+
+    filt = FilterParams(W_s2ex=W_s2ex, W_s2oo=W_s2oo, U_efa=U_efa, U_efo=U_efo, U_oo=U_oo,
+                        U_st=U_st, reg=jnp.asarray(lam, jnp.float32))
+    return RPSRModel(past_map=past_map, obs_map=obs_map, act_map=act_map, fut_obs_map=fo_map,
+                     fut_act_map=fa_map, filter=filt, q0=q0, W_1s=W_1s, W_h=W_h)
+
+
+fit_jit = jax.jit(fit, static_argnames=("config",))
