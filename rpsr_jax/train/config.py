@@ -30,7 +30,7 @@ except ImportError:  # pragma: no cover - depends on the env package's progress
     ENV_NAMES = ("cartpole", "swimmer", "reacher")
 
 # Algorithms the CLI may name; each baseline adds its name here.
-ALGO_NAMES: tuple[str, ...] = ("rpsr_dqn",)
+ALGO_NAMES: tuple[str, ...] = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full")
 
 OBS_MASKS = ("paper", "full")
 ACTION_SETS = ("paper", "authors")
@@ -311,9 +311,11 @@ class AlgoConfig:
     name: str = "rpsr_dqn"
     psr: PSRConfigSpec = dataclasses.field(default_factory=PSRConfigSpec)
     dqn: DQNConfig = dataclasses.field(default_factory=DQNConfig)
+    kframes: int = 4  # dqn_kframes: how many observations (and actions) are stacked
 
     def __post_init__(self) -> None:
         _choice(f"{self._PATH}.name", self.name, ALGO_NAMES)
+        _int(f"{self._PATH}.kframes", self.kframes, 1)
         _instance(f"{self._PATH}.psr", self.psr, PSRConfigSpec)
         _instance(f"{self._PATH}.dqn", self.dqn, DQNConfig)
 

@@ -1,6 +1,7 @@
 # RPSR-DQN (SPEC secs. 2-6). null = the task default from
 # rpsr_jax.train.config.TASK_DEFAULTS; every other value is the SPEC's.
 name: rpsr_dqn
+kframes: 4        # used by dqn_kframes only
 psr:
   p: null
   kw: null

@@ -1,0 +1,256 @@
+"""The training loop: all seeds in one program, run as a Python loop over jitted chunks.
+
+``train(cfg, run_dir)`` builds the env and the algorithm from a resolved
+config, prepares every seed's encoder at once (``vmap``; for RPSR-DQN:
+explore, fit, refine), initialises every seed's agent state, then runs chunks
+of ``cfg.train.chunk_steps`` environment steps, each one ``lax.scan`` of the
+agent's step ``vmap``-ed over seeds. Between chunks, on the host: the
+episodes finished in the chunk are appended to the run directory, progress is
+shown, and every ``cfg.train.checkpoint_every`` chunks the whole state is
+checkpointed. The run ends once every seed has finished ``cfg.train.episodes``
+episodes; a seed's first ``episodes`` episodes are the same whenever the run
+stops, so resuming from a checkpoint reproduces the uninterrupted run exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import time
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rpsr_jax import envs
+from rpsr_jax.agents import algorithms
+from rpsr_jax.agents.dqn_agent import Agent, AgentState, make_agent
+
+
+class Setup(NamedTuple):
+    cfg: Any
+    env: Any
+    venv: Any
+    spec: algorithms.AlgoSpec
+    agent: Agent
+
+
+def build(cfg) -> Setup:
+    """Env, vectorised env, algorithm and agent for a resolved config."""
+    obs_mask = cfg.env.obs_mask if isinstance(cfg.env.obs_mask, str) else list(cfg.env.obs_mask)
+    if cfg.algo.name == "dqn_full":  # the upper bound sees the unmasked observation
+        obs_mask = "full"
+    env = envs.make(
+        cfg.env.name,
+        obs_mask=obs_mask,
+        actions=cfg.env.actions,
+        max_steps=cfg.env.max_steps,
+    )
+    venv = envs.VectorEnv(env, cfg.env.num_envs)
+    spec = algorithms.build(cfg, env)
+    agent = make_agent(venv, spec.encoder, algorithms.agent_hyper(cfg))
+    return Setup(cfg, env, venv, spec, agent)
+
+
+def seed_keys(seed: int, num_seeds: int) -> tuple[jax.Array, jax.Array]:
+    """Per-seed keys ``[S, 2]`` for preparation and for the agent.
+
+    Seed ``i``'s keys depend on ``(seed, i)`` only, not on how many seeds run,
+    so a seed gives the same results alone or among others.
+    """
+    base = jax.random.PRNGKey(seed)
+    keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(num_seeds))
+    both = jax.vmap(lambda k: jax.random.split(k, 2))(keys)
+    return both[:, 0], both[:, 1]
+
+
+def make_prepare(setup: Setup):
+    """``prepare(keys[S]) -> (enc_params, report)`` jitted over seeds."""
+    return jax.jit(jax.vmap(setup.spec.prepare))
+
+
+def make_init(setup: Setup):
+    """``init(keys[S], enc_params) -> AgentState`` jitted over seeds."""
+    return jax.jit(jax.vmap(setup.agent.init))
+
+
+def make_chunk(setup: Setup, chunk_steps: int):
+    """``chunk(state) -> (state, metrics)``: ``chunk_steps`` steps of every seed.
+
+    ``metrics`` leaves are ``[S, chunk_steps, ...]``.
+    """
+
+    def run(state: AgentState):
+        return jax.lax.scan(lambda s, _: setup.agent.step(s), state, None, length=chunk_steps)
+
+    return jax.jit(jax.vmap(run))
+
+
+def finished_episodes(metrics, first_vector_step: int, num_envs: int) -> list[list[tuple[float, int, int]]]:
+    """Per seed, the episodes a chunk finished, in order: ``(return, length, env_steps_at_end)``.
+
+    Args:
+        metrics: the chunk's ``StepMetrics`` with leaves ``[S, C, E]``.
+        first_vector_step: how many vector steps came before this chunk.
+        num_envs: ``E``; every vector step is ``E`` environment steps.
+    """
+    done = np.asarray(metrics.done)
+    rets = np.asarray(metrics.episode_return)
+    lens = np.asarray(metrics.episode_length)
+    out = []
+    for s in range(done.shape[0]):
+        t_idx, e_idx = np.nonzero(done[s])  # row-major: by step, then by env
+        out.append(
+            [
+                (float(rets[s, t, e]), int(lens[s, t, e]), int((first_vector_step + t + 1) * num_envs))
+                for t, e in zip(t_idx, e_idx)
+            ]
+        )
+    return out
+
+
+def _report_to_host(report) -> dict:
+    """Per-seed report arrays -> JSON-able dict ``{name: [per seed]}`` (nested dicts kept)."""
+
+    def conv(x):
+        if isinstance(x, dict):
+            return {k: conv(v) for k, v in x.items()}
+        return np.asarray(x).tolist()
+
+    return conv(report)
+
+
+def _progress(total: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="ep", desc="episodes (slowest seed)", dynamic_ncols=True)
+
+
+def train(cfg, run_dir) -> dict:
+    """Runs (or resumes) one experiment and writes its run directory.
+
+    Args:
+        cfg: an ``ExperimentConfig`` (resolved here).
+        run_dir: the run directory; ``cfg.resume`` continues from its last
+            checkpoint, ``cfg.overwrite`` replaces an existing one.
+    Returns:
+        The summary dict also written to ``summary.json``.
+    Raises:
+        FloatingPointError: an encoder (filter) state became non-finite; the
+            message names the seed and the environment step. Everything
+            finished before the last checkpoint stays on disk.
+    """
+    from rpsr_jax.train.checkpoint import Checkpointer
+    from rpsr_jax.train.config import resolve
+    from rpsr_jax.train.results import RunDir
+
+    cfg = resolve(cfg)
+    run_dir = pathlib.Path(run_dir)
+    rd = RunDir.create(run_dir, cfg)
+    ckpt = Checkpointer(rd.checkpoint_dir, rd.config_hash)
+    setup = build(cfg)
+    num_seeds, num_envs, chunk_steps = cfg.seeds, cfg.env.num_envs, cfg.train.chunk_steps
+    target_episodes = int(cfg.train.episodes)
+    k_prep, k_agent = seed_keys(cfg.seed, num_seeds)
+    prepare, init = make_prepare(setup), make_init(setup)
+    chunk = make_chunk(setup, chunk_steps)
+    t_start = time.time()
+
+    latest = ckpt.latest_step() if cfg.resume else None
+    if latest is not None:
+        target = jax.eval_shape(lambda kp, ka: (lambda pr: (init(ka, pr[0]), pr[1]))(prepare(kp)), k_prep, k_agent)
+        target = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), target)
+        (state, report), chunks_done, extra = ckpt.restore(target)
+        counts = [int(c) for c in extra["episodes_per_seed"]]
+        rd.truncate_to(counts)
+        prep_seconds = float(extra.get("prepare_seconds", float("nan")))
+        print(f"resumed {run_dir} at chunk {chunks_done} ({min(counts)} episodes on the slowest seed)", flush=True)
+    else:
+        t0 = time.time()
+        enc_params, report = prepare(k_prep)
+        state = init(k_agent, enc_params)
+        jax.block_until_ready(state)
+        prep_seconds = time.time() - t0
+        chunks_done, counts = 0, [0] * num_seeds
+        ckpt.save(0, (state, report), {"episodes_per_seed": counts, "prepare_seconds": prep_seconds})
+    report_host = _report_to_host(report)
+    rd.write_filter_errors(report_host)
+
+    bar = _progress(target_episodes, cfg.train.progress)
+    if bar is not None:
+        bar.update(min(min(counts), target_episodes))
+    recent: list[list[float]] = [[] for _ in range(num_seeds)]
+    t_loop, steps_loop = time.time(), 0
+    since_ckpt = 0
+    try:
+        while min(counts) < target_episodes:
+            state, metrics = chunk(state)
+            nonfinite = np.asarray(state.nonfinite_step)
+            if np.any(nonfinite >= 0):
+                bad = int(np.argmax(nonfinite >= 0))
+                raise FloatingPointError(
+                    f"seed {bad}: the agent's encoder state became non-finite at environment step "
+                    f"{int(nonfinite[bad])} (chunk {chunks_done + 1}); the last good checkpoint is kept "
+                    f"in {rd.checkpoint_dir}"
+                )
+            finished = finished_episodes(metrics, chunks_done * chunk_steps, num_envs)
+            chunks_done += 1
+            steps_loop += chunk_steps * num_envs
+            cols = ([], [], [], [], [])
+            for s, eps in enumerate(finished):
+                keep = eps[: max(target_episodes - counts[s], 0)]
+                for ret, length, steps in keep:
+                    for c, v in zip(cols, (s, counts[s], ret, length, steps)):
+                        c.append(v)
+                    counts[s] += 1
+                    recent[s] = (recent[s] + [ret])[-25:]
+            rd.append_episodes(*cols)
+            since_ckpt += 1
+            done_all = min(counts) >= target_episodes
+            if since_ckpt >= cfg.train.checkpoint_every or done_all:
+                ckpt.save(
+                    chunks_done,
+                    (state, report),
+                    {"episodes_per_seed": counts, "prepare_seconds": prep_seconds},
+                )
+                since_ckpt = 0
+            if bar is not None:
+                rate = steps_loop / max(time.time() - t_loop, 1e-9)
+                rec = [np.mean(r) for r in recent if r]
+                bar.set_postfix(
+                    env_steps=(chunks_done * chunk_steps * num_envs),
+                    recent_return=f"{np.mean(rec):.1f}" if rec else "-",
+                    steps_per_s=f"{rate:.0f}",
+                    refresh=False,
+                )
+                bar.update(min(min(counts), target_episodes) - bar.n)
+    finally:
+        if bar is not None:
+            bar.close()
+        ckpt.close()
+    wall = time.time() - t_start
+    _save_final_params(rd.path, state)
+    extra_summary = {
+        "wall_seconds": wall,
+        "prepare_seconds": prep_seconds,
+        "chunks": chunks_done,
+        "env_steps_per_seed_run": chunks_done * chunk_steps * num_envs,
+        "devices": [str(d) for d in jax.devices()],
+    }
+    return rd.finalize(filter_errors=report_host, extra=extra_summary, print_table=True)
+
+
+def _save_final_params(path: pathlib.Path, state: AgentState) -> None:
+    """Writes ``final_params.npz``: the Q-network and encoder parameters of every seed ``[S, ...]``."""
+    flat = {}
+    for prefix, tree in (("q", state.dqn.params), ("encoder", state.enc_params)):
+        for kp, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+            flat[prefix + jax.tree_util.keystr(kp)] = np.asarray(leaf)
+    tmp = path / "final_params.tmp.npz"
+    np.savez(tmp, **flat)
+    import os
+
+    os.replace(tmp, path / "final_params.npz")

@@ -1,0 +1,129 @@
+"""The training loop: determinism, per-seed independence, SIGKILL + resume equals uninterrupted."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rpsr_jax.train import loop
+from rpsr_jax.train.config import from_dict, resolve
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# A small DQN-kframes run: no filter to fit, so the loop itself is what is tested.
+SMALL = {
+    "algo": {"name": "dqn_kframes", "kframes": 2, "dqn": {"learning_starts_episodes": 5}},
+    "train": {"episodes": 60, "chunk_steps": 100, "checkpoint_every": 1, "progress": False},
+    "seeds": 2,
+}
+
+
+def _cfg(run_dir, **over):
+    d = {**SMALL, "run_dir": str(run_dir), **over}
+    return resolve(from_dict(d))
+
+
+def _rows(run_dir):
+    with open(Path(run_dir) / "episodes.csv") as f:
+        return [(r["seed"], r["episode"], r["return"], r["length"], r["env_steps_at_end"]) for r in csv.DictReader(f)]
+
+
+def test_same_config_same_returns_and_seeds_differ(tmp_path):
+    a = loop.train(_cfg(tmp_path / "a"), tmp_path / "a")
+    b = loop.train(_cfg(tmp_path / "b"), tmp_path / "b")
+    ra, rb = _rows(tmp_path / "a"), _rows(tmp_path / "b")
+    assert ra == rb and len(ra) == 2 * 60
+    per_seed = {s: [float(r[2]) for r in ra if r[0] == s] for s in ("0", "1")}
+    assert per_seed["0"] != per_seed["1"]
+    params = np.load(tmp_path / "a" / "final_params.npz")
+    for name in params.files:
+        if name.startswith("q"):
+            assert not np.array_equal(params[name][0], params[name][1]), name
+
+
+def test_seed_keys_depend_on_seed_index_only():
+    kp2, ka2 = loop.seed_keys(3, 2)
+    kp5, ka5 = loop.seed_keys(3, 5)
+    np.testing.assert_array_equal(kp2, kp5[:2])
+    np.testing.assert_array_equal(ka2, ka5[:2])
+    assert len({tuple(np.asarray(k).tolist()) for k in list(kp5) + list(ka5)}) == 10
+
+
+def test_agent_init_per_seed_differs_in_network_env_and_key():
+    cfg = _cfg("/unused")
+    setup = loop.build(cfg)
+    _, ka = loop.seed_keys(0, 2)
+    enc, _ = jax.vmap(setup.spec.prepare)(ka)
+    st = loop.make_init(setup)(ka, enc)
+    flat = jnp.concatenate([x.reshape(2, -1) for x in jax.tree.leaves(st.dqn.params)], axis=1)
+    assert not np.array_equal(flat[0], flat[1])
+    assert not np.array_equal(st.env_state.obs[0], st.env_state.obs[1])
+    assert not np.array_equal(st.key[0], st.key[1])
+
+
+def _cli(args, **kw):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    return subprocess.Popen(
+        [sys.executable, "-m", "experiments.run", *args], cwd=ROOT, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw,
+    )
+
+
+def _args(run_dir, algo_args):
+    return [
+        *algo_args,
+        "seeds=2",
+        "train.chunk_steps=100",
+        "train.checkpoint_every=1",
+        "train.progress=false",
+        f"run_dir={run_dir}",
+    ]
+
+
+ALGOS = {
+    "dqn_kframes": ["algo=dqn_kframes", "algo.kframes=2", "train.episodes=150", "algo.dqn.learning_starts_episodes=5"],
+    "rpsr_dqn": [
+        "train.episodes=150",
+        "algo.psr.explore_episodes=80",
+        "algo.psr.explore_max_len=60",
+        "algo.psr.refine_epochs=5",
+        "algo.dqn.learning_starts_episodes=5",
+    ],
+}
+
+
+@pytest.mark.parametrize("algo", sorted(ALGOS))
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path, algo):
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    p = _cli(_args(full, ALGOS[algo]))
+    out, _ = p.communicate(timeout=900)
+    assert p.returncode == 0, out
+
+    p = _cli(_args(killed, ALGOS[algo]))
+    ckpts = killed / "checkpoints"
+    deadline = time.time() + 900
+    # Kill once at least two chunks are checkpointed and rows are on disk, mid-run.
+    while time.time() < deadline and p.poll() is None:
+        steps = [d for d in ckpts.iterdir() if d.name.isdigit()] if ckpts.exists() else []
+        if any(int(d.name) >= 2 for d in steps) and (killed / "episodes.csv").exists():
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the run finished before it could be killed: give it a larger budget"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    partial = _rows(killed)
+    assert 0 < len(partial) < len(_rows(full))
+
+    p = _cli(_args(killed, ALGOS[algo]) + ["resume=true"])
+    out, _ = p.communicate(timeout=900)
+    assert p.returncode == 0, out
+    assert "resumed" in out
+    assert _rows(killed) == _rows(full)
