@@ -18,9 +18,20 @@ from rpsr_jax.agents.encoders import Encoder, kframes_encoder, observation_encod
 
 
 class AlgoSpec(NamedTuple):
+    """An algorithm: its encoder, its per-seed preparation and, optionally, its own agent.
+
+    ``agent_factory(venv, encoder, hyper) -> Agent`` replaces
+    ``dqn_agent.make_agent`` for algorithms whose learner is not the feed-forward
+    DQN on an encoded state (DRQN, RPSP); its state must carry the fields of
+    ``dqn_agent.AgentState`` the loop reads (``env_steps``, ``episodes``,
+    ``nonfinite_step``, ``dqn.params``, ``enc_params``) and its step must
+    return ``dqn_agent.StepMetrics``.
+    """
+
     name: str
     encoder: Encoder
     prepare: Callable[[jax.Array], tuple[Any, Any]]
+    agent_factory: Callable | None = None
 
 
 def agent_hyper(cfg) -> AgentHyper:

@@ -49,7 +49,8 @@ def build(cfg) -> Setup:
     )
     venv = envs.VectorEnv(env, cfg.env.num_envs)
     spec = algorithms.build(cfg, env)
-    agent = make_agent(venv, spec.encoder, algorithms.agent_hyper(cfg))
+    factory = spec.agent_factory or make_agent
+    agent = factory(venv, spec.encoder, algorithms.agent_hyper(cfg))
     return Setup(cfg, env, venv, spec, agent)
 
 
