@@ -1,0 +1,127 @@
+"""Training throughput of RPSR-DQN (or any algorithm): environment steps per second.
+
+For each task and seed count: the wall time of the per-seed preparation
+(exploration, two-stage regression, refinement), the compile time of one
+training chunk, and the steady-state training rate (environment steps per
+second over all seeds, the filter, replay and gradient updates included),
+measured over ``--chunks`` chunks after the first.
+
+    python -m benchmarks.train_throughput --tasks cartpole,reacher --seeds 1,8
+
+Prints a table and writes JSON (``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import time
+
+import jax
+import numpy as np
+
+from rpsr_jax.train import loop
+from rpsr_jax.train.config import from_dict, resolve
+
+
+def _cache():
+    d = os.environ.get("RPSR_JAX_CACHE_DIR", os.path.join(os.getcwd(), ".jax_cache"))
+    jax.config.update("jax_compilation_cache_dir", d)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, overrides: dict) -> dict:
+    d = {"env": {"name": task}, "algo": {"name": algo}, "seeds": seeds, "train": {"chunk_steps": chunk_steps}}
+    for k, v in overrides.items():
+        node = d
+        *path, last = k.split(".")
+        for p in path:
+            node = node.setdefault(p, {})
+        node[last] = v
+    cfg = resolve(from_dict(d))
+    setup = loop.build(cfg)
+    k_prep, k_agent = loop.seed_keys(cfg.seed, seeds)
+    t0 = time.perf_counter()
+    enc, _ = loop.make_prepare(setup)(k_prep)
+    state = loop.make_init(setup)(k_agent, enc)
+    jax.block_until_ready(state)
+    prep = time.perf_counter() - t0
+    chunk = loop.make_chunk(setup, chunk_steps)
+    t0 = time.perf_counter()
+    state, m = chunk(state)
+    jax.block_until_ready(state)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(chunks):
+        state, m = chunk(state)
+    jax.block_until_ready(state)
+    dt = time.perf_counter() - t0
+    steps = chunks * chunk_steps * cfg.env.num_envs * seeds
+    return {
+        "task": task,
+        "algo": algo,
+        "seeds": seeds,
+        "num_envs": cfg.env.num_envs,
+        "chunk_steps": chunk_steps,
+        "prepare_s": prep,
+        "first_chunk_s": first,
+        "steps_per_s": steps / dt,
+        "steps_per_s_per_seed": steps / dt / seeds,
+        "measured_steps": steps,
+        "measured_s": dt,
+        "episodes_done_min": int(np.min(np.asarray(state.episodes))),
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tasks", default="cartpole,reacher")
+    ap.add_argument("--seeds", default="1,8")
+    ap.add_argument("--algo", default="rpsr_dqn")
+    ap.add_argument("--chunk-steps", type=int, default=1000)
+    ap.add_argument("--chunks", type=int, default=5)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override, e.g. algo.psr.explore_episodes=200 (repeatable)")
+    ap.add_argument("--out", default="benchmarks/results/train_throughput_cpu.json")
+    args = ap.parse_args(argv)
+    _cache()
+    overrides = {}
+    for kv in args.set:
+        k, v = kv.split("=", 1)
+        overrides[k] = json.loads(v) if v[:1] in "0123456789-[{tf" and v not in ("true", "false") else (
+            v == "true" if v in ("true", "false") else v)
+    rows = []
+    for task in args.tasks.split(","):
+        for s in [int(x) for x in args.seeds.split(",")]:
+            r = measure(task, s, args.algo, args.chunk_steps, args.chunks, overrides)
+            rows.append(r)
+            print(
+                f"{r['task']:9s} seeds={r['seeds']:<3d} prepare {r['prepare_s']:8.1f} s  first chunk "
+                f"{r['first_chunk_s']:7.1f} s  {r['steps_per_s']:10.0f} env steps/s "
+                f"({r['steps_per_s_per_seed']:.0f} per seed)",
+                flush=True,
+            )
+    meta = {
+        "command": "python -m benchmarks.train_throughput " + " ".join(argv if argv is not None else __import__("sys").argv[1:]),
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "devices": [str(d) for d in jax.devices()],
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "jax": jax.__version__,
+        "overrides": overrides,
+    }
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    print("\n| task | seeds | prepare s | first chunk s | env steps/s | per seed |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['task']} | {r['seeds']} | {r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
+              f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
