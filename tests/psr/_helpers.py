@@ -1,0 +1,59 @@
+"""Shared generators for the psr tests."""
+
+import numpy as np
+import jax.numpy as jnp
+
+from rpsr_jax.psr import FilterParams
+from rpsr_jax.psr.features import lowertri_index
+
+
+def random_params(seed, p=6, k_o=5, k_a=4, k_fo=7, k_fa=3, k_efo=8, k_efa=9, k_oo=10,
+                  dtype=np.float32):
+    """Well-conditioned random filter parameters (orthonormal bases, small W's)."""
+    rng = np.random.default_rng(seed)
+
+    def orth(m, n):
+        q, _ = np.linalg.qr(rng.normal(size=(m, n)))
+        return q
+
+    _, _, expand = lowertri_index(k_o)
+    u_lt = orth(k_o * (k_o + 1) // 2, k_oo)
+    P = FilterParams(
+        W_s2ex=rng.normal(size=(p, k_efo * k_efa)) / np.sqrt(p * k_efo),
+        W_s2oo=rng.normal(size=(p, k_oo * k_a)) / np.sqrt(p),
+        U_efa=orth(k_a * k_fa, k_efa), U_efo=orth(k_fo * k_o, k_efo), U_oo=u_lt[expand],
+        U_st=orth(k_fo * k_fa, p), reg=0.01)
+    P = P._replace(**{f: jnp.asarray(getattr(P, f), dtype) for f in P._fields[:6]})
+    q0 = jnp.asarray(rng.normal(size=p) / np.sqrt(p), dtype)
+    return P, q0
+
+
+def random_feats(seed, t, k_o, k_a, dtype=np.float32):
+    rng = np.random.default_rng(seed + 1000)
+    po = rng.normal(size=(t, k_o)) / np.sqrt(k_o)
+    pa = rng.normal(size=(t, k_a)) / np.sqrt(k_a)
+    return jnp.asarray(po, dtype), jnp.asarray(pa, dtype)
+
+
+def linear_gaussian(seed, n, t_max, min_len=30):
+    """Damped oscillator: position observed, velocity hidden (returned separately).
+
+    Returns obs [n, T, 1], act [n, T, 1], lengths [n], vel [n, T].
+    """
+    rng = np.random.default_rng(seed)
+    A = np.array([[1.0, 0.1], [-0.1, 0.97]])
+    obs = np.zeros((n, t_max, 1), np.float32)
+    act = np.zeros((n, t_max, 1), np.float32)
+    vel = np.zeros((n, t_max))
+    lengths = rng.integers(min_len, t_max + 1, n)
+    for i in range(n):
+        x = rng.normal(size=2) * 0.5
+        for t in range(lengths[i]):
+            a = 0.0
+            if t > 0:
+                a = rng.uniform(-1, 1)
+                x = A @ x + np.array([0.0, 0.1 * a]) + rng.normal(size=2) * [0.0, 0.02]
+            obs[i, t, 0] = x[0] + rng.normal() * 0.01
+            act[i, t, 0] = a
+            vel[i, t] = x[1]
+    return obs, act, lengths.astype(np.int32), vel

@@ -1,0 +1,144 @@
+"""Filter update (SPEC sec. 4): variants, vmap, float64 oracle, properties, fast path."""
+
+import os
+import subprocess
+import sys
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from jax.experimental import checkify
+
+from rpsr_jax import psr
+from rpsr_jax.psr import reference as ref
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _helpers import random_feats, random_params  # noqa: E402
+
+SIZES = dict(p=6, k_o=5, k_a=4, k_fo=7, k_fa=3, k_efo=8, k_efa=9, k_oo=10)  # all different
+
+
+class FilterUpdateTest(chex.TestCase):
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_variants_agree_with_reference(self):
+        P, q0 = random_params(0, **SIZES)
+        po, pa = random_feats(0, 3, SIZES["k_o"], SIZES["k_a"])
+        out = self.variant(psr.filter_update)(P, q0, po[0], pa[0])
+        chex.assert_shape(out, (SIZES["p"],))
+        chex.assert_tree_all_finite(out)
+        want = ref.filter_update_ref(P, q0, np.asarray(po[0]), np.asarray(pa[0]))
+        np.testing.assert_allclose(out, want, rtol=1e-4, atol=1e-6)
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_vmap_matches_single(self):
+        P, _ = random_params(1, **SIZES)
+        rng = np.random.default_rng(1)
+        q = jnp.asarray(rng.normal(size=(7, SIZES["p"])), jnp.float32)
+        po, pa = random_feats(1, 7, SIZES["k_o"], SIZES["k_a"])
+        batched = self.variant(jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0)))(P, q, po, pa)
+        for i in range(7):
+            np.testing.assert_allclose(batched[i], psr.filter_update(P, q[i], po[i], pa[i]),
+                                       rtol=1e-4, atol=1e-5)
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**16))
+def test_scan_float32_vs_float64_reference_200_steps(seed):
+    P, q0 = random_params(seed, **SIZES)
+    po, pa = random_feats(seed, 200, SIZES["k_o"], SIZES["k_a"])
+    got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
+    want = ref.filter_scan_ref(P, q0, np.asarray(po, np.float64), np.asarray(pa, np.float64))
+    assert got.shape == (201, SIZES["p"])
+    err = np.abs(got - want).max() / np.abs(want).max()
+    assert err < 1e-4, err
+
+
+_X64_SCRIPT = r"""
+import jax, numpy as np, sys
+jax.config.update("jax_enable_x64", True)
+sys.path.insert(0, %r)
+from _helpers import random_params, random_feats
+from rpsr_jax import psr
+from rpsr_jax.psr import reference as ref
+worst = 0.0
+upd = jax.jit(psr.filter_update)
+for seed in range(3):
+    P, q0 = random_params(seed, dtype=np.float64)
+    po, pa = random_feats(seed, 200, 5, 4, dtype=np.float64)
+    P = P._replace(W_s2ex=P.W_s2ex * 10)  # non-trivial (chaotic) dynamics: float64 must still agree
+    got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
+    assert got.dtype == np.float64
+    want = ref.filter_scan_ref(P, q0, np.asarray(po), np.asarray(pa))
+    e = np.abs(got[:60] - want[:60]).max() / np.abs(want[:60]).max()
+    e1 = max(np.abs(np.asarray(upd(P, jax.numpy.asarray(want[t]), po[t], pa[t]))
+                    - want[t + 1]).max() / np.abs(want[t + 1]).max() for t in range(200))
+    worst = max(worst, e, e1)
+print("X64ERR", worst)
+"""
+
+
+def test_float64_scan_vs_reference_subprocess():
+    """x64 only in a subprocess, so it never leaks into the rest of the suite."""
+    code = _X64_SCRIPT % os.path.dirname(os.path.abspath(__file__))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    err = float(out.stdout.split("X64ERR")[1])
+    print(f"float64 JAX vs float64 reference: max rel err {err:.2e}")
+    assert err < 1e-10
+
+
+def test_shapes_follow_sizes_and_zero_obs_covariance_is_finite():
+    P, q0 = random_params(3, **SIZES)
+    po, pa = random_feats(3, 1, SIZES["k_o"], SIZES["k_a"])
+    # zero observation covariance: W_s2oo = 0 -> C_oo = 0, only lam keeps the solve defined
+    P0 = P._replace(W_s2oo=jnp.zeros_like(P.W_s2oo))
+    out = psr.filter_update(P0, q0, po[0], pa[0])
+    chex.assert_shape(out, (SIZES["p"],))
+    chex.assert_tree_all_finite(out)
+    # rank-deficient: a rank-one C_oo
+    P1 = P._replace(U_oo=jnp.zeros_like(P.U_oo).at[:, 0].set(1.0))
+    chex.assert_tree_all_finite(psr.filter_update(P1, q0, po[0], pa[0]))
+    # zero state and huge inputs
+    chex.assert_tree_all_finite(psr.filter_update(P, jnp.zeros_like(q0), 1e3 * po[0], pa[0]))
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**16), scale=st.floats(1e-3, 1e3))
+def test_finite_for_finite_inputs(seed, scale):
+    P, q0 = random_params(seed, **SIZES)
+    po, pa = random_feats(seed, 1, SIZES["k_o"], SIZES["k_a"])
+    out = jax.jit(psr.filter_update)(P, q0 * scale, po[0] * scale, pa[0] / scale)
+    assert np.all(np.isfinite(np.asarray(out)))
+
+
+@pytest.mark.parametrize("solver", ["unrolled", "lapack"])
+def test_batched_fast_path_matches_filter_update(solver):
+    P, _ = random_params(4, **SIZES)
+    rng = np.random.default_rng(4)
+    q = jnp.asarray(rng.normal(size=(33, SIZES["p"])), jnp.float32)
+    po, pa = random_feats(4, 33, SIZES["k_o"], SIZES["k_a"])
+    want = jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0))(P, q, po, pa)
+    got = jax.jit(psr.filter_update_batched, static_argnames="solver")(P, q, po, pa, solver=solver)
+    np.testing.assert_allclose(got, want, rtol=2e-4, atol=2e-5)
+    # batched scan == vmapped scan
+    po_t, pa_t = random_feats(5, 20 * 33, SIZES["k_o"], SIZES["k_a"])
+    po_t, pa_t = po_t.reshape(20, 33, -1), pa_t.reshape(20, 33, -1)
+    fin = psr.filter_scan_batched(P, q, po_t, pa_t, solver=solver)
+    fin_ref = jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, po_t, pa_t)[:, -1]
+    np.testing.assert_allclose(fin, fin_ref, rtol=1e-3, atol=1e-4)
+
+
+def test_nonfinite_state_is_reported_with_its_step():
+    P, q0 = random_params(6, **SIZES)
+    po, pa = random_feats(6, 30, SIZES["k_o"], SIZES["k_a"])
+    states, first = jax.jit(psr.checked_filter_scan)(P, q0, po, pa)
+    assert int(first) == -1
+    po_bad = po.at[17].set(jnp.nan)
+    states, first = jax.jit(psr.checked_filter_scan)(P, q0, po_bad, pa)
+    assert int(first) == 17
+    with pytest.raises(checkify.JaxRuntimeError, match="step 17"):
+        psr.checkify_filter_scan(P, q0, po_bad, pa)
