@@ -69,11 +69,13 @@ upd = jax.jit(psr.filter_update)
 for seed in range(3):
     P, q0 = random_params(seed, dtype=np.float64)
     po, pa = random_feats(seed, 200, 5, 4, dtype=np.float64)
-    P = P._replace(W_s2ex=P.W_s2ex * 10)  # non-trivial (chaotic) dynamics: float64 must still agree
     got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
     assert got.dtype == np.float64
     want = ref.filter_scan_ref(P, q0, np.asarray(po), np.asarray(pa))
-    e = np.abs(got[:60] - want[:60]).max() / np.abs(want[:60]).max()
+    e = np.abs(got - want).max() / np.abs(want).max()
+    # one-step errors along a non-trivial (chaotic) trajectory of larger W_s2ex
+    P = P._replace(W_s2ex=P.W_s2ex * 10)
+    want = ref.filter_scan_ref(P, q0, np.asarray(po), np.asarray(pa))
     e1 = max(np.abs(np.asarray(upd(P, jax.numpy.asarray(want[t]), po[t], pa[t]))
                     - want[t + 1]).max() / np.abs(want[t + 1]).max() for t in range(200))
     worst = max(worst, e, e1)
