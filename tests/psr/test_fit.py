@@ -1,0 +1,165 @@
+"""2SR fit (SPEC sec. 2-3), refinement (sec. 5), data validation and model quality."""
+
+import os
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rpsr_jax import psr
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _helpers import linear_gaussian  # noqa: E402
+
+CFG = psr.PSRConfig(p=10, max_bandwidth_rows=2000, max_windows=6000)
+SMALL = psr.PSRConfig(p=4, K_h=5, K_o=6, K_a=3, K_fo=7, K_fa=2, K_efo=8, K_efa=5, K_oo=9,
+                      num_rff=40, max_bandwidth_rows=300, past_len=3, fut_len=2)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ValueError, match="PSRConfig.p"):
+        psr.PSRConfig(p=0)
+    with pytest.raises(ValueError, match="PSRConfig.kw"):
+        psr.PSRConfig(kw=120)
+    with pytest.raises(ValueError, match="PSRConfig.K_efo"):
+        psr.PSRConfig(p=2, K_o=2, K_fo=2, K_efo=5)
+    with pytest.raises(ValueError, match="RefineConfig.max_epochs"):
+        psr.RefineConfig(max_epochs=0)
+
+
+def test_bad_data_raises_before_work():
+    obs, act, lengths, _ = linear_gaussian(0, 5, 30)
+    cfg = psr.PSRConfig(p=4)
+    info = psr.validate_data(obs, act, lengths, cfg)
+    assert info["num_windows"] == int(np.maximum(lengths - 20, 0).sum())
+    with pytest.raises(ValueError, match="mismatched N"):
+        psr.validate_data(obs[:4], act, lengths, cfg)
+    with pytest.raises(ValueError, match="mismatched T"):
+        psr.validate_data(obs[:, :20], act, lengths, cfg)
+    with pytest.raises(ValueError, match="lengths must lie"):
+        psr.validate_data(obs, act, lengths + 100, cfg)
+    with pytest.raises(ValueError, match="rank 3"):
+        psr.validate_data(obs[..., 0], act, lengths, cfg)
+    with pytest.raises(ValueError, match="no usable window"):
+        psr.validate_data(obs, act, np.full(5, 20, np.int32), cfg)
+    bad = obs.copy(); bad[1, 3, 0] = np.nan
+    with pytest.raises(ValueError, match=r"not finite.*\[1, 3\]"):
+        psr.validate_data(bad, act, lengths, cfg)
+
+
+def test_small_fit_shapes_all_sizes_differ_and_vmap_over_seeds():
+    obs, act, lengths, _ = linear_gaussian(1, 12, 20, min_len=8)
+    fit_s = jax.jit(jax.vmap(lambda k, o, a, l: psr.fit(k, o, a, l, SMALL)))
+    keys = jax.random.split(jax.random.key(0), 2)
+    stack = lambda x: jnp.stack([jnp.asarray(x)] * 2)
+    m = fit_s(keys, stack(obs), stack(act), stack(lengths))
+    f = m.filter
+    assert f.W_s2ex.shape == (2, 4, 8 * 5) and f.W_s2oo.shape == (2, 4, 9 * 3)
+    assert f.U_efa.shape == (2, 3 * 2, 5) and f.U_efo.shape == (2, 7 * 6, 8)
+    assert f.U_oo.shape == (2, 36, 9) and f.U_st.shape == (2, 7 * 2, 4)
+    assert m.W_1s.shape == (2, 4 * 3, 1) and m.W_h.shape == (2, 4 * 2, 2)
+    assert m.past_map.U.shape == (2, 80, 5)
+    assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(m))
+    # seeds differ; per-seed result equals the unbatched fit
+    assert not np.allclose(m.obs_map.V[0], m.obs_map.V[1])
+    single = jax.jit(psr.fit, static_argnames="config")(keys[1], obs, act, lengths, SMALL)
+    np.testing.assert_allclose(single.q0, m.q0[1], rtol=1e-3, atol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def lg():
+    obs, act, lengths, vel = linear_gaussian(0, 260, 60)
+    tr = slice(0, 200)
+    te = slice(200, 260)
+    fitj = jax.jit(psr.fit, static_argnames="config")
+    model = fitj(jax.random.key(0), obs[tr], act[tr], lengths[tr], CFG)
+    return dict(obs=obs, act=act, lengths=lengths, vel=vel, tr=tr, te=te, model=model, fitj=fitj)
+
+
+def test_same_key_identical_different_key_differs(lg):
+    d = lg
+    again = d["fitj"](jax.random.key(0), d["obs"][d["tr"]], d["act"][d["tr"]],
+                      d["lengths"][d["tr"]], CFG)
+    for a, b in zip(jax.tree.leaves(again), jax.tree.leaves(d["model"])):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    other = d["fitj"](jax.random.key(1), d["obs"][d["tr"]], d["act"][d["tr"]],
+                      d["lengths"][d["tr"]], CFG)
+    assert not np.allclose(other.past_map.V, d["model"].past_map.V)
+
+
+def _eval(model, obs, act, lengths, k=10):
+    """Held-out 1-step and k-step squared errors and filter states."""
+    n, t_max, _ = obs.shape
+    feats_o = jax.vmap(jax.vmap(lambda o: psr.obs_features(model, o)))(jnp.asarray(obs))
+    feats_a = jax.vmap(jax.vmap(lambda a: psr.act_features(model, a)))(jnp.asarray(act))
+    states = jax.jit(jax.vmap(psr.filter_scan, in_axes=(None, None, 0, 0)))(
+        model.filter, model.q0, feats_o, feats_a)  # [n, T+1, p]; states[:, t] pre-state
+    q = np.asarray(states[:, :t_max])
+    one = np.asarray(jax.vmap(jax.vmap(lambda qq, a: psr.predict_one_step(model, qq, a)))(
+        jnp.asarray(q), jnp.asarray(act)))
+    valid1 = np.arange(t_max)[None] < lengths[:, None]
+    valid1[:, 0] = False  # the t = 0 prediction comes from q0 alone
+    e1 = ((one - obs) ** 2).sum(-1)[valid1].mean()
+    idx = np.arange(t_max - k + 1)[:, None] + np.arange(k)[None]
+    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, a: psr.predict_horizon(model, qq, a)))(
+        jnp.asarray(q[:, :t_max - k + 1]), jnp.asarray(act[:, idx])))
+    validk = (np.arange(t_max - k + 1)[None] + k <= lengths[:, None]) & (np.arange(t_max - k + 1) >= 1)
+    ek = ((hor - obs[:, idx]) ** 2).sum((-1, -2))[validk].mean() / k
+    return e1, ek, q, valid1, validk, idx
+
+
+def test_model_models_linear_gaussian(lg):
+    d = lg
+    m = d["model"]
+    obs, act, lengths, vel = d["obs"], d["act"], d["lengths"], d["vel"]
+    tr, te = d["tr"], d["te"]
+    k = CFG.fut_len
+    e1, ek, q, v1, vk, idx = _eval(m, obs[te], act[te], lengths[te], k)
+    mu = obs[tr][np.arange(60)[None] < lengths[tr][:, None]].mean(0)
+    ote = obs[te]
+    mean1 = ((ote - mu) ** 2).sum(-1)[v1].mean()
+    meank = ((ote[:, idx] - mu) ** 2).sum((-1, -2))[vk].mean() / k
+    persist1 = ((ote[:, 1:] - ote[:, :-1]) ** 2).sum(-1)[v1[:, 1:]].mean()
+    last = np.concatenate([ote[:, :1], ote[:, :-1]], 1)  # o_{t-1} held for o_{t..t+k-1}
+    persistk = ((ote[:, idx] - last[:, idx[:, :1]]) ** 2).sum((-1, -2))[vk].mean() / k
+    print(f"\n[LG] held-out 1-step MSE: filter {e1:.5f}  train-mean {mean1:.5f}  "
+          f"hold-last {persist1:.5f}")
+    print(f"[LG] held-out {k}-step MSE/step: filter {ek:.5f}  train-mean {meank:.5f}  "
+          f"hold-last {persistk:.5f}")
+    assert e1 < 0.5 * mean1 and ek < 0.5 * meank
+    # velocity read-out: ridge from q_{t+1} (state after o_t) vs from o_t alone
+    qq = q[:, 1:][v1[:, :-1]]
+    vv = vel[te][:, :-1][v1[:, :-1]]
+    oo = ote[:, :-1][v1[:, :-1]]
+    e1_tr, _, q_tr, v1_tr, _, _ = _eval(m, obs[tr], act[tr], lengths[tr], k)
+
+    def r2(xtr, ytr, xte, yte):
+        xtr = np.c_[xtr, np.ones(len(xtr))]; xte = np.c_[xte, np.ones(len(xte))]
+        w = np.linalg.solve(xtr.T @ xtr + 1e-3 * np.eye(xtr.shape[1]), xtr.T @ ytr)
+        return 1 - ((xte @ w - yte) ** 2).mean() / yte.var()
+
+    qtr = q_tr[:, 1:][v1_tr[:, :-1]]
+    vtr = vel[tr][:, :-1][v1_tr[:, :-1]]
+    otr = obs[tr][:, :-1][v1_tr[:, :-1]]
+    r2_q = r2(qtr, vtr, qq, vv)
+    r2_o = r2(otr, vtr, oo, vv)
+    print(f"[LG] masked-velocity R^2 (held-out): from q_t {r2_q:.3f}  from o_t {r2_o:.3f}")
+    assert r2_q > r2_o + 0.3
+
+
+def test_refinement_lowers_heldout_horizon_loss(lg):
+    d = lg
+    rcfg = psr.RefineConfig(max_epochs=10, check_every=5, lr=1e-3)
+    sub = slice(0, 60)
+    o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
+    refined, hist = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
+    te = d["te"]
+    before, n = psr.horizon_losses(d["model"], d["obs"][te], d["act"][te], d["lengths"][te])
+    after, _ = psr.horizon_losses(refined, d["obs"][te], d["act"][te], d["lengths"][te])
+    b, a_ = float(before.sum() / n.sum()), float(after.sum() / n.sum())
+    print(f"\n[LG] refine: epochs {int(hist.num_epochs)}  val {float(hist.val_init):.4f} -> "
+          f"{float(hist.best_val):.4f}; held-out horizon loss/window {b:.5f} -> {a_:.5f}")
+    print("[LG] refine train loss per epoch", np.round(np.asarray(hist.train_loss), 4))
+    assert np.isfinite(a_) and a_ < b
