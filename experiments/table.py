@@ -1,0 +1,201 @@
+"""The paper's Tables 1 and 2, learning curves and claims from run directories.
+
+    python -m experiments.table runs/                       # every run under runs/
+    python -m experiments.table runs/a runs/b --out results --fraction 0.9 --window 25
+    python -m experiments.table runs/ --target reacher=-9 --baseline reacher=-40
+
+Arguments are run directories (holding config.json and episodes.csv, as
+written by ``python -m experiments.run``) or directories searched
+recursively for them (e.g. a ``--multirun`` sweep). Runs of the same
+(env, algo) pool their seeds; a warning is printed when their configs differ
+in more than seed/seeds (and the run bookkeeping fields).
+
+Writes under ``--out`` (default ``results/``): table1.md, table2.md,
+table1.tex, table2.tex, speed.md, claims.md, comparison.json (every number)
+and curves_<task>_episodes.png / curves_<task>_steps.png; prints the
+Markdown tables and claims. The computations live in
+``rpsr_jax.train.compare`` (see its docstring for every definition).
+
+Exit status: 0 on success, 2 for bad arguments or when no run is found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+from pathlib import Path
+
+from rpsr_jax.train import compare
+
+EXIT_USAGE = 2
+# Config keys whose differences do not make runs incomparable.
+IGNORED_KEYS = {"seed", "seeds", "run_dir", "resume", "overwrite", "train.progress", "train.checkpoint_every",
+                "train.chunk_steps"}
+
+
+class NoRunsError(RuntimeError):
+    pass
+
+
+def find_run_dirs(paths: list[str]) -> list[Path]:
+    """Run dirs (config.json + episodes.csv) among ``paths`` and below them."""
+    found: list[Path] = []
+    for p in map(Path, paths):
+        if not p.exists():
+            raise NoRunsError(f"{p} does not exist")
+        if not p.is_dir():
+            raise NoRunsError(f"{p} is not a directory")
+        for root, dirs, files in os.walk(p):
+            dirs[:] = sorted(d for d in dirs if d != "checkpoints" and not d.startswith("."))
+            if "config.json" in files and "episodes.csv" in files:
+                found.append(Path(root))
+    seen, out = set(), []
+    for d in found:
+        if d.resolve() not in seen:
+            seen.add(d.resolve())
+            out.append(d)
+    return out
+
+
+def read_episodes(path: Path) -> dict[int, tuple[list[float], list[float]]]:
+    """seed -> (returns, env_steps_at_end) from episodes.csv; torn lines skipped."""
+    per: dict[int, tuple[list[float], list[float]]] = {}
+    with open(path / "episodes.csv", encoding="utf-8", newline="") as f:
+        for row in csv.DictReader(f):
+            try:
+                s, r, st = int(row["seed"]), float(row["return"]), float(row["env_steps_at_end"])
+            except (KeyError, TypeError, ValueError):
+                continue
+            per.setdefault(s, ([], []))
+            per[s][0].append(r)
+            per[s][1].append(st)
+    return per
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flat(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def load_groups(run_dirs: list[Path]) -> tuple[dict, list[str]]:
+    """{(env, algo): compare.Group} and warnings."""
+    groups: dict = {}
+    configs: dict = {}
+    warnings: list[str] = []
+    for d in run_dirs:
+        try:
+            meta = json.loads((d / "config.json").read_text())
+            cfg = meta["config"]
+            env, algo = cfg["env"]["name"], cfg["algo"]["name"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            warnings.append(f"skipping {d}: unreadable config.json ({e!r})")
+            continue
+        eps = read_episodes(d)
+        if not eps:
+            warnings.append(f"skipping {d}: episodes.csv holds no finished episode")
+            continue
+        key = (env, algo)
+        g = groups.setdefault(key, compare.Group(env, algo))
+        flat = {k: v for k, v in _flat(cfg).items() if k not in IGNORED_KEYS}
+        for other, (ohash, oflat) in configs.get(key, {}).items():
+            diff = sorted(k for k in set(flat) | set(oflat) if flat.get(k) != oflat.get(k))
+            if diff:
+                warnings.append(f"{env}/{algo}: {d} and {other} differ in {', '.join(diff)} (seeds pooled anyway)")
+            if ohash is not None and ohash == meta.get("config_hash"):
+                warnings.append(
+                    f"{env}/{algo}: {d} and {other} have the same config hash: possibly the same seeds twice"
+                )
+        configs.setdefault(key, {})[str(d)] = (meta.get("config_hash"), flat)
+        g.sources.append(str(d))
+        for s, (r, st) in sorted(eps.items()):
+            g.add_seed(f"{d}:{s}", r, st)
+    return groups, warnings
+
+
+def _pairs(items: list[str], flag: str) -> dict[str, float]:
+    out = {}
+    for it in items:
+        task, sep, val = it.partition("=")
+        try:
+            if not sep or not task:
+                raise ValueError
+            out[task] = float(val)
+        except ValueError:
+            raise NoRunsError(f"{flag} expects TASK=VALUE, got {it!r}") from None
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.table", description=__doc__.split("\n")[0])
+    ap.add_argument("run_dirs", nargs="+", help="run directories or parents searched recursively")
+    ap.add_argument("--out", default="results", help="output directory (default: results)")
+    ap.add_argument("--fraction", type=float, default=0.9, help="fraction of the target (default 0.9)")
+    ap.add_argument("--window", type=int, default=25, help="running-mean window, curves and speed (default 25)")
+    ap.add_argument("--target", action="append", default=[], metavar="TASK=VALUE",
+                    help="learning-speed target of a task (default: best last-25 mean over algorithms)")
+    ap.add_argument("--baseline", action="append", default=[], metavar="TASK=VALUE",
+                    help="learning-speed baseline of a task (default: 0, or the start level for a negative target)")
+    ap.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    args = ap.parse_args(argv)
+    try:
+        if args.window < 1:
+            raise NoRunsError(f"--window must be >= 1, got {args.window}")
+        if not 0.0 < args.fraction <= 1.0:
+            raise NoRunsError(f"--fraction must be in (0, 1], got {args.fraction}")
+        targets = _pairs(args.target, "--target")
+        baselines = _pairs(args.baseline, "--baseline")
+        run_dirs = find_run_dirs(args.run_dirs)
+        if not run_dirs:
+            raise NoRunsError(
+                f"no run directories (a directory with config.json and episodes.csv) found under: "
+                f"{', '.join(args.run_dirs)}"
+            )
+        groups, warnings = load_groups(run_dirs)
+        for w in warnings:
+            print(f"warning: {w}", file=sys.stderr)
+        if not groups:
+            raise NoRunsError(f"no run with a finished episode under: {', '.join(args.run_dirs)}")
+    except NoRunsError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+
+    result = compare.compare(groups, args.fraction, args.window, targets, baselines)
+    result["warnings"] = warnings
+    result["args"] = {"run_dirs": args.run_dirs, "fraction": args.fraction, "window": args.window,
+                      "targets": targets, "baselines": baselines}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    texts = {
+        "table1.md": compare.render_markdown(result["table1_best"], "best"),
+        "table2.md": compare.render_markdown(result["table2_last25_mean"], "last25_mean"),
+        "table1.tex": compare.render_latex(result["table1_best"], "best"),
+        "table2.tex": compare.render_latex(result["table2_last25_mean"], "last25_mean"),
+        "speed.md": compare.render_speed_markdown(
+            result["learning_speed"]["per_task"], result["learning_speed"]["thresholds"], args.window),
+        "claims.md": compare.render_claims(result["claims"], result["tasks"]),
+    }
+    for name, text in texts.items():
+        (out / name).write_text(text, encoding="utf-8")
+    (out / "comparison.json").write_text(
+        json.dumps(compare.jsonable(result), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    if not args.no_plots:
+        for task in result["tasks"]:
+            compare.plot_task_curves(task, {a: g for (e, a), g in groups.items() if e == task}, out, args.window)
+    for name in ("table1.md", "table2.md", "speed.md", "claims.md"):
+        print(texts[name])
+    print(f"wrote {out}/: {', '.join(sorted(texts))}, comparison.json"
+          + ("" if args.no_plots else ", curves_<task>_{episodes,steps}.png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

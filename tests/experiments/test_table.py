@@ -1,0 +1,271 @@
+"""Tests for experiments/table.py and rpsr_jax/train/compare.py.
+
+Synthetic run directories (config.json, episodes.csv, summary.json in the
+format of rpsr_jax/train/results.py) with known returns; the expected
+numbers are computed by hand here (means, Student-t CIs, Welch p-values
+from the closed form), not by the code under test.
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from experiments import table
+from rpsr_jax.train import compare
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def make_run(path, env, algo, returns_per_seed, steps_per_episode=10, seed=0, extra=None):
+    """Writes a run dir; returns_per_seed: list of lists (seed index -> returns)."""
+    path = Path(path)
+    path.mkdir(parents=True)
+    cfg = {"env": {"name": env, "max_steps": 200}, "algo": {"name": algo, "dqn": {"lr": 1e-3}},
+           "train": {"episodes": 100, "progress": False}, "seeds": len(returns_per_seed), "seed": seed,
+           "run_dir": str(path), "resume": False, "overwrite": False}
+    if extra:
+        cfg["algo"]["dqn"].update(extra)
+    (path / "config.json").write_text(json.dumps({"config_hash": f"{env}-{algo}-{seed}-{extra}", "config": cfg}))
+    lines = ["seed,episode,return,length,env_steps_at_end"]
+    for s, rets in enumerate(returns_per_seed):
+        for e, r in enumerate(rets):
+            lines.append(f"{s},{e},{float(r)!r},{steps_per_episode},{(e + 1) * steps_per_episode}")
+    (path / "episodes.csv").write_text("\n".join(lines) + "\n")
+    (path / "summary.json").write_text(json.dumps({"env": env, "algo": algo}))
+    return path
+
+
+def const(value, n=30):
+    return [float(value)] * n
+
+
+def groups_of(tmp_path, runs):
+    dirs = [make_run(tmp_path / name, *spec) for name, spec in runs.items()]
+    groups, warnings = table.load_groups(dirs)
+    return groups, warnings
+
+
+def ci_half(values):
+    v = np.asarray(values, float)
+    return stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size)
+
+
+# -- table cells -------------------------------------------------------------------
+
+
+def test_table_cells_match_hand_computed_mean_and_ci(tmp_path):
+    # 3 seeds, last-25 means 10, 12, 17 (first 5 episodes differ), bests 50, 12, 17.
+    seeds = [[50.0] + const(0, 4) + const(10, 25), const(12, 30), const(17, 30)]
+    groups, _ = groups_of(tmp_path, {"a": ("cartpole", "rpsr_dqn", seeds)})
+    t2 = compare.metric_table(groups, "last25_mean")["cartpole"]["rpsr_dqn"]
+    assert t2["mean"] == pytest.approx(13.0)
+    # s = sqrt(((10-13)^2 + (12-13)^2 + (17-13)^2) / 2) = sqrt(13); t_{.975,2} = 4.302653
+    assert t2["half_width"] == pytest.approx(4.302653 * math.sqrt(13) / math.sqrt(3), rel=1e-5)
+    assert t2["n"] == 3
+    t1 = compare.metric_table(groups, "best")["cartpole"]["rpsr_dqn"]
+    assert t1["mean"] == pytest.approx((50 + 12 + 17) / 3)
+    assert compare.format_cell(t2) == f"13 ± {t2['half_width']:.3g} (n=3)"
+    one = compare.cell([5.0])
+    assert compare.format_cell(one) == "5 (n=1, no CI)"
+
+
+def test_markdown_and_latex_tables_have_rows_columns_and_paper_numbers(tmp_path):
+    groups, _ = groups_of(tmp_path, {
+        "r": ("cartpole", "rpsr_dqn", [const(190), const(194)]),
+        "k": ("cartpole", "dqn_kframes", [const(100), const(110)]),
+        "x": ("cartpole", "my_algo", [const(1), const(3)]),
+        "d": ("reacher", "drqn", [const(-10), const(-12)]),
+    })
+    t = compare.metric_table(groups, "last25_mean")
+    md = compare.render_markdown(t, "last25_mean")
+    rows = [ln for ln in md.splitlines() if ln.startswith("| ") and not ln.startswith("| algorithm")]
+    names = [r.split("|")[1].strip() for r in rows]
+    # order: rpsr_dqn, drqn, dqn_1frame, dqn_kframes, (dqn_full absent), rpsp, then others.
+    assert names == ["RPSR-DQN", "DRQN", "DQN-1frame", "DQN-kframes", "RPSP", "my_algo"]
+    head = md.splitlines()[2]
+    assert "cartpole: this project" in head and "reacher: paper" in head and "swimmer" not in head
+    assert head.index("cartpole") < head.index("reacher")
+    rpsr = rows[0].split("|")
+    hw = ci_half([190, 194])
+    assert rpsr[2].strip() == f"192 ± {hw:.3g} (n=2)"
+    assert rpsr[3].strip() == "194"  # paper, cartpole, Table 2
+    assert rpsr[4].strip() == "not run" and rpsr[5].strip() == "-9.24"
+    assert rows[1].split("|")[3].strip() == "189" and rows[5].split("|")[3].strip() == "—"
+    tex = compare.render_latex(t, "last25_mean")
+    assert "\\begin{tabular}{lrrrr}" in tex and "\\end{tabular}" in tex
+    assert f"$192 \\pm {hw:.3g}$ ($n=2$)" in tex and "my\\_algo" in tex and "CartPole-v1" in tex
+    body = [ln for ln in tex.splitlines() if ln.endswith("\\\\")]
+    assert all(ln.count("&") == 4 for ln in body[1:])  # every row: 1 + 2 * 2 columns
+
+
+# -- claims --------------------------------------------------------------------------
+
+
+def test_welch_matches_closed_form():
+    a, b = [10.0, 12.0, 14.0], [5.0, 6.0, 10.0, 7.0]
+    w = compare.welch(a, b, "greater")
+    va, vb = np.var(a, ddof=1) / 3, np.var(b, ddof=1) / 4
+    t = (12 - 7) / math.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va**2 / 2 + vb**2 / 3)
+    assert w["diff"] == pytest.approx(5.0)
+    assert w["t"] == pytest.approx(t) and w["df"] == pytest.approx(df)
+    assert w["p"] == pytest.approx(stats.t.sf(t, df))
+    assert w["diff_lo"] == pytest.approx(5 - stats.t.ppf(0.975, df) * math.sqrt(va + vb))
+    assert compare.welch(a, b, "less")["p"] == pytest.approx(1 - stats.t.sf(t, df))
+    z = compare.welch([200, 200], [200, 200], "greater")
+    assert z["p"] == 1.0 and z["diff"] == 0 and z["note"]
+    with pytest.raises(ValueError):
+        compare.welch([1.0], [1.0, 2.0])
+
+
+def noisy(level, n_seeds, rng, n=40):
+    return [list(level + rng.normal(0, 1, n)) for _ in range(n_seeds)]
+
+
+def verdicts(claims, task="cartpole"):
+    return {c["claim"]: c["verdict"] for c in claims if c["task"] == task}
+
+
+def test_claims_clearly_better_clearly_worse_and_inconclusive(tmp_path):
+    rng = np.random.default_rng(0)
+    # Target = best last-25 mean (DQN-kframes, 160), threshold 144. RPSR-DQN sits at 150 from
+    # episode 1; DRQN ramps 0 -> 150 over 30 episodes, then stays (reaches 144 late, ends equal);
+    # DQN-1frame is far worse; DQN-kframes clearly better; RPSP has one seed; swimmer has no DRQN.
+    ramp = [list(np.r_[np.linspace(0, 150, 30), np.full(30, 150.0)] + rng.normal(0, 1, 60)) for _ in range(3)]
+    groups, _ = groups_of(tmp_path, {
+        "r": ("cartpole", "rpsr_dqn", noisy(150, 3, rng, 60)),
+        "d": ("cartpole", "drqn", ramp),
+        "f": ("cartpole", "dqn_1frame", noisy(20, 3, rng, 60)),
+        "k": ("cartpole", "dqn_kframes", noisy(160, 3, rng, 60)),
+        "p": ("cartpole", "rpsp", noisy(10, 1, rng, 60)),
+        "rs": ("swimmer", "rpsr_dqn", noisy(30, 3, rng)),
+    })
+    res = compare.compare(groups)
+    v = verdicts(res["claims"])
+    assert v == {1: "holds", 2: "holds", 3: "holds", 4: "inconclusive", 5: "does not hold"}
+    c4 = next(c for c in res["claims"] if c["claim"] == 4 and c["task"] == "cartpole")
+    assert "fewer than 2 seeds" in c4["reason"] and "rpsp (n=1)" in c4["reason"]
+    c5 = next(c for c in res["claims"] if c["claim"] == 5 and c["task"] == "cartpole")
+    assert c5["tests"][0]["diff"] < -5 and c5["tests"][0]["p"] > 0.99
+    assert all(v == "inconclusive" for v in verdicts(res["claims"], "swimmer").values())
+    sw = next(c for c in res["claims"] if c["claim"] == 1 and c["task"] == "swimmer")
+    assert "no runs of drqn" in sw["reason"]
+    md = compare.render_claims(res["claims"], res["tasks"])
+    assert "## Claim 3" in md and "- cartpole: **holds**" in md and "No runs at all for: reacher" in md
+    assert "Welch p = " in md
+
+
+def test_claim2_fails_when_rpsr_is_clearly_lower(tmp_path):
+    rng = np.random.default_rng(1)
+    groups, _ = groups_of(tmp_path, {
+        "r": ("cartpole", "rpsr_dqn", noisy(50, 3, rng)),
+        "d": ("cartpole", "drqn", noisy(150, 3, rng)),
+    })
+    v = verdicts(compare.compare(groups)["claims"])
+    assert v[2] == "does not hold" and v[1] == "does not hold"
+
+
+# -- learning speed and censoring ----------------------------------------------------
+
+
+def test_learning_speed_threshold_and_censoring(tmp_path):
+    # Target = best last-25 mean = 100 (rpsr_dqn), threshold 90 (fraction 0.9, baseline 0).
+    # rpsr seed 0: 0 for 10 episodes then 100 -> running mean (window 5) >= 90 first at
+    # episode 15 (mean of episodes 11..15 = 100 >= 90; at 14: (0 + 4*100)/5 = 80).
+    fast = const(0, 10) + const(100, 30)
+    groups, _ = groups_of(tmp_path, {
+        "r": ("cartpole", "rpsr_dqn", [fast, fast]),
+        "d": ("cartpole", "drqn", [const(50, 40), const(0, 10) + const(100, 30)]),
+    })
+    th = compare.task_thresholds(groups, 0.9)
+    assert th["cartpole"]["target"] == pytest.approx(100) and th["cartpole"]["threshold"] == pytest.approx(90)
+    sp = compare.learning_speed(groups, th, window=5)["cartpole"]
+    assert sp["rpsr_dqn"]["episodes"] == [15, 15] and sp["rpsr_dqn"]["env_steps"] == [150, 150]
+    d = sp["drqn"]
+    assert d["censored"] == [True, False] and d["n_censored"] == 1
+    assert d["episodes"] == [40, 15] and d["env_steps"] == [400, 150]  # run length as lower bound
+    assert d["episodes_ci"]["mean"] == pytest.approx(27.5)
+    # --target and the negative-target baseline (start level).
+    th2 = compare.task_thresholds(groups, 0.5, targets={"cartpole": 60.0})
+    assert th2["cartpole"]["threshold"] == pytest.approx(30) and "given" in th2["cartpole"]["target_source"]
+    g2, _ = groups_of(tmp_path / "neg", {"r": ("reacher", "rpsr_dqn", [const(-50, 10) + const(-10, 30)] * 2)})
+    th3 = compare.task_thresholds(g2, 0.9)["reacher"]
+    # target -10, start level = mean of first 25 = (10*-50 + 15*-10)/25 = -26 -> -26 + 0.9*16 = -11.6
+    assert th3["baseline"] == pytest.approx(-26) and th3["threshold"] == pytest.approx(-11.6)
+
+
+def test_claim1_inconclusive_when_rpsr_seeds_are_censored(tmp_path):
+    # RPSR seed 1 never reaches the threshold: its lower bound could flatter the claim.
+    groups, _ = groups_of(tmp_path, {
+        "r": ("cartpole", "rpsr_dqn", [const(100, 12), const(100, 12), const(10, 12)]),
+        "d": ("cartpole", "drqn", [const(0, 11) + const(100, 30)] * 2 + [const(0, 10) + const(100, 31)]),
+    })
+    res = compare.compare(groups, window=5)
+    c1 = next(c for c in res["claims"] if c["claim"] == 1)
+    assert res["learning_speed"]["per_task"]["cartpole"]["rpsr_dqn"]["n_censored"] == 1
+    assert c1["verdict"] == "inconclusive" and "censored" in c1["reason"]
+
+
+# -- pooling, CLI, files -------------------------------------------------------------
+
+
+def test_two_run_dirs_of_same_env_algo_pool_their_seeds(tmp_path):
+    make_run(tmp_path / "sweep" / "0-cartpole-rpsr_dqn", "cartpole", "rpsr_dqn", [const(10), const(20)], seed=0)
+    make_run(tmp_path / "sweep" / "1-cartpole-rpsr_dqn", "cartpole", "rpsr_dqn", [const(30)], seed=5,
+             extra={"lr": 3e-4})
+    dirs = table.find_run_dirs([str(tmp_path / "sweep")])
+    assert len(dirs) == 2
+    groups, warnings = table.load_groups(dirs)
+    g = groups[("cartpole", "rpsr_dqn")]
+    assert g.n == 3 and len(g.sources) == 2
+    assert compare.metric_table(groups, "last25_mean")["cartpole"]["rpsr_dqn"]["mean"] == pytest.approx(20)
+    assert any("algo.dqn.lr" in w for w in warnings)
+    differing = [w.split("differ in ")[1].split(" (seeds pooled")[0] for w in warnings if "differ in" in w]
+    assert differing == ["algo.dqn.lr"]  # seed/seeds/run_dir differences are ignored  # seed/seeds differences ignored
+
+
+def run_cli(args, cwd):
+    return subprocess.run([sys.executable, "-m", "experiments.table", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=120,
+                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+
+
+def test_cli_writes_all_outputs(tmp_path):
+    rng = np.random.default_rng(2)
+    for i, (env, algo, lvl) in enumerate([("cartpole", "rpsr_dqn", 190), ("cartpole", "drqn", 150),
+                                          ("swimmer", "rpsr_dqn", 30), ("swimmer", "dqn_1frame", 20)]):
+        make_run(tmp_path / "runs" / f"{i}-{env}-{algo}", env, algo, noisy(lvl, 2, rng))
+    out = tmp_path / "res"
+    p = run_cli(["runs", "--out", out, "--window", "10", "--target", "swimmer=40"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    for name in ("table1.md", "table2.md", "table1.tex", "table2.tex", "claims.md", "comparison.json",
+                 "curves_cartpole_episodes.png", "curves_cartpole_steps.png",
+                 "curves_swimmer_episodes.png", "curves_swimmer_steps.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert (out / "curves_cartpole_steps.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (out / "curves_reacher_episodes.png").exists()
+    assert "Table 1" in p.stdout and "Table 2" in p.stdout and "## Claim 1" in p.stdout
+    data = json.loads((out / "comparison.json").read_text())
+    assert data["tasks"] == ["cartpole", "swimmer"]
+    assert data["learning_speed"]["thresholds"]["swimmer"]["target"] == 40
+    assert data["table2_last25_mean"]["cartpole"]["rpsr_dqn"]["n"] == 2
+    assert (out / "table2.md").read_text() == compare.render_markdown(
+        data["table2_last25_mean"], "last25_mean")
+
+
+def test_cli_errors_on_dir_without_runs(tmp_path):
+    (tmp_path / "empty" / "sub").mkdir(parents=True)
+    (tmp_path / "empty" / "sub" / "notes.txt").write_text("x")
+    p = run_cli(["empty"], tmp_path)
+    assert p.returncode == 2
+    assert "no run directories" in p.stderr and "config.json" in p.stderr
+    p = run_cli(["missing"], tmp_path)
+    assert p.returncode == 2 and "does not exist" in p.stderr
+    assert table.main([str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o").exists()
