@@ -189,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
         json.dumps(compare.jsonable(result), indent=2, allow_nan=False) + "\n", encoding="utf-8")
     if not args.no_plots:
         for task in result["tasks"]:
-            compare.plot_task_curves(task, {a: g for (e, a), g in groups.items() if e == task}, out, args.window)
+            compare.plot_task_curves(task, {a: g for (e, a), g in groups.items() if e == task}, out, args.window,
+                                     result["learning_speed"]["thresholds"][task]["threshold"])
     for name in ("table1.md", "table2.md", "speed.md", "claims.md"):
         print(texts[name])
     print(f"wrote {out}/: {', '.join(sorted(texts))}, comparison.json"

@@ -274,7 +274,7 @@ def task_thresholds(
         if t in baselines:
             base, bsrc = float(baselines[t]), "given (--baseline)"
         elif target >= 0:
-            base, bsrc = 0.0, "0 (target >= 0: threshold = fraction * target)"
+            base, bsrc = 0.0, "target >= 0, so threshold = fraction * target"
         else:
             base = min(start_level(g.returns) for g in gs)
             bsrc = "start level: lowest mean of the first 25 episodes over algorithms (target < 0)"
@@ -343,7 +343,8 @@ def render_speed_markdown(speed: Mapping, thresholds: Mapping, window: int) -> s
         "",
         f"Running mean over {window} episodes (partial over the first ones); threshold = baseline + "
         "fraction × (target − baseline). Censored seeds never reached it: their run length is "
-        "used as a lower bound, so a mean with censored seeds is a lower bound too.",
+        "used as a lower bound, so a mean with censored seeds is a lower bound too (marked ≥; "
+        "its CI is that of the lower bounds).",
         "",
         "| task | algorithm | threshold | episodes, mean ± 95 % CI | env steps, mean ± 95 % CI | censored |",
         "|---|---|---|---|---|---|",
@@ -353,9 +354,10 @@ def render_speed_markdown(speed: Mapping, thresholds: Mapping, window: int) -> s
         for a in order_algos(speed[t]):
             s = speed[t][a]
             n = len(s["censored"])
+            lb = "≥ " if s["n_censored"] else ""
             lines.append(
-                f"| {t} | {display_name(a)} | {th['threshold']:.4g} | {format_cell(s['episodes_ci'])} | "
-                f"{format_cell(s['env_steps_ci'])} | {s['n_censored']}/{n} |"
+                f"| {t} | {display_name(a)} | {th['threshold']:.4g} | {lb}{format_cell(s['episodes_ci'])} | "
+                f"{lb}{format_cell(s['env_steps_ci'])} | {s['n_censored']}/{n} |"
             )
     lines.append("")
     for t in order_tasks(thresholds):
@@ -381,7 +383,7 @@ def welch(
 
     Returns:
       {"diff", "diff_lo", "diff_hi" (two-sided ``confidence`` CI), "t", "df",
-      "p", "alternative", "n_a", "n_b", "mean_a", "mean_b", "note"}. With zero
+      "p", "p_opposite" (the one-sided p of the other direction), "alternative", "n_a", "n_b", "mean_a", "mean_b", "note"}. With zero
       variance in both groups the difference is exact: p is 0 if the
       difference lies strictly in the alternative's direction, else 1.
     """
@@ -397,11 +399,11 @@ def welch(
         df = float(a.size + b.size - 2)
         t = math.nan
         if alternative == "greater":
-            p = 0.0 if diff > 0 else 1.0
+            p, p_opp = (0.0 if diff > 0 else 1.0), (0.0 if diff < 0 else 1.0)
         elif alternative == "less":
-            p = 0.0 if diff < 0 else 1.0
+            p, p_opp = (0.0 if diff < 0 else 1.0), (0.0 if diff > 0 else 1.0)
         else:
-            p = 0.0 if diff != 0 else 1.0
+            p = p_opp = 0.0 if diff != 0 else 1.0
         lo = hi = diff
         note = "zero variance in both groups: the difference is exact"
     else:
@@ -410,6 +412,7 @@ def welch(
             warnings.filterwarnings("ignore", "Precision loss", RuntimeWarning)
             res = stats.ttest_ind(a, b, equal_var=False, alternative=alternative)
         t, p = float(res.statistic), float(res.pvalue)
+        p_opp = {"greater": float(stats.t.cdf(t, df)), "less": float(stats.t.sf(t, df))}.get(alternative, p)
         half = float(stats.t.ppf(0.5 + confidence / 2.0, df) * se)
         lo, hi = diff - half, diff + half
     return {
@@ -423,6 +426,7 @@ def welch(
         "t": t,
         "df": df,
         "p": p,
+        "p_opposite": p_opp,
         "alternative": alternative,
         "note": note,
     }
@@ -536,6 +540,12 @@ def _test_line(w: Mapping, other: str) -> str:
         f"difference {w['diff']:+.4g} (95 % CI {w['diff_lo']:+.4g} to {w['diff_hi']:+.4g}), "
         f"Welch p = {p} ({alt}; n = {w['n_a']} vs {w['n_b']}) -> {w['verdict']}"
     )
+    if w["alternative"] != "two-sided" and w.get("p_opposite") is not None:
+        if w["p"] >= ALPHA and w["p_opposite"] < ALPHA:
+            other_way = "higher" if w["alternative"] == "less" else "lower"
+            s += f"; RPSR-DQN is significantly {other_way} (one-sided p = {w['p_opposite']:.3g})"
+        elif w["p"] >= ALPHA and w["p_opposite"] >= ALPHA:
+            s += "; no significant difference either way"
     if w.get("note"):
         s += f" [{w['note']}]"
     if "censored_a" in w:
@@ -587,11 +597,16 @@ def render_claims(claims: Sequence[Mapping], tasks_present: Sequence[str]) -> st
 
 
 def plot_task_curves(
-    task: str, task_groups: Mapping[str, Group], out_dir: str | Path, smooth: int = metrics.LAST_K
+    task: str,
+    task_groups: Mapping[str, Group],
+    out_dir: str | Path,
+    smooth: int = metrics.LAST_K,
+    threshold: float | None = None,
 ) -> list[Path]:
     """Figures 3/4: every algorithm's mean curve and 95 % band, vs episodes and env steps.
 
-    Writes ``curves_<task>_episodes.png`` and ``curves_<task>_steps.png``.
+    Writes ``curves_<task>_episodes.png`` and ``curves_<task>_steps.png``;
+    ``threshold`` (the learning-speed threshold) is drawn as a dashed line.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -614,6 +629,8 @@ def plot_task_curves(
             ax.plot(x, mean, color=color, lw=1.6, label=f"{display_name(algo)} (n={g.n})")
             if g.n > 1:
                 ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
+        if threshold is not None:
+            ax.axhline(threshold, color="0.3", ls="--", lw=0.9, label=f"learning-speed threshold {threshold:.4g}")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(f"return (running mean of {smooth} episodes)")
         ax.set_title(f"{TASK_TITLES.get(task, task)}: mean and 95 % CI band across seeds")

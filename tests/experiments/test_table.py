@@ -158,7 +158,7 @@ def test_claims_clearly_better_clearly_worse_and_inconclusive(tmp_path):
     assert "no runs of drqn" in sw["reason"]
     md = compare.render_claims(res["claims"], res["tasks"])
     assert "## Claim 3" in md and "- cartpole: **holds**" in md and "No runs at all for: reacher" in md
-    assert "Welch p = " in md
+    assert "Welch p = " in md and "RPSR-DQN is significantly lower" in md  # vs DQN-kframes
 
 
 def test_claim2_fails_when_rpsr_is_clearly_lower(tmp_path):
@@ -191,6 +191,9 @@ def test_learning_speed_threshold_and_censoring(tmp_path):
     assert d["censored"] == [True, False] and d["n_censored"] == 1
     assert d["episodes"] == [40, 15] and d["env_steps"] == [400, 150]  # run length as lower bound
     assert d["episodes_ci"]["mean"] == pytest.approx(27.5)
+    md = compare.render_speed_markdown({"cartpole": sp}, th, 5)
+    assert "| cartpole | DRQN | 90 | ≥ 27.5" in md and "| 1/2 |" in md
+    assert "| cartpole | RPSR-DQN | 90 | 15 ± 0 (n=2) |" in md
     # --target and the negative-target baseline (start level).
     th2 = compare.task_thresholds(groups, 0.5, targets={"cartpole": 60.0})
     assert th2["cartpole"]["threshold"] == pytest.approx(30) and "given" in th2["cartpole"]["target_source"]
@@ -244,7 +247,7 @@ def test_cli_writes_all_outputs(tmp_path):
     out = tmp_path / "res"
     p = run_cli(["runs", "--out", out, "--window", "10", "--target", "swimmer=40"], tmp_path)
     assert p.returncode == 0, p.stderr
-    for name in ("table1.md", "table2.md", "table1.tex", "table2.tex", "claims.md", "comparison.json",
+    for name in ("table1.md", "table2.md", "table1.tex", "table2.tex", "claims.md", "speed.md", "comparison.json",
                  "curves_cartpole_episodes.png", "curves_cartpole_steps.png",
                  "curves_swimmer_episodes.png", "curves_swimmer_steps.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
