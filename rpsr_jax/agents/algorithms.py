@@ -66,7 +66,15 @@ def build(cfg, env) -> AlgoSpec:
         return AlgoSpec(name, observation_encoder(), _no_prepare)
     if name == "dqn_kframes":
         return AlgoSpec(name, kframes_encoder(int(cfg.algo.kframes), env.act_dim), _no_prepare)
+    if name == "drqn":  # the LSTM Q-network reads the raw (masked) observation
+        from rpsr_jax.agents import drqn
+
+        return AlgoSpec(name, observation_encoder(), _no_prepare, drqn.agent_factory(cfg))
+    if name == "rpsp":  # the filter prepared as for RPSR-DQN, then trained jointly with the policy
+        from rpsr_jax.agents import rpsp
+
+        return AlgoSpec(name, *rpsp.make(cfg, env))
     raise ValueError(f"algo.name must be one of {ALGORITHMS}, got {name!r}")
 
 
-ALGORITHMS = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full")
+ALGORITHMS = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full", "drqn", "rpsp")

@@ -30,7 +30,7 @@ except ImportError:  # pragma: no cover - depends on the env package's progress
     ENV_NAMES = ("cartpole", "swimmer", "reacher")
 
 # Algorithms the CLI may name; each baseline adds its name here.
-ALGO_NAMES: tuple[str, ...] = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full")
+ALGO_NAMES: tuple[str, ...] = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full", "drqn", "rpsp")
 
 OBS_MASKS = ("paper", "full")
 ACTION_SETS = ("paper", "authors")
@@ -312,10 +312,22 @@ class AlgoConfig:
     psr: PSRConfigSpec = dataclasses.field(default_factory=PSRConfigSpec)
     dqn: DQNConfig = dataclasses.field(default_factory=DQNConfig)
     kframes: int = 4  # dqn_kframes: how many observations (and actions) are stacked
+    drqn_seq_len: int = 8  # drqn: length of the replayed sequences the loss is taken on
+    drqn_burn_in: int = 0  # drqn: steps before each sequence that only warm the LSTM (0 = zero start)
+    drqn_prev_action: bool = True  # drqn: the LSTM also sees the control vector that produced o_t
+    rpsp_rollout_len: int = 32  # rpsp: env steps per policy-gradient segment
+    rpsp_pred_weight: float = 1.0  # rpsp: weight of the filter's horizon prediction loss
+    rpsp_filter_lr: float = 1e-4  # rpsp: Adam step of the filter parameters (SPEC sec. 5's)
 
     def __post_init__(self) -> None:
         _choice(f"{self._PATH}.name", self.name, ALGO_NAMES)
         _int(f"{self._PATH}.kframes", self.kframes, 1)
+        _int(f"{self._PATH}.drqn_seq_len", self.drqn_seq_len, 1)
+        _int(f"{self._PATH}.drqn_burn_in", self.drqn_burn_in, 0)
+        _bool(f"{self._PATH}.drqn_prev_action", self.drqn_prev_action)
+        _int(f"{self._PATH}.rpsp_rollout_len", self.rpsp_rollout_len, 1)
+        _set(self, "rpsp_pred_weight", _float(f"{self._PATH}.rpsp_pred_weight", self.rpsp_pred_weight, 0.0))
+        _set(self, "rpsp_filter_lr", _float(f"{self._PATH}.rpsp_filter_lr", self.rpsp_filter_lr, 0.0, lo_open=True))
         _instance(f"{self._PATH}.psr", self.psr, PSRConfigSpec)
         _instance(f"{self._PATH}.dqn", self.dqn, DQNConfig)
 

@@ -1,0 +1,306 @@
+"""DRQN (Hausknecht and Stone 2015, "Deep Recurrent Q-Learning for POMDPs"; SPEC section 9).
+
+The task's DQN (SPEC section 6) with its first fully connected layer replaced
+by an LSTM of the same width. Input at step ``t``: the masked observation
+``o_t`` and, with ``prev_action`` (default), the control vector ``a_t`` that
+produced it (0 at an episode's first observation; SPEC section 2's indexing),
+so the LSTM sees what the filter of RPSR-DQN sees.
+
+Acting: one LSTM carry per environment, carried across steps and set to zero
+at every episode start. Learning ("bootstrapped random updates" of the
+paper): ``batch_size`` sequences of ``seq_len`` steps sampled uniformly from a
+per-environment ring of the last ``buffer_capacity`` steps
+(``sequence_replay``); the carry starts at zero, or with ``burn_in > 0`` is
+first warmed on the ``burn_in`` steps before the sequence (no loss there, no
+gradient through it; Kapturowski et al. 2019), and is reset to zero inside a
+sequence wherever an episode starts. The TD target is DQN's
+``r_t + gamma (1 - terminal_t) max_a Q_target(h'_t, a)``, where ``h'_t`` is the
+target network's carry advanced by the stored next input (the observation the
+action produced, the finished episode's last one at an episode end): a
+time-limit truncation bootstraps, a termination does not. Adam, target sync
+every ``target_sync`` updates, epsilon-greedy with DQN's linear schedule,
+``replay_ratio`` updates per vector step once ``learning_starts_episodes``
+episodes have finished.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import chex
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+
+from rpsr_jax.agents import sequence_replay as srb
+from rpsr_jax.agents.dqn import DQNState, epsilon_greedy, linear_epsilon, td_error
+from rpsr_jax.agents.dqn_agent import Agent, AgentHyper, StepMetrics
+
+Carry = tuple  # LSTM (c, h), each [H]
+
+
+class DRQNNetwork(nn.Module):
+    """One step of the recurrent Q-network: ``(carry, x [d]) -> (carry', q [n_actions])``.
+
+    Attributes:
+        hidden: the task's DQN widths; ``hidden[0]`` is the LSTM's size, the
+            rest are Dense+ReLU layers (Glorot-uniform; the LSTM's input
+            kernels Glorot-uniform, its recurrent kernels orthogonal, flax's default).
+        n_actions: number of discrete actions.
+    """
+
+    hidden: Sequence[int]
+    n_actions: int
+
+    @nn.compact
+    def __call__(self, carry: Carry, x: jnp.ndarray) -> tuple[Carry, jnp.ndarray]:
+        init = nn.initializers.xavier_uniform()
+        carry, y = nn.OptimizedLSTMCell(self.hidden[0], kernel_init=init, name="lstm")(carry, x)
+        for width in self.hidden[1:]:
+            y = nn.relu(nn.Dense(width, kernel_init=init)(y))
+        return carry, nn.Dense(self.n_actions, kernel_init=init)(y)
+
+
+def zero_carry(size: int, dtype=jnp.float32) -> Carry:
+    return (jnp.zeros((size,), dtype), jnp.zeros((size,), dtype))
+
+
+class SeqStep(NamedTuple):
+    """One stored env step of one stream (SPEC section 2's indexing)."""
+
+    x: jnp.ndarray  # [d] network input at t (o_t and the control that produced it)
+    a: jnp.ndarray  # [] int32 action taken at t
+    r: jnp.ndarray  # [] reward of that action
+    x_next: jnp.ndarray  # [d] input the action produced (the last one of an ended episode)
+    terminal: jnp.ndarray  # [] float, 1 for a true termination only
+    start: jnp.ndarray  # [] float, 1 where x is an episode's first input
+
+
+class DRQNHyper(NamedTuple):
+    seq_len: int = 8
+    burn_in: int = 0
+    prev_action: bool = True
+
+
+class DRQNAgentState(NamedTuple):
+    """The carried state of one seed (the fields ``train.loop`` reads, plus DRQN's).
+
+    Attributes:
+        env_state: batched env state, leaves ``[E, ...]``.
+        enc_params: ``()``; DRQN has no prepared encoder.
+        dqn: online/target LSTM Q-network parameters, Adam state, update count.
+        replay: the sequence replay, leaves ``[E, capacity, ...]``.
+        carry: the acting LSTM carry per env, ``([E, H], [E, H])``.
+        start: 1 where the env's current observation starts an episode.  # [E] float
+        prev_ctrl: the control vector that produced the current observation.  # [E, act_dim]
+        key: running PRNG key.
+        env_steps, episodes, nonfinite_step: as ``dqn_agent.AgentState``.  # (), int32
+    """
+
+    env_state: Any
+    enc_params: Any
+    dqn: DQNState
+    replay: srb.SequenceReplayState
+    carry: Carry
+    start: jnp.ndarray
+    prev_ctrl: jnp.ndarray
+    key: jax.Array
+    env_steps: jnp.ndarray
+    episodes: jnp.ndarray
+    nonfinite_step: jnp.ndarray
+
+
+def unroll(apply_fn, params, carry: Carry, xs: jnp.ndarray, starts: jnp.ndarray):
+    """Runs the recurrent net over one stream, zeroing the carry where an episode starts.
+
+    Args:
+        xs: ``[T, d]``; starts: ``[T]`` (1 where ``xs[t]`` starts an episode).
+    Returns:
+        ``(final carry, carries [T] (after each x), q [T, A])``.
+    """
+    chex.assert_rank([xs, starts], [2, 1])
+
+    def step(c, inp):
+        x, s = inp
+        c = jax.tree.map(lambda v: jnp.where(s > 0, jnp.zeros_like(v), v), c)
+        c, q = apply_fn(params, c, x)
+        return c, (c, q)
+
+    carry, (carries, qs) = jax.lax.scan(step, carry, (xs, starts))
+    return carry, carries, qs
+
+
+def sequence_loss(apply_fn, params, target_params, seq: SeqStep, *, gamma: float, burn_in: int, hidden: int):
+    """Mean squared TD error over the last ``T`` steps of one sampled sequence.
+
+    Args:
+        seq: leaves ``[burn_in + T, ...]``; the first ``burn_in`` steps only warm
+            both networks' carries (no loss, no gradient through them).
+    Returns:
+        ``[]`` loss.
+    """
+    chex.assert_rank(seq.x, 2)
+    c0 = zero_carry(hidden, seq.x.dtype)
+    c_on, c_tg = c0, c0
+    if burn_in > 0:
+        warm = jax.tree.map(lambda v: v[:burn_in], seq)
+        c_on, _, _ = unroll(apply_fn, params, c0, warm.x, warm.start)
+        c_on = jax.lax.stop_gradient(c_on)
+        c_tg, _, _ = unroll(apply_fn, target_params, c0, warm.x, warm.start)
+        seq = jax.tree.map(lambda v: v[burn_in:], seq)
+    _, _, q = unroll(apply_fn, params, c_on, seq.x, seq.start)
+    _, carries_tg, _ = unroll(apply_fn, target_params, c_tg, seq.x, seq.start)
+    # Q_target after the stored next input, from the target carry after x_t.
+    _, q_next = jax.vmap(lambda c, x: apply_fn(target_params, c, x))(carries_tg, seq.x_next)
+    discount = gamma * (1.0 - seq.terminal)
+    err = jax.vmap(td_error)(q, seq.a, seq.r, discount, q_next)
+    return jnp.mean(jnp.square(err))
+
+
+def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
+    """DRQN ``init(key, enc_params)`` and ``step(state)`` for one seed (vmap over seeds).
+
+    ``Agent.q_values(params, xs [T, d]) -> [T, A]`` unrolls one episode's inputs
+    from the zero carry.
+    """
+    env = venv.env
+    action_values = jnp.asarray(env.action_values)
+    n_actions, act_dim = int(action_values.shape[0]), int(action_values.shape[1])
+    num_envs = int(venv.num_envs)
+    size = int(hp.hidden[0])
+    net = DRQNNetwork(hidden=tuple(hp.hidden), n_actions=n_actions)
+    optimiser = optax.adam(hp.lr, b1=0.9, b2=0.999)
+    total_len = dh.burn_in + dh.seq_len
+    rb = srb.make_sequence_replay(hp.buffer_capacity, hp.batch_size, total_len)
+    batched = jax.vmap(net.apply, in_axes=(None, 0, 0))
+
+    def inputs(obs, ctrl):
+        return jnp.concatenate([obs, ctrl.astype(obs.dtype)], axis=-1) if dh.prev_action else obs
+
+    def loss_fn(params, target_params, batch: SeqStep):
+        per = jax.vmap(
+            lambda s: sequence_loss(
+                net.apply, params, target_params, s, gamma=hp.gamma, burn_in=dh.burn_in, hidden=size
+            )
+        )(batch)
+        return jnp.mean(per)
+
+    def update(d: DQNState, batch: SeqStep):
+        value, grads = jax.value_and_grad(loss_fn)(d.params, d.target_params, batch)
+        upd, opt_state = optimiser.update(grads, d.opt_state, d.params)
+        params = optax.apply_updates(d.params, upd)
+        updates = d.updates + 1
+        sync = (updates % hp.target_sync) == 0
+        target = jax.tree.map(lambda t, p: jnp.where(sync, p, t), d.target_params, params)
+        return DQNState(params, target, opt_state, updates), value
+
+    def init(key: jax.Array, enc_params: Any = ()) -> DRQNAgentState:
+        k_env, k_net, k_run = jax.random.split(key, 3)
+        env_state = venv.reset(k_env)
+        obs = env_state.obs
+        prev_ctrl = jnp.zeros((num_envs, act_dim), obs.dtype)
+        x = inputs(obs, prev_ctrl)
+        params = net.init(k_net, zero_carry(size, obs.dtype), x[0])
+        dqn_state = DQNState(params, params, optimiser.init(params), jnp.zeros((), jnp.int32))
+        fz = jnp.zeros((num_envs,), obs.dtype)
+        example = SeqStep(x, jnp.zeros((num_envs,), jnp.int32), fz, x, fz, fz)
+        zero = jnp.zeros((), jnp.int32)
+        carry = (jnp.zeros((num_envs, size), obs.dtype), jnp.zeros((num_envs, size), obs.dtype))
+        return DRQNAgentState(
+            env_state=env_state,
+            enc_params=enc_params,
+            dqn=dqn_state,
+            replay=rb.init(example),
+            carry=carry,
+            start=jnp.ones((num_envs,), obs.dtype),
+            prev_ctrl=prev_ctrl,
+            key=k_run,
+            env_steps=zero,
+            episodes=zero,
+            nonfinite_step=zero - 1,
+        )
+
+    def learn(d: DQNState, replay_state, key):
+        def one(dd, k):
+            return update(dd, rb.sample(replay_state, k))
+
+        d, losses = jax.lax.scan(one, d, jax.random.split(key, hp.replay_ratio))
+        return d, jnp.mean(losses)
+
+    def step(state: DRQNAgentState) -> tuple[DRQNAgentState, StepMetrics]:
+        key, k_act, k_learn = jax.random.split(state.key, 3)
+        obs = state.env_state.obs
+        x = inputs(obs, state.prev_ctrl)
+        carry, q = batched(state.dqn.params, state.carry, x)
+        eps = linear_epsilon(state.dqn.updates, hp.eps_min, hp.eps_decay_updates)
+        actions = jax.vmap(epsilon_greedy, in_axes=(0, 0, None))(jax.random.split(k_act, num_envs), q, eps)
+        env_state = venv.step(state.env_state, actions)
+        info = env_state.info
+        ctrl = action_values[actions].astype(obs.dtype)
+        x_next = inputs(info["terminal_obs"], ctrl)
+        done = env_state.done > 0
+        replay_state = rb.add(
+            state.replay,
+            SeqStep(
+                x=x,
+                a=actions,
+                r=env_state.reward.astype(obs.dtype),
+                x_next=x_next,
+                terminal=info["terminated"].astype(obs.dtype),
+                start=state.start,
+            ),
+        )
+        # A new episode starts from the zero carry and no previous control.
+        carry = jax.tree.map(lambda v: jnp.where(done[:, None], 0.0, v), carry)
+        prev_ctrl = jnp.where(done[:, None], 0.0, ctrl)
+        episodes = state.episodes + jnp.sum(done).astype(jnp.int32)
+        ready = (state.episodes >= hp.learning_starts_episodes) & rb.can_sample(replay_state)
+        dqn_state, loss = jax.lax.cond(
+            ready,
+            lambda: learn(state.dqn, replay_state, k_learn),
+            lambda: (state.dqn, jnp.zeros((), obs.dtype)),
+        )
+        env_steps = state.env_steps + num_envs
+        finite = jnp.all(jnp.isfinite(carry[0])) & jnp.all(jnp.isfinite(carry[1]))
+        nonfinite_step = jnp.where((state.nonfinite_step < 0) & ~finite, env_steps, state.nonfinite_step)
+        new = DRQNAgentState(
+            env_state=env_state,
+            enc_params=state.enc_params,
+            dqn=dqn_state,
+            replay=replay_state,
+            carry=carry,
+            start=done.astype(obs.dtype),
+            prev_ctrl=prev_ctrl,
+            key=key,
+            env_steps=env_steps,
+            episodes=episodes,
+            nonfinite_step=nonfinite_step,
+        )
+        metrics = StepMetrics(
+            done=done,
+            episode_return=info["episode_return"],
+            episode_length=info["episode_length"],
+            loss=loss,
+            epsilon=eps,
+        )
+        return new, metrics
+
+    def q_values(params, xs):
+        starts = jnp.zeros((xs.shape[0],), xs.dtype).at[0].set(1.0)
+        return unroll(net.apply, params, zero_carry(size, xs.dtype), xs, starts)[2]
+
+    return Agent(init=init, step=step, q_values=q_values)
+
+
+def drqn_hyper(cfg) -> DRQNHyper:
+    """DRQN's settings of a resolved ``ExperimentConfig``."""
+    a = cfg.algo
+    return DRQNHyper(seq_len=int(a.drqn_seq_len), burn_in=int(a.drqn_burn_in), prev_action=bool(a.drqn_prev_action))
+
+
+def agent_factory(cfg):
+    """``AlgoSpec.agent_factory`` for DRQN: the encoder argument is unused (raw observations)."""
+    dh = drqn_hyper(cfg)
+    return lambda venv, encoder, hp: make_agent(venv, hp, dh)

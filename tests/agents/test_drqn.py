@@ -1,0 +1,187 @@
+"""DRQN: sequence replay, carry resets, zero vs burn-in starts, and learning on partially observed CartPole."""
+
+import csv
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rpsr_jax import envs
+from rpsr_jax.agents import drqn
+from rpsr_jax.agents import sequence_replay as srb
+from rpsr_jax.agents.dqn_agent import AgentHyper
+from rpsr_jax.envs.rollout import random_episodes
+from rpsr_jax.train import loop
+from rpsr_jax.train.config import from_dict, resolve
+
+HP = AgentHyper(
+    hidden=(16, 8), lr=1e-3, gamma=0.99, eps_min=0.1, eps_decay_updates=100, batch_size=4,
+    buffer_capacity=64, target_sync=10, learning_starts_episodes=1, replay_ratio=1,
+)
+
+
+def _stream_step(t, num_envs):
+    """Step t of a fake stream per env: x holds (env, t); episodes start every 5 steps (env-shifted)."""
+    e = jnp.arange(num_envs, dtype=jnp.float32)
+    x = jnp.stack([e, jnp.full((num_envs,), float(t))], axis=1)
+    start = ((t + jnp.arange(num_envs)) % 5 == 0).astype(jnp.float32)
+    z = jnp.zeros((num_envs,), jnp.float32)
+    return drqn.SeqStep(x, jnp.zeros((num_envs,), jnp.int32), z, x, z, start)
+
+
+@pytest.mark.parametrize("written", [5, 12, 40])  # below capacity, just past it, several wraps
+def test_sequences_are_consecutive_stored_steps_of_one_env(written):
+    cap, length, num_envs = 12, 4, 3
+    state = srb.init(_stream_step(0, num_envs), cap)
+    add = jax.jit(srb.add)
+    for t in range(written):
+        state = add(state, _stream_step(t, num_envs))
+    rb = srb.make_sequence_replay(cap, 256, length)
+    assert bool(rb.can_sample(state))
+    seq = jax.jit(rb.sample)(state, jax.random.PRNGKey(0))
+    chex.assert_shape(seq.x, (256, length, 2))
+    env_id, t = np.asarray(seq.x[..., 0]), np.asarray(seq.x[..., 1])
+    assert np.all(env_id == env_id[:, :1])  # one env per sequence
+    assert np.all(np.diff(t, axis=1) == 1)  # consecutive, never wrapping newest -> oldest
+    assert t.min() >= max(written - cap, 0) and t.max() <= written - 1  # only stored steps
+    # The start flags travel with their steps: the learner resets where they are set.
+    expect_start = ((t + env_id) % 5 == 0).astype(np.float32)
+    np.testing.assert_array_equal(np.asarray(seq.start), expect_start)
+    # Every stored start offset is drawn (uniform over the size - length + 1 starts per env).
+    starts = {(int(a), int(b)) for a, b in zip(env_id[:, 0], t[:, 0])}
+    assert len(starts) == num_envs * (min(written, cap) - length + 1)
+
+
+def test_cannot_sample_before_a_sequence_is_stored():
+    rb = srb.make_sequence_replay(8, 2, 4)
+    state = rb.init(_stream_step(0, 2))
+    for t in range(3):
+        state = rb.add(state, _stream_step(t, 2))
+        assert not bool(rb.can_sample(state))
+    assert bool(rb.can_sample(rb.add(state, _stream_step(3, 2))))
+    with pytest.raises(ValueError, match="exceeds"):
+        srb.make_sequence_replay(3, 2, 4)
+
+
+def _net_and_params(d=3, hidden=(16, 8), n_actions=2):
+    net = drqn.DRQNNetwork(hidden=hidden, n_actions=n_actions)
+    params = net.init(jax.random.PRNGKey(1), drqn.zero_carry(hidden[0]), jnp.zeros((d,)))
+    return net, params
+
+
+def _random_seq(key, length, d=3, start_at=()):
+    k1, k2, k3 = jax.random.split(key, 3)
+    x = jax.random.normal(k1, (length, d))
+    start = jnp.zeros((length,)).at[jnp.asarray(start_at, jnp.int32)].set(1.0) if start_at else jnp.zeros((length,))
+    return drqn.SeqStep(
+        x=x, a=jax.random.randint(k2, (length,), 0, 2), r=jax.random.normal(k3, (length,)),
+        x_next=jnp.roll(x, -1, axis=0), terminal=jnp.zeros((length,)), start=start,
+    )
+
+
+def test_unroll_resets_the_carry_where_an_episode_starts():
+    net, params = _net_and_params()
+    seq = _random_seq(jax.random.PRNGKey(2), 10, start_at=(6,))
+    c0 = (jnp.ones((16,)), jnp.ones((16,)))  # a non-zero carry at the start
+    _, carries, q = drqn.unroll(net.apply, params, c0, seq.x, seq.start)
+    _, carries_suffix, q_suffix = drqn.unroll(net.apply, params, drqn.zero_carry(16), seq.x[6:], seq.start[6:])
+    np.testing.assert_allclose(q[6:], q_suffix, rtol=1e-5, atol=1e-6)
+    # ... and before the start, the carry did matter.
+    _, _, q_zero = drqn.unroll(net.apply, params, drqn.zero_carry(16), seq.x, seq.start)
+    assert not np.allclose(q[:6], q_zero[:6])
+    chex.assert_shape(q, (10, 2))
+    chex.assert_shape(carries[1], (10, 16))
+
+
+def test_burn_in_warms_the_carry_and_zero_start_does_not():
+    net, params = _net_and_params()
+    _, target = _net_and_params()
+    kw = dict(gamma=0.9, hidden=16)
+    seq = _random_seq(jax.random.PRNGKey(3), 4 + 8)
+    tail = jax.tree.map(lambda v: v[4:], seq)
+    zero = drqn.sequence_loss(net.apply, params, target, tail, burn_in=0, **kw)
+    warm = drqn.sequence_loss(net.apply, params, target, seq, burn_in=4, **kw)
+    assert np.isfinite(zero) and np.isfinite(warm)
+    assert abs(float(zero) - float(warm)) > 1e-4 * abs(float(zero))  # the warmed carry changed the loss
+    # An episode starting at the first loss step makes the burn-in irrelevant.
+    seq_s = seq._replace(start=seq.start.at[4].set(1.0))
+    tail_s = jax.tree.map(lambda v: v[4:], seq_s)
+    np.testing.assert_allclose(
+        drqn.sequence_loss(net.apply, params, target, seq_s, burn_in=4, **kw),
+        drqn.sequence_loss(net.apply, params, target, tail_s, burn_in=0, **kw), rtol=1e-5,
+    )
+    # No gradient flows into the burn-in inputs.
+    g = jax.grad(lambda xs: drqn.sequence_loss(net.apply, params, target, seq._replace(x=xs), burn_in=4, **kw))(seq.x)
+    assert np.all(np.asarray(g[:4]) == 0) and np.any(np.asarray(g[4:]) != 0)
+
+
+def test_td_target_bootstraps_through_truncation_not_termination():
+    net, params = _net_and_params()
+    seq = _random_seq(jax.random.PRNGKey(4), 5)
+    kw = dict(gamma=0.9, burn_in=0, hidden=16)
+    base = drqn.sequence_loss(net.apply, params, params, seq, **kw)
+    term = drqn.sequence_loss(net.apply, params, params, seq._replace(terminal=jnp.ones((5,))), **kw)
+    # With gamma = 0 the loss equals the terminal one: termination drops the bootstrap.
+    g0 = drqn.sequence_loss(net.apply, params, params, seq, gamma=0.0, burn_in=0, hidden=16)
+    np.testing.assert_allclose(term, g0, rtol=1e-6)
+    assert abs(float(base) - float(term)) > 1e-6
+
+
+def test_acting_carry_is_zero_at_every_episode_start_and_step_shapes():
+    env = envs.make("cartpole", obs_mask="paper", max_steps=200)
+    venv = envs.VectorEnv(env, 3)
+    agent = drqn.make_agent(venv, HP, drqn.DRQNHyper(seq_len=4, burn_in=2))
+    state = jax.jit(agent.init)(jax.random.PRNGKey(0), ())
+    step = jax.jit(agent.step)
+    starts, norms, dones = [], [], []
+    for _ in range(120):
+        starts.append(np.asarray(state.start))
+        norms.append(np.abs(np.asarray(state.carry[0])).sum(1) + np.abs(np.asarray(state.carry[1])).sum(1))
+        state, m = step(state)
+        dones.append(np.asarray(m.done))
+    starts, norms, dones = np.stack(starts), np.stack(norms), np.stack(dones)
+    chex.assert_shape([m.done, m.episode_return, m.episode_length], (3,))
+    chex.assert_shape([m.loss, m.epsilon], ())
+    assert dones.sum() >= 3 and starts[0].all()
+    np.testing.assert_array_equal(starts[1:], dones[:-1])  # the step after a done starts an episode
+    assert np.all(norms[starts > 0] == 0)
+    assert np.all(norms[starts == 0] > 0)  # carried, not reset, within an episode
+    assert np.asarray(state.prev_ctrl).shape == (3, env.act_dim)
+    assert int(state.dqn.updates) > 0 and np.isfinite(float(m.loss))
+    chex.assert_shape(state.replay.data.x, (3, HP.buffer_capacity, env.obs_size + env.act_dim))
+
+
+def _random_policy_return(env, n=400):
+    ep = random_episodes(env, jax.random.PRNGKey(123), n, 200)
+    return float(jnp.mean(jnp.sum(ep.reward, axis=1)))
+
+
+# Measured (this CPU, 2 seeds, `pytest tests/agents/test_drqn.py -k learns`):
+# last-25 mean returns ~170-190 after 150 episodes vs ~22 for the random policy.
+LEARN = {
+    "env": {"name": "cartpole", "obs_mask": "paper"},
+    "algo": {
+        "name": "drqn",
+        "dqn": {"learning_starts_episodes": 10, "eps_decay_updates": 5000, "target_sync": 200,
+                "buffer_capacity": 20000, "batch_size": 32},
+    },
+    "train": {"episodes": 150, "chunk_steps": 1000, "checkpoint_every": 100, "progress": False},
+    "seeds": 2,
+}
+
+
+def test_drqn_learns_partially_observed_cartpole(tmp_path):
+    cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path)}))
+    loop.train(cfg, tmp_path)
+    with open(tmp_path / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    per_seed = [[float(r["return"]) for r in rows if r["seed"] == s] for s in ("0", "1")]
+    assert all(len(r) == 150 for r in per_seed)
+    last = float(np.mean([np.mean(r[-25:]) for r in per_seed]))
+    env = envs.make("cartpole", obs_mask="paper", max_steps=200)
+    rand = _random_policy_return(env)
+    assert 15 < rand < 35, rand
+    print(f"DRQN last-25 mean {last:.1f} vs random {rand:.1f}")
+    assert last >= 3.0 * rand, (last, rand)
