@@ -66,9 +66,24 @@ def seed_keys(seed: int, num_seeds: int) -> tuple[jax.Array, jax.Array]:
     return both[:, 0], both[:, 1]
 
 
+def over_seeds(fn, backend: str | None = None):
+    """``fn`` for one seed -> the same for a leading seed axis, in one XLA program.
+
+    ``vmap`` on accelerators. On the CPU, ``lax.map`` (a scan over seeds):
+    jaxlib 0.10.2's batched LAPACK kernels (the QR and SVD of the randomized
+    SVD, batched by ``vmap``) share the CPU thread pool and deadlock when two run
+    at once on a 2-core machine (seen here: every thread idle in
+    ``ParallelBatchMap``). Each seed's result is the same either way.
+    """
+    backend = backend or jax.default_backend()
+    if backend == "cpu":
+        return lambda *args: jax.lax.map(lambda a: fn(*a), args)
+    return jax.vmap(fn)
+
+
 def make_prepare(setup: Setup):
-    """``prepare(keys[S]) -> (enc_params, report)`` jitted over seeds."""
-    return jax.jit(jax.vmap(setup.spec.prepare))
+    """``prepare(keys[S]) -> (enc_params, report)`` jitted over seeds (see :func:`over_seeds`)."""
+    return jax.jit(over_seeds(setup.spec.prepare))
 
 
 def make_init(setup: Setup):

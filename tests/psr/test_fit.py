@@ -51,10 +51,15 @@ def test_bad_data_raises_before_work():
 
 def test_small_fit_shapes_all_sizes_differ_and_vmap_over_seeds():
     obs, act, lengths, _ = linear_gaussian(1, 12, 20, min_len=8)
-    fit_s = jax.jit(jax.vmap(lambda k, o, a, l: psr.fit(k, o, a, l, SMALL)))
+    one = lambda k, o, a, l: psr.fit(k, o, a, l, SMALL)
     keys = jax.random.split(jax.random.key(0), 2)
     stack = lambda x: jnp.stack([jnp.asarray(x)] * 2)
-    m = fit_s(keys, stack(obs), stack(act), stack(lengths))
+    args = (keys, stack(obs), stack(act), stack(lengths))
+    # vmap over seeds traces (it is what runs on a GPU); on this CPU jaxlib 0.10.2's
+    # batched LAPACK QR can deadlock its 2-thread pool, so the values come from lax.map.
+    shapes = jax.eval_shape(jax.vmap(one), *args)
+    m = jax.jit(lambda *a: jax.lax.map(lambda x: one(*x), a))(*args)
+    assert jax.tree.map(lambda s: s.shape, shapes) == jax.tree.map(lambda x: x.shape, m)
     f = m.filter
     assert f.W_s2ex.shape == (2, 4, 8 * 5) and f.W_s2oo.shape == (2, 4, 9 * 3)
     assert f.U_efa.shape == (2, 3 * 2, 5) and f.U_efo.shape == (2, 7 * 6, 8)
