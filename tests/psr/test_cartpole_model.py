@@ -1,0 +1,164 @@
+"""The RFF-PSR on random-policy exploration data of the partially observable CartPole.
+
+SPEC sec. 2-5 and 8: fit (2SR) on random-policy episodes, never stepped past
+termination; judge on held-out episodes (another key) by
+  (a) 1-step and 10-step observation prediction against the training mean,
+  (b) a ridge read-out of the masked velocities (x_dot, theta_dot) from the
+      filter state against the same read-out from o_t alone,
+  (c) BPTT refinement lowering the held-out horizon loss below the 2SR start.
+Holding the last observation constant is printed, not asserted (SPEC sec. 8:
+the prototype lost to persistence at 1 step too).
+
+Observations are the paper's mask, cart position and pole angle, taken as
+columns [0, 2] of the full observation [x, x_dot, theta, theta_dot] of an env
+built with obs_mask="full", so the masked velocities are available as targets.
+Run with `pytest -s tests/psr/test_cartpole_model.py` to see the figures.
+"""
+
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rpsr_jax import envs, psr
+from rpsr_jax.envs.rollout import random_episodes
+
+MASK = [0, 2]  # the paper's observed coordinates of [x, x_dot, theta, theta_dot]
+VEL = [1, 3]  # the masked velocities
+N_TRAIN, N_TEST = 1000, 400  # random-policy episodes (budget in episodes, SPEC sec. 2)
+K = 10  # fut_len
+# max_bandwidth_rows lowered from 10,000 to 2,000 for test time (the exact percentile
+# over ~5e7 pairs costs seconds per map); max_windows is set from the data below.
+BASE = psr.PSRConfig(p=20, kw=90.0, max_bandwidth_rows=2000)
+# SPEC sec. 5 settings except, for test time: max_epochs capped at 5 (one validation check)
+# and refinement on the first N_REFINE usable training episodes (T trimmed to their longest).
+RCFG = psr.RefineConfig(max_epochs=5)
+N_REFINE = 150
+
+
+def _episodes(key, n):
+    env = envs.make("cartpole", obs_mask="full")
+    ep = random_episodes(env, key, n, 200)
+    full = np.asarray(ep.obs)
+    return full, np.asarray(ep.act), np.asarray(ep.lengths)
+
+
+def _states(model, obs, act):
+    """Filter states [N, T+1, p]: states[:, t] conditions on (a, o)_{<t}."""
+    po = jax.vmap(jax.vmap(lambda o: psr.obs_features(model, o)))(jnp.asarray(obs))
+    pa = jax.vmap(jax.vmap(lambda a: psr.act_features(model, a)))(jnp.asarray(act))
+    return np.asarray(jax.vmap(lambda o, a: psr.filter_scan(model.filter, model.q0, o, a))(po, pa))
+
+
+@pytest.fixture(scope="module")
+def cp():
+    t0 = time.perf_counter()
+    full_tr, act_tr, len_tr = _episodes(jax.random.key(0), N_TRAIN)
+    full_te, act_te, len_te = _episodes(jax.random.key(1), N_TEST)
+    # Trim the zero padding past the longest episode of either set (no data lost).
+    t_max = int(max(len_tr.max(), len_te.max()))
+    full_tr, act_tr, full_te, act_te = (x[:, :t_max] for x in (full_tr, act_tr, full_te, act_te))
+    obs_tr, obs_te = full_tr[..., MASK], full_te[..., MASK]
+    info = psr.validate_data(obs_tr, act_tr, len_tr, BASE)
+    max_windows = -(-info["num_windows"] // 500) * 500
+    cfg = psr.PSRConfig(**{**BASE.__dict__, "max_windows": max_windows})
+    info_te = psr.validate_data(obs_te, act_te, len_te, psr.PSRConfig(p=20))
+    print(f"\n[CP] train: {N_TRAIN} random-policy episodes (key 0), mean length "
+          f"{len_tr.mean():.1f}, {info['num_episodes']} usable, {info['num_windows']} windows "
+          f"(max_windows={max_windows}); held-out: {N_TEST} episodes (key 1), "
+          f"{info_te['num_episodes']} usable, {info_te['num_windows']} windows; T={t_max}")
+    fitj = jax.jit(psr.fit, static_argnames="config")
+    t1 = time.perf_counter()
+    model = jax.block_until_ready(fitj(jax.random.key(2), obs_tr, act_tr, len_tr, cfg))
+    print(f"[CP] fit (incl. compile) {time.perf_counter() - t1:.1f} s; bandwidths past/obs/act/"
+          f"fo/fa " + " ".join(f"{float(m.bandwidth):.3g}" for m in
+                                (model.past_map, model.obs_map, model.act_map,
+                                 model.fut_obs_map, model.fut_act_map)))
+    d = dict(model=model, cfg=cfg, t0=t0, full_tr=full_tr, full_te=full_te, obs_tr=obs_tr,
+             obs_te=obs_te, act_tr=act_tr, act_te=act_te, len_tr=len_tr, len_te=len_te,
+             q_tr=_states(model, obs_tr, act_tr), q_te=_states(model, obs_te, act_te))
+    return d
+
+
+def test_prediction_beats_training_mean(cp):
+    m, o, a, lens = cp["model"], cp["obs_te"], cp["act_te"], cp["len_te"]
+    q = cp["q_te"]
+    n, t_max, _ = o.shape
+    one = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: psr.predict_one_step(m, qq, aa)))(
+        jnp.asarray(q[:, :t_max]), jnp.asarray(a)))
+    tt = np.arange(t_max)[None]
+    v1 = (tt < lens[:, None]) & (tt >= 1)  # t = 0 is predicted from q0 alone
+    idx = np.arange(t_max - K + 1)[:, None] + np.arange(K)[None]  # [T-K+1, K]
+    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: psr.predict_horizon(m, qq, aa)))(
+        jnp.asarray(q[:, :t_max - K + 1]), jnp.asarray(a[:, idx])))  # [N, T-K+1, K, d_o]
+    th = np.arange(t_max - K + 1)[None]
+    vk = (th + K <= lens[:, None]) & (th >= 1)
+    mu = cp["obs_tr"][np.arange(t_max)[None] < cp["len_tr"][:, None]].mean(0)
+    last = o[:, idx[:, :1] - 1]  # o_{t-1} held for o_{t..t+K-1} (t >= 1)
+    err = lambda pred, tgt, v: ((pred - tgt) ** 2).sum(-1)[v]
+    e1, mean1 = err(one, o, v1).mean(), err(mu, o, v1).mean()
+    hold1 = err(o[:, :-1], o[:, 1:], v1[:, 1:]).mean()
+    tgt = o[:, idx]
+    ek, meank, holdk = (err(x, tgt, vk).mean(0) for x in (hor, mu, last))  # per step of the horizon
+    print(f"\n[CP] held-out 1-step MSE: filter {e1:.5f}  train-mean {mean1:.5f}  "
+          f"hold-last {hold1:.5f}  ({int(v1.sum())} steps)")
+    print(f"[CP] held-out {K}-step horizon MSE/step: filter {ek.mean():.5f}  train-mean "
+          f"{meank.mean():.5f}  hold-last {holdk.mean():.5f}  ({int(vk.sum())} windows)")
+    print(f"[CP] held-out MSE at step {K} of the horizon: filter {ek[-1]:.5f}  train-mean "
+          f"{meank[-1]:.5f}  hold-last {holdk[-1]:.5f}")
+    assert e1 < mean1, (e1, mean1)
+    assert ek.mean() < meank.mean() and ek[-1] < meank[-1], (ek, meank)
+
+
+def _r2(xtr, ytr, xte, yte, lam=1e-3):
+    """Held-out R^2 per target column of a ridge read-out with intercept."""
+    xtr = np.c_[xtr, np.ones(len(xtr))]
+    xte = np.c_[xte, np.ones(len(xte))]
+    w = np.linalg.solve(xtr.T @ xtr + lam * np.eye(xtr.shape[1]), xtr.T @ ytr)
+    return 1.0 - ((xte @ w - yte) ** 2).mean(0) / yte.var(0)
+
+
+def test_state_reads_out_masked_velocities(cp):
+    def rows(q, obs, full, lens):
+        t_max = obs.shape[1]
+        tt = np.arange(t_max)[None]
+        v = (tt < lens[:, None]) & (tt >= 1)  # t >= 1 so o_{t-1} exists for the reference
+        qs = q[:, 1:t_max + 1][v]  # state after conditioning on o_t
+        o1 = obs[v]
+        o2 = np.concatenate([obs, np.concatenate([obs[:, :1], obs[:, :-1]], 1)], -1)[v]
+        return qs, o1, o2, full[..., VEL][v]
+
+    tr = rows(cp["q_tr"], cp["obs_tr"], cp["full_tr"], cp["len_tr"])
+    te = rows(cp["q_te"], cp["obs_te"], cp["full_te"], cp["len_te"])
+    r2_q = _r2(tr[0], tr[3], te[0], te[3])
+    r2_o = _r2(tr[1], tr[3], te[1], te[3])
+    r2_oo = _r2(tr[2], tr[3], te[2], te[3])
+    fmt = lambda r: f"x_dot {r[0]:.3f}, theta_dot {r[1]:.3f}"
+    print(f"\n[CP] held-out velocity R^2 ({len(te[0])} steps): from q_t: {fmt(r2_q)}; "
+          f"from o_t: {fmt(r2_o)}; from [o_t, o_t-1] (reference): {fmt(r2_oo)}")
+    assert np.all(r2_q > r2_o + 0.2), (r2_q, r2_o)
+
+
+def test_refinement_lowers_heldout_horizon_loss(cp):
+    m = cp["model"]
+    use = np.flatnonzero(cp["len_tr"] > cp["cfg"].past_len + K)[:N_REFINE]  # usable episodes
+    t_r = int(cp["len_tr"][use].max())
+    o, a = (jnp.asarray(x[use, :t_r]) for x in (cp["obs_tr"], cp["act_tr"]))
+    l = jnp.asarray(cp["len_tr"][use])
+    t0 = time.perf_counter()
+    refined, hist = jax.block_until_ready(jax.jit(psr.refine, static_argnames="config")(
+        m, o, a, l, RCFG))
+    dt = time.perf_counter() - t0
+    te = [jnp.asarray(cp[x]) for x in ("obs_te", "act_te", "len_te")]
+    before, n = psr.horizon_losses(m, *te)
+    after, _ = psr.horizon_losses(refined, *te)
+    b, a_ = float(before.sum() / n.sum()), float(after.sum() / n.sum())
+    print(f"\n[CP] refine on {len(use)} usable episodes (T={t_r}) (max_epochs={RCFG.max_epochs}, "
+          f"else SPEC sec. 5): {int(hist.num_epochs)} epochs in {dt:.1f} s (incl. compile), "
+          f"val {float(hist.val_init):.4f} -> {float(hist.best_val):.4f}; held-out horizon "
+          f"loss/window {b:.5f} -> {a_:.5f} ({(1 - a_ / b):.1%} lower)")
+    print("[CP] refine lr per epoch", np.asarray(hist.lr))
+    print(f"[CP] module wall time so far {time.perf_counter() - cp['t0']:.0f} s")
+    assert np.isfinite(a_) and a_ < b
