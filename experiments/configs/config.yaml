@@ -14,6 +14,7 @@ train:
 
 seeds: 3
 seed: 0
+budget: cpu              # cpu: small CartPole budgets for a ~10-minute CPU run; paper: the SPEC budgets
 run_dir: null            # null = runs/<env>-<algo>-<timestamp>
 resume: false
 overwrite: false

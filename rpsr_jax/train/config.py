@@ -53,6 +53,8 @@ TASK_DEFAULTS: Mapping[str, Mapping[str, Any]] = types.MappingProxyType(
                 "algo.dqn.eps_min": 0.1,
                 "algo.dqn.batch_size": 64,
                 "train.episodes": 5000,
+                "algo.psr.refine_epochs": 100,
+                "algo.dqn.eps_decay_updates": 100_000,
             }
         ),
         "swimmer": types.MappingProxyType(
@@ -67,6 +69,8 @@ TASK_DEFAULTS: Mapping[str, Mapping[str, Any]] = types.MappingProxyType(
                 "algo.dqn.eps_min": 0.1,
                 "algo.dqn.batch_size": 32,
                 "train.episodes": 1000,
+                "algo.psr.refine_epochs": 100,
+                "algo.dqn.eps_decay_updates": 100_000,
             }
         ),
         "reacher": types.MappingProxyType(
@@ -81,8 +85,34 @@ TASK_DEFAULTS: Mapping[str, Mapping[str, Any]] = types.MappingProxyType(
                 "algo.dqn.eps_min": 0.0,
                 "algo.dqn.batch_size": 8,
                 "train.episodes": 8000,
+                "algo.psr.refine_epochs": 100,
+                "algo.dqn.eps_decay_updates": 100_000,
             }
         ),
+    }
+)
+
+BUDGETS = ("cpu", "paper")
+
+# budget="cpu" (the CLI's no-argument run): smaller budgets for the tasks a
+# 2-core CPU can train in about ten minutes; a task absent here keeps the paper's
+# budget. Applied before TASK_DEFAULTS, to fields left None only.
+BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingProxyType(
+    {
+        "cpu": types.MappingProxyType(
+            {
+                "cartpole": types.MappingProxyType(
+                    {
+                        "algo.psr.explore_episodes": 300,
+                        "algo.psr.explore_max_len": 100,
+                        "algo.psr.refine_epochs": 10,
+                        "algo.dqn.eps_decay_updates": 20_000,
+                        "train.episodes": 600,
+                    }
+                ),
+            }
+        ),
+        "paper": types.MappingProxyType({}),
     }
 )
 
@@ -244,7 +274,7 @@ class PSRConfigSpec:
     explore_episodes: int | None = None
     explore_max_len: int | None = None
     refine: bool = True
-    refine_epochs: int = 100
+    refine_epochs: int | None = None  # None = task default (100)
     refine_lr: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -261,7 +291,7 @@ class PSRConfigSpec:
         min_len = self.past_len + self.fut_len + 1
         _int(f"{p}.explore_max_len", self.explore_max_len, min_len, optional=True)
         _bool(f"{p}.refine", self.refine)
-        _int(f"{p}.refine_epochs", self.refine_epochs, 0)
+        _int(f"{p}.refine_epochs", self.refine_epochs, 1, optional=True)
         _set(self, "refine_lr", _float(f"{p}.refine_lr", self.refine_lr, 0.0, lo_open=True))
 
 
@@ -275,7 +305,7 @@ class DQNConfig:
     lr: float | None = None
     eps_min: float | None = None
     batch_size: int | None = None
-    eps_decay_updates: int = 100_000
+    eps_decay_updates: int | None = None  # None = task default (100,000)
     buffer_capacity: int = 50_000
     target_sync: int = 1001
     learning_starts_episodes: int = 50
@@ -287,7 +317,7 @@ class DQNConfig:
         _set(self, "hidden", _int_tuple(f"{p}.hidden", self.hidden, 1, optional=True))
         _set(self, "lr", _float(f"{p}.lr", self.lr, 0.0, lo_open=True, optional=True))
         _set(self, "eps_min", _float(f"{p}.eps_min", self.eps_min, 0.0, 1.0, optional=True))
-        _int(f"{p}.eps_decay_updates", self.eps_decay_updates, 1)
+        _int(f"{p}.eps_decay_updates", self.eps_decay_updates, 1, optional=True)
         _int(f"{p}.buffer_capacity", self.buffer_capacity, 1)
         _int(f"{p}.batch_size", self.batch_size, 1, optional=True)
         if self.batch_size is not None and self.batch_size > self.buffer_capacity:
@@ -370,6 +400,7 @@ class ExperimentConfig:
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
     seeds: int = 3
     seed: int = 0
+    budget: str = "cpu"  # "cpu": BUDGET_DEFAULTS' small CPU budgets where a task has one; "paper": SPEC's
     run_dir: str | None = None
     resume: bool = False
     overwrite: bool = False
@@ -380,6 +411,7 @@ class ExperimentConfig:
         _instance("train", self.train, TrainConfig)
         _int("seeds", self.seeds, 1)
         _int("seed", self.seed, 0)
+        _choice("budget", self.budget, BUDGETS)
         if self.run_dir is not None and (not isinstance(self.run_dir, str) or not self.run_dir):
             _fail("run_dir", self.run_dir, "a non-empty path string or None")
         _bool("resume", self.resume)
@@ -431,7 +463,8 @@ def resolve(cfg: ExperimentConfig) -> ExperimentConfig:
                 f"env.name={cfg.env.name!r} has no task defaults; set explicitly: {missing}"
             )
         return cfg
-    for key, value in table.items():
+    overlay = BUDGET_DEFAULTS[cfg.budget].get(cfg.env.name, {})
+    for key, value in list(overlay.items()) + list(table.items()):
         if _get(cfg, key) is None:
             cfg = _replace(cfg, key, value)
     return cfg

@@ -41,7 +41,7 @@ BAD = [
     ({"env": {"max_steps": 0}}, "env.max_steps must be an int >= 1 or None, got 0"),
     ({"env": {"num_envs": 0}}, "env.num_envs must be an int >= 1, got 0"),
     ({"env": 3}, "env must be a mapping"),
-    ({"algo": {"name": "ppo"}}, "algo.name must be one of ['rpsr_dqn'], got 'ppo'"),
+    ({"algo": {"name": "ppo"}}, "algo.name must be one of ['rpsr_dqn', 'dqn_1frame', "),
     ({"algo": {"psr": {"p": 0}}}, "algo.psr.p must be an int >= 1 or None, got 0"),
     ({"algo": {"psr": {"kw": 0}}}, "algo.psr.kw must be a finite float > 0 and <= 100"),
     ({"algo": {"psr": {"kw": 101}}}, "algo.psr.kw must be"),
@@ -56,7 +56,7 @@ BAD = [
     # SPEC sec. 2: shorter than L + k + 1 gives no window.
     ({"algo": {"psr": {"explore_max_len": 20}}}, "algo.psr.explore_max_len must be an int >= 21"),
     ({"algo": {"psr": {"refine": 1}}}, "algo.psr.refine must be a bool"),
-    ({"algo": {"psr": {"refine_epochs": -1}}}, "algo.psr.refine_epochs must be an int >= 0"),
+    ({"algo": {"psr": {"refine_epochs": -1}}}, "algo.psr.refine_epochs must be an int >= 1 or None"),
     ({"algo": {"psr": {"refine_lr": -1e-3}}}, "algo.psr.refine_lr must be"),
     ({"algo": {"dqn": {"hidden": [40, 0]}}}, "algo.dqn.hidden must be a non-empty list of ints >= 1"),
     ({"algo": {"dqn": {"hidden": []}}}, "algo.dqn.hidden must be"),
@@ -133,7 +133,7 @@ def test_normalisation_ints_to_floats_and_lists_to_tuples():
 
 @pytest.mark.parametrize("env", ["cartpole", "swimmer", "reacher"])
 def test_resolve_fills_the_task_defaults(env):
-    cfg = resolve(from_dict({"env": {"name": env}}))
+    cfg = resolve(from_dict({"env": {"name": env}, "budget": "paper"}))
     table = C.TASK_DEFAULTS[env]
     for key, value in table.items():
         node = cfg
@@ -157,7 +157,7 @@ def test_resolve_matches_spec_table():
         "reacher": (10, 95, (50, 32), 1e-4, 0.0, 8, 8000, 50),
     }
     for env, (p, kw, hidden, lr, eps, bs, episodes, steps) in spec.items():
-        c = resolve(from_dict({"env": {"name": env}}))
+        c = resolve(from_dict({"env": {"name": env}, "budget": "paper"}))
         got = (c.algo.psr.p, c.algo.psr.kw, c.algo.dqn.hidden, c.algo.dqn.lr, c.algo.dqn.eps_min,
                c.algo.dqn.batch_size, c.train.episodes, c.env.max_steps)
         assert got == (p, kw, hidden, lr, eps, bs, episodes, steps), env
@@ -196,7 +196,7 @@ def test_to_dict_is_plain():
     d = to_dict(resolve(ExperimentConfig()))
     json.dumps(d)  # JSON-ready
     assert d["algo"]["dqn"]["hidden"] == [40]
-    assert set(d) == {"env", "algo", "train", "seeds", "seed", "run_dir", "resume", "overwrite"}
+    assert set(d) == {"env", "algo", "train", "seeds", "seed", "budget", "run_dir", "resume", "overwrite"}
 
 
 def test_config_hash_is_stable_and_sensitive():
@@ -217,7 +217,7 @@ def test_config_hash_is_stable_and_sensitive():
 def test_config_hash_fixed_value():
     # Pinned so an accidental change of the hashing scheme or of a default
     # (which makes old checkpoints unresumable) is noticed. Update deliberately.
-    assert config_hash(ExperimentConfig()) == "939fdda63a59bfc3"
+    assert config_hash(ExperimentConfig()) == "8cc1130df35c0913"
 
 
 def test_unknown_task_without_defaults(monkeypatch):
@@ -228,9 +228,25 @@ def test_unknown_task_without_defaults(monkeypatch):
     full = dict(
         env=EnvConfig(name="pendulum", max_steps=100),
         algo=AlgoConfig(
-            psr=PSRConfigSpec(p=5, kw=90, explore_episodes=10, explore_max_len=50),
-            dqn=DQNConfig(hidden=(8,), lr=1e-3, eps_min=0.1, batch_size=4),
+            psr=PSRConfigSpec(p=5, kw=90, explore_episodes=10, explore_max_len=50, refine_epochs=3),
+            dqn=DQNConfig(hidden=(8,), lr=1e-3, eps_min=0.1, batch_size=4, eps_decay_updates=100),
         ),
         train=TrainConfig(episodes=10),
     )
     assert resolve(ExperimentConfig(**full)) == ExperimentConfig(**full)
+
+
+def test_cpu_budget_shrinks_cartpole_only_and_keeps_explicit_values():
+    cpu = resolve(from_dict({}))
+    paper = resolve(from_dict({"budget": "paper"}))
+    assert cpu.budget == "cpu" and paper.train.episodes == 5000
+    assert cpu.train.episodes == C.BUDGET_DEFAULTS["cpu"]["cartpole"]["train.episodes"] < 5000
+    assert cpu.algo.psr.explore_episodes < paper.algo.psr.explore_episodes
+    for env in ("swimmer", "reacher"):  # no CPU overlay: the paper's budget
+        a = resolve(from_dict({"env": {"name": env}}))
+        b = resolve(from_dict({"env": {"name": env}, "budget": "paper"}))
+        assert a.train == b.train and a.algo == b.algo
+    explicit = resolve(from_dict({"train": {"episodes": 7}, "algo": {"psr": {"refine_epochs": 2}}}))
+    assert explicit.train.episodes == 7 and explicit.algo.psr.refine_epochs == 2
+    with pytest.raises(ValueError, match="budget must be one of"):
+        from_dict({"budget": "huge"})

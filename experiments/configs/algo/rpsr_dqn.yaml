@@ -13,14 +13,14 @@ psr:
   explore_episodes: null
   explore_max_len: null
   refine: true
-  refine_epochs: 100
+  refine_epochs: null     # null = task default (100; 10 under budget=cpu on cartpole)
   refine_lr: 1.0e-4
 dqn:
   hidden: null
   lr: null
   eps_min: null
   batch_size: null
-  eps_decay_updates: 100000
+  eps_decay_updates: null  # null = task default (100000; 20000 under budget=cpu on cartpole)
   buffer_capacity: 50000
   target_sync: 1001
   learning_starts_episodes: 50
