@@ -291,7 +291,9 @@ class PSRConfigSpec:
         min_len = self.past_len + self.fut_len + 1
         _int(f"{p}.explore_max_len", self.explore_max_len, min_len, optional=True)
         _bool(f"{p}.refine", self.refine)
-        _int(f"{p}.refine_epochs", self.refine_epochs, 1, optional=True)
+        # refinement validates every 5 epochs and returns the best-validated parameters:
+        # fewer epochs than that would silently change nothing.
+        _int(f"{p}.refine_epochs", self.refine_epochs, 5, optional=True)
         _set(self, "refine_lr", _float(f"{p}.refine_lr", self.refine_lr, 0.0, lo_open=True))
 
 

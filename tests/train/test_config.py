@@ -56,7 +56,7 @@ BAD = [
     # SPEC sec. 2: shorter than L + k + 1 gives no window.
     ({"algo": {"psr": {"explore_max_len": 20}}}, "algo.psr.explore_max_len must be an int >= 21"),
     ({"algo": {"psr": {"refine": 1}}}, "algo.psr.refine must be a bool"),
-    ({"algo": {"psr": {"refine_epochs": -1}}}, "algo.psr.refine_epochs must be an int >= 1 or None"),
+    ({"algo": {"psr": {"refine_epochs": -1}}}, "algo.psr.refine_epochs must be an int >= 5 or None"),
     ({"algo": {"psr": {"refine_lr": -1e-3}}}, "algo.psr.refine_lr must be"),
     ({"algo": {"dqn": {"hidden": [40, 0]}}}, "algo.dqn.hidden must be a non-empty list of ints >= 1"),
     ({"algo": {"dqn": {"hidden": []}}}, "algo.dqn.hidden must be"),
@@ -228,7 +228,7 @@ def test_unknown_task_without_defaults(monkeypatch):
     full = dict(
         env=EnvConfig(name="pendulum", max_steps=100),
         algo=AlgoConfig(
-            psr=PSRConfigSpec(p=5, kw=90, explore_episodes=10, explore_max_len=50, refine_epochs=3),
+            psr=PSRConfigSpec(p=5, kw=90, explore_episodes=10, explore_max_len=50, refine_epochs=5),
             dqn=DQNConfig(hidden=(8,), lr=1e-3, eps_min=0.1, batch_size=4, eps_decay_updates=100),
         ),
         train=TrainConfig(episodes=10),
@@ -246,7 +246,7 @@ def test_cpu_budget_shrinks_cartpole_only_and_keeps_explicit_values():
         a = resolve(from_dict({"env": {"name": env}}))
         b = resolve(from_dict({"env": {"name": env}, "budget": "paper"}))
         assert a.train == b.train and a.algo == b.algo
-    explicit = resolve(from_dict({"train": {"episodes": 7}, "algo": {"psr": {"refine_epochs": 2}}}))
-    assert explicit.train.episodes == 7 and explicit.algo.psr.refine_epochs == 2
+    explicit = resolve(from_dict({"train": {"episodes": 7}, "algo": {"psr": {"refine_epochs": 6}}}))
+    assert explicit.train.episodes == 7 and explicit.algo.psr.refine_epochs == 6
     with pytest.raises(ValueError, match="budget must be one of"):
         from_dict({"budget": "huge"})
