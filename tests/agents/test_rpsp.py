@@ -1,0 +1,108 @@
+"""RPSP: returns-to-go, the joint loss's gradient reaches the filter, stepping, learning on PO CartPole."""
+
+import csv
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rpsr_jax import envs
+from rpsr_jax.agents import algorithms, rpsp
+from rpsr_jax.agents.dqn_agent import AgentHyper
+from rpsr_jax.envs.rollout import random_episodes
+from rpsr_jax.train import loop
+from rpsr_jax.train.config import from_dict, resolve
+
+# A small filter: what is tested is the joint training, not the fit.
+PSR_SMALL = {"num_rff": 100, "explore_episodes": 100, "explore_max_len": 40, "past_len": 5, "fut_len": 5,
+             "refine": False}
+
+
+def test_returns_to_go_bootstrap_at_end_and_truncation_not_termination():
+    r = jnp.ones((4,))
+    done = jnp.array([0.0, 1.0, 0.0, 1.0])
+    term = jnp.array([0.0, 1.0, 0.0, 0.0])  # step 1 terminates, step 3 is truncated
+    boot = jnp.array([0.0, 7.0, 0.0, 10.0])
+    g = rpsp.returns_to_go(r, done, term, boot, jnp.asarray(100.0), gamma=0.5)
+    # step 3: truncated -> 1 + 0.5 * 10; step 2: 1 + 0.5 * g3; step 1: terminal -> 1; step 0: 1 + 0.5.
+    np.testing.assert_allclose(g, [1.5, 1.0, 1 + 0.5 * 6.0, 6.0], rtol=1e-6)
+    g_end = rpsp.returns_to_go(r, jnp.zeros(4), jnp.zeros(4), boot, jnp.asarray(8.0), gamma=0.5)
+    np.testing.assert_allclose(g_end[-1], 1 + 0.5 * 8.0, rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cfg = resolve(from_dict({
+        "algo": {"name": "rpsp", "psr": PSR_SMALL, "rpsp_rollout_len": 8},
+        "env": {"num_envs": 2}, "seeds": 1,
+    }))
+    s = loop.build(cfg)
+    model, _ = jax.jit(s.spec.prepare)(jax.random.PRNGKey(0))
+    return cfg, s, model
+
+
+def test_joint_loss_gradient_reaches_the_filter_parameters(setup):
+    cfg, s, model = setup
+    hp = algorithms.agent_hyper(cfg)
+    agent, joint_loss = rpsp.make_agent(s.venv, hp, rpsp.RPSPHyper(rollout_len=8), fut_len=5)
+    state = jax.jit(agent.init)(jax.random.PRNGKey(1), model)
+    step = jax.jit(agent.step)
+    for _ in range(7):  # a full segment minus one: recorded, not yet used
+        state, m = step(state)
+        assert float(m.loss) == 0.0
+    before = state
+    state, m = step(state)
+    assert int(state.dqn.updates) == 1 and int(state.seg_pos) == 0 and float(m.loss) != 0.0
+    tp = rpsp._trainable(before.enc_params)
+    seg = before.seg._replace(**{f: getattr(state.seg, f) for f in rpsp.Segment._fields})
+    for weight, name in ((0.0, "policy gradient"), (1.0, "joint")):
+        _, jl = rpsp.make_agent(s.venv, hp, rpsp.RPSPHyper(rollout_len=8, pred_weight=weight), fut_len=5)
+        (_, aux), (g_pv, g_f) = jax.jit(jax.value_and_grad(jl, argnums=(0, 1), has_aux=True))(
+            before.dqn.params, tp, before.enc_params, seg, before.seg_q)
+        # q0 enters a segment only through an episode start inside it.
+        fields = ("W_s2ex", "W_s2oo") + (("q0",) if float(seg.done.sum()) > 0 else ())
+        for field in fields:
+            g = np.asarray(getattr(g_f, field))
+            assert np.all(np.isfinite(g)) and np.abs(g).max() > 0, (name, field)
+        assert (np.abs(np.asarray(g_f.W_h)).max() > 0) == (weight > 0), name  # W_h: prediction only
+        assert all(np.abs(np.asarray(x)).max() > 0 for x in jax.tree.leaves(g_pv["policy"])), name
+    assert float(aux["pred"]) > 0
+    # The update moved the filter that now acts.
+    assert not np.allclose(state.enc_params.filter.W_s2ex, before.enc_params.filter.W_s2ex)
+    assert not np.allclose(state.enc_params.W_h, before.enc_params.W_h)
+    chex.assert_shape(state.q, (2, before.q.shape[1]))
+    chex.assert_shape([m.done, m.episode_return, m.episode_length], (2,))
+
+
+def test_rollout_len_below_fut_len_is_refused(setup):
+    cfg, s, _ = setup
+    with pytest.raises(ValueError, match="rpsp_rollout_len"):
+        rpsp.make_agent(s.venv, algorithms.agent_hyper(cfg), rpsp.RPSPHyper(rollout_len=4), fut_len=5)
+
+
+LEARN = {
+    "env": {"name": "cartpole", "obs_mask": "paper", "num_envs": 8},
+    "algo": {"name": "rpsp", "psr": PSR_SMALL, "rpsp_rollout_len": 16, "dqn": {"lr": 3e-3}},
+    "train": {"episodes": 500, "chunk_steps": 250, "checkpoint_every": 100, "progress": False},
+    "seeds": 2,
+}
+
+
+# Slow: about 16,000 env steps per seed are needed; measured with /tmp/rpsp_learn.py
+# (the same settings, loop.make_chunk) on this shared 2-core CPU: ~350 s for
+# last-25 means of 50.2 / 56.6 (seeds 0 / 1) after ~430 episodes vs ~22-25 random.
+@pytest.mark.slow
+def test_rpsp_learns_partially_observed_cartpole(tmp_path):
+    cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path)}))
+    loop.train(cfg, tmp_path)
+    with open(tmp_path / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    per_seed = [[float(r["return"]) for r in rows if r["seed"] == s] for s in ("0", "1")]
+    last = float(np.mean([np.mean(r[-25:]) for r in per_seed]))
+    env = envs.make("cartpole", obs_mask="paper", max_steps=200)
+    ep = random_episodes(env, jax.random.PRNGKey(123), 400, 200)
+    rand = float(jnp.mean(jnp.sum(ep.reward, axis=1)))
+    print(f"RPSP last-25 mean {last:.1f} vs random {rand:.1f}")
+    assert last >= 2.0 * rand, (last, rand)
