@@ -1,6 +1,9 @@
 """Filter throughput (SPEC sec. 4) on CPU: JAX scan vs the float64-style NumPy peer.
 
-Run from the repo root: python -m benchmarks.filter_throughput [--quick]
+Run from the repo root: python -m benchmarks.filter_throughput [--quick] [--reps R]
+Default: JAX scans of 200 steps (best of --reps=1 timed runs after a warm-up call), then
+the 2SR fit and BPTT refinement wall time for the CartPole configuration in a child
+process (--fit-child), whose ru_maxrss gives the peak memory.
 Writes benchmarks/results/filter_throughput_cpu.json. Figures printed by this run only.
 """
 
@@ -12,6 +15,7 @@ import json
 import os
 import platform
 import resource
+import sys
 import time
 
 import jax
@@ -50,7 +54,7 @@ def params(p, seed=0):
     return P._replace(**{f: jnp.asarray(getattr(P, f), jnp.float32) for f in P._fields[:6]})
 
 
-def timeit(f, *a, reps=3):
+def timeit(f, *a, reps=1):
     jax.block_until_ready(f(*a))
     best = np.inf
     for _ in range(reps):
@@ -58,12 +62,60 @@ def timeit(f, *a, reps=3):
     return best
 
 
+def fit_child(n_episodes, refine_epochs):
+    """2SR fit + refinement on PO CartPole random-policy episodes; prints one JSON line."""
+    from rpsr_jax import envs
+    from rpsr_jax.envs.rollout import random_episodes
+    rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB (Linux: KiB)
+    env = envs.make("cartpole")
+    ep = random_episodes(env, jax.random.key(0), n_episodes, 200)
+    lens = np.asarray(ep.lengths)
+    t_max = int(lens.max())  # trim the zero padding past the longest episode
+    obs, act = np.asarray(ep.obs)[:, :t_max], np.asarray(ep.act)[:, :t_max]
+    base = psr.PSRConfig(p=20, kw=90.0)
+    info = psr.validate_data(obs, act, lens, base)
+    cfg = psr.PSRConfig(p=20, kw=90.0, max_windows=-(-info["num_windows"] // 500) * 500)
+    rss0 = rss()
+    fitj = jax.jit(psr.fit, static_argnames="config")
+    t0 = time.perf_counter(); model = jax.block_until_ready(fitj(jax.random.key(1), obs, act, lens, cfg))
+    fit_first = time.perf_counter() - t0
+    t0 = time.perf_counter(); model = jax.block_until_ready(fitj(jax.random.key(1), obs, act, lens, cfg))
+    fit_warm = time.perf_counter() - t0
+    rss_fit = rss()
+    use = lens > cfg.past_len + cfg.fut_len
+    o, a, l = (jnp.asarray(x[use]) for x in (obs, act, lens))
+    rcfg = psr.RefineConfig(max_epochs=refine_epochs)
+    refj = jax.jit(psr.refine, static_argnames="config")
+    t0 = time.perf_counter(); jax.block_until_ready(refj(model, o, a, l, rcfg)); ref_first = time.perf_counter() - t0
+    t0 = time.perf_counter(); _, hist = jax.block_until_ready(refj(model, o, a, l, rcfg))
+    ref_warm = time.perf_counter() - t0
+    out = dict(n_episodes=n_episodes, usable_episodes=info["num_episodes"], windows=info["num_windows"],
+               T=t_max, config=dict(p=cfg.p, kw=cfg.kw, max_windows=cfg.max_windows,
+                                    max_bandwidth_rows=cfg.max_bandwidth_rows, num_rff=cfg.num_rff),
+               fit_s_first_call=fit_first, fit_s=fit_warm, refine_epochs=int(hist.num_epochs),
+               refine_trajectories=int(use.sum()), refine_s_first_call=ref_first, refine_s=ref_warm,
+               refine_s_per_epoch=ref_warm / max(int(hist.num_epochs), 1),
+               refine_100_epochs_projected_s=100 * ref_warm / max(int(hist.num_epochs), 1),
+               peak_rss_mib_before_fit=rss0, peak_rss_mib_after_fit=rss_fit, peak_rss_mib_after_refine=rss(),
+               memory_note="ru_maxrss of the child process (peak resident set), read before the fit, "
+                           "after the fit and after refinement; deltas are the peak growth")
+    print("FITJSON " + json.dumps(out), flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--reps", type=int, default=1)
+    ap.add_argument("--fit-episodes", type=int, default=1000)
+    ap.add_argument("--refine-epochs", type=int, default=1)
+    ap.add_argument("--fit-child", action="store_true")
+    ap.add_argument("--skip-fit", action="store_true")
     args = ap.parse_args()
+    if args.fit_child:
+        return fit_child(args.fit_episodes, args.refine_epochs)
     T = args.steps
+    reps = args.reps
     n = 2048
     x = jnp.ones((n, n), jnp.float32)
     mm = jax.jit(lambda a: a @ a)
@@ -83,10 +135,10 @@ def main():
             q0 = jnp.asarray(rng.normal(size=(B, p)) / np.sqrt(p), jnp.float32)
             res = dict(p=p, batch=B, steps=T, flops_per_update=fl)
             vm = jax.jit(lambda q, o, a: jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, o, a)[:, -1])
-            res["jax_vmap_scan"] = B * T / timeit(vm, q0, po, pa)
+            res["jax_vmap_scan"] = B * T / timeit(vm, q0, po, pa, reps=reps)
             for solver in ("unrolled", "lapack"):
                 fb = jax.jit(lambda q, o, a, s=solver: psr.filter_scan_batched(P, q, o, a, solver=s))
-                res[f"jax_batched_{solver}"] = B * T / timeit(fb, q0, po, pa)
+                res[f"jax_batched_{solver}"] = B * T / timeit(fb, q0, po, pa, reps=reps)
             # NumPy: one stream at a time (authors' way), few streams/steps, normalised per update
             ns, nt = min(B, 2), min(T, 20)
             t0 = time.perf_counter()
@@ -111,7 +163,7 @@ def main():
                     def step(q, xs):
                         return psr.filter_update_batched(P, q, psr.apply_features(fo, xs[0]), psr.apply_features(fa, xs[1])), None
                     return jax.lax.scan(step, q, (o, a))[0]
-                res["jax_batched_with_features"] = B * T / timeit(jax.jit(with_feats), q0, ro, ra)
+                res["jax_batched_with_features"] = B * T / timeit(jax.jit(with_feats), q0, ro, ra, reps=reps)
                 res["flops_per_update_with_features"] = fl + flops_feats(2, 1, D, p, p)
             for k, v in list(res.items()):
                 if k.startswith(("jax_", "numpy_")):
@@ -122,11 +174,23 @@ def main():
                   f"batched-unrolled {res['jax_batched_unrolled']:.3g}/s ({res['jax_batched_unrolled_frac_matmul']:.1%})  "
                   f"batched-lapack {res['jax_batched_lapack']:.3g}/s  np-1 {res['numpy_one_stream']:.3g}/s  "
                   f"np-batched {res['numpy_batched_f32']:.3g}/s", flush=True)
-    out = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
-               cpus=os.cpu_count(), jax=jax.__version__, matmul_gflops=rate / 1e9, rows=rows,
+    fit = None
+    if not args.skip_fit:
+        import subprocess
+        cmd = [sys.executable, "-m", "benchmarks.filter_throughput", "--fit-child",
+               "--fit-episodes", str(args.fit_episodes), "--refine-epochs", str(args.refine_epochs)]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        line = [x for x in r.stdout.splitlines() if x.startswith("FITJSON ")]
+        if r.returncode or not line:
+            raise RuntimeError(f"fit child failed: {r.stderr[-2000:]}")
+        fit = json.loads(line[0][len("FITJSON "):])
+        print("fit/refine:", json.dumps(fit), flush=True)
+    out = dict(command="python -m benchmarks.filter_throughput " + " ".join(sys.argv[1:]), date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
+               cpus=os.cpu_count(), jax=jax.__version__, matmul_gflops=rate / 1e9, rows=rows, reps=reps, fit_cartpole=fit,
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                notes="numpy_one_stream: 2 streams x 20 steps float64 (reference); numpy_batched: 20 steps float32; "
-                     "JAX: full scan of `steps`. Rates are filter updates per second.")
+                     f"JAX: full scan of `steps`, best of {reps} timed run(s) after a warm-up call. Rates are filter updates per second. "
+                     "peak_rss_mib: this (parent) process.")
     os.makedirs("benchmarks/results", exist_ok=True)
     with open("benchmarks/results/filter_throughput_cpu.json", "w") as f:
         json.dump(out, f, indent=1)
