@@ -1,0 +1,56 @@
+"""RPSR-DQN end to end on the partially observable CartPole: it learns, and seeds differ."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rpsr_jax import envs
+from rpsr_jax.envs.rollout import random_episodes
+from rpsr_jax.train import loop
+from rpsr_jax.train.config import from_dict, resolve
+
+# A few minutes on a 2-core CPU: a small exploration budget (SPEC section 2:
+# stated in episodes; random CartPole episodes last ~25 steps, so 100 observations
+# cut almost none), 5 epochs of BPTT (one validation check: refinement returns the
+# best-validated parameters, so fewer epochs than RefineConfig.check_every change
+# nothing), epsilon decayed over 20k updates.
+LEARN = {
+    "seeds": 2,
+    "algo": {
+        "psr": {"explore_episodes": 300, "explore_max_len": 100, "refine_epochs": 5},
+        "dqn": {"eps_decay_updates": 20_000, "learning_starts_episodes": 20},
+    },
+    "train": {"episodes": 500, "chunk_steps": 1000, "checkpoint_every": 100, "progress": False},
+}
+
+
+def random_policy_mean_return(num_episodes=1000):
+    env = envs.make("cartpole")
+    eps = random_episodes(env, jax.random.PRNGKey(123), num_episodes, 200)
+    return float(jnp.mean(jnp.sum(eps.reward, axis=1)))
+
+
+def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
+    rand = random_policy_mean_return()
+    cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path / "run")}))
+    summary = loop.train(cfg, tmp_path / "run")
+    last25 = [summary["per_seed"][str(s)]["last25_mean"] for s in range(2)]
+    mean_last25 = float(np.mean(last25))
+    errors = json.loads((tmp_path / "run" / "filter_errors.json").read_text())
+    print(f"\nrandom policy mean return {rand:.2f}; RPSR-DQN last-25 mean per seed {last25} "
+          f"(mean {mean_last25:.1f}, ratio {mean_last25 / rand:.2f}); "
+          f"held-out horizon error before/after refinement {errors['before_refine']['horizon']} / "
+          f"{errors['after_refine']['horizon']}")
+    assert 15 < rand < 35  # the measured random policy, sanity
+    assert mean_last25 >= 3 * rand
+    # Refinement changed the filter and lowered its held-out horizon error.
+    assert all(a < b for a, b in zip(errors["after_refine"]["horizon"], errors["before_refine"]["horizon"]))
+    # Seeds have their own exploration data and features: their filters differ.
+    params = np.load(tmp_path / "run" / "final_params.npz")
+    enc = [k for k in params.files if k.startswith("encoder")]
+    assert enc and all(params[k].shape[0] == 2 for k in enc)
+    assert any(not np.array_equal(params[k][0], params[k][1]) for k in enc)
+    assert errors["explore_episodes"] == [300, 300]
+    assert errors["explore_env_steps"][0] != errors["explore_env_steps"][1]
