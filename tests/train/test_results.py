@@ -173,4 +173,5 @@ def test_plot_curves_by_steps_interpolates_with_nan_outside():
 
 def test_default_config_resolves_in_rundir(tmp_path):
     rd = RunDir(tmp_path, ExperimentConfig())
-    assert rd.cfg.train.episodes == 5000
+    assert rd.cfg.train.episodes == 600  # budget="cpu" (the default) on CartPole
+    assert RunDir(tmp_path, ExperimentConfig(budget="paper")).cfg.train.episodes == 5000
