@@ -76,6 +76,41 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
     }
 
 
+SECTION = "## Training throughput"
+
+
+def record(json_path: str, md_path: str = "benchmarks/RESULTS.md", note: str = "") -> None:
+    """Writes the "## Training throughput" section of RESULTS.md from a result JSON (figures are never typed)."""
+    with open(json_path) as f:
+        res = json.load(f)
+    meta, rows = res["meta"], res["rows"]
+    lines = [
+        SECTION,
+        "",
+        f"Command: `{meta['command']}`; devices {meta['devices']}, {meta['cpu_count']} CPU cores, "
+        f"jax {meta['jax']}; date {meta['date']}. Generated from `{json_path}`.",
+        "Training env steps per second over all seeds (filter, replay and gradient updates included), "
+        "measured over the chunks after the first; prepare = exploration + 2SR fit (+ refinement) with "
+        f"the overrides {meta['overrides']} (they change preparation only, not the per-step work).",
+    ]
+    if note:
+        lines += ["", note]
+    lines += ["", "| task | seeds | prepare s | first chunk (compile) s | env steps/s | per seed |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['task']} | {r['seeds']} | {r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
+                     f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} |")
+    text = open(md_path).read() if os.path.exists(md_path) else "# Benchmark results\n"
+    block = "\n".join(lines) + "\n"
+    if SECTION in text:
+        head, rest = text.split(SECTION, 1)
+        nxt = rest.find("\n## ")
+        text = head + block + (rest[nxt + 1:] if nxt >= 0 else "")
+    else:
+        text = text.rstrip("\n") + "\n\n" + block
+    with open(md_path, "w") as f:
+        f.write(text)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", default="cartpole,reacher")
@@ -86,7 +121,12 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override, e.g. algo.psr.explore_episodes=200 (repeatable)")
     ap.add_argument("--out", default="benchmarks/results/train_throughput_cpu.json")
+    ap.add_argument("--record", metavar="JSON", help="only write RESULTS.md's section from this JSON")
+    ap.add_argument("--note", default="", help="a line added to the RESULTS.md section (with --record)")
     args = ap.parse_args(argv)
+    if args.record:
+        record(args.record, note=args.note)
+        return
     _cache()
     overrides = {}
     for kv in args.set:
