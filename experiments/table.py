@@ -37,7 +37,7 @@ IGNORED_KEYS = {"seed", "seeds", "run_dir", "resume", "overwrite", "train.progre
 
 
 class NoRunsError(RuntimeError):
-    pass
+    """No run directory (config.json + episodes.csv) was found under the given paths."""
 
 
 def find_run_dirs(paths: list[str]) -> list[Path]:

@@ -11,7 +11,6 @@ Three kinds, each checked from exit codes and the files written:
 """
 
 import csv
-import importlib
 import json
 import os
 import subprocess
@@ -158,21 +157,11 @@ def test_multirun_under_explicit_run_dir(tmp_path):
 # -- real training, tiny budget ---------------------------------------------
 
 
-def _trainer_missing():
-    try:
-        mod = importlib.import_module("rpsr_jax.train.loop")
-    except Exception as e:  # noqa: BLE001 - report whatever stops the import
-        return f"rpsr_jax.train.loop not importable yet: {type(e).__name__}: {e}"
-    return None if hasattr(mod, "train") else "rpsr_jax.train.loop has no train() yet"
-
-
-_skip = pytest.mark.skipif(_trainer_missing() is not None, reason=str(_trainer_missing()))
-
-
 def needs_trainer(f):
-    # Real training runs: a tiny budget still took > 5 minutes per run on the
-    # 2-core CPU (explore + 2SR + BPTT + jit), so opt in with -m slow.
-    return pytest.mark.slow(_skip(f))
+    # Real training runs: a tiny budget takes about 2 minutes per run on the
+    # 2-core CPU (explore + 2SR + BPTT + jit), so opt in with -m slow. The trainer
+    # must import: a missing one fails these tests rather than skipping them.
+    return pytest.mark.slow(f)
 
 
 def check_complete(run_dir, seeds, episodes):
