@@ -159,6 +159,14 @@ def main(argv=None):
          "device": f"{dev.platform}: {dev.device_kind}", "cpu_count": os.cpu_count(),
          "python": platform.python_version(), "jax": jax.__version__, "command": " ".join(sys.argv),
          "args": vars(args), "ours": {}, "gym_sync": {}, "gym_async": {}, "drift": {}}
+  path = args.out or os.path.join("benchmarks", "results", f"env_throughput_{tag}.json")
+  os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+
+  def save():  # after every measurement, so that a run cut off by a time limit keeps what it measured
+    with open(path + ".tmp", "w") as f:
+      json.dump(res, f, indent=1)
+    os.replace(path + ".tmp", path)
+
   rows = []
   for task in tasks:
     res["ours"][task], res["gym_sync"][task] = {}, {}
@@ -170,11 +178,13 @@ def main(argv=None):
         g = bench_gym(task, b, args.gym_steps, asynchronous=False)
         res["gym_sync"][task][b] = g
       rows.append((task, b, r["steps_per_s"], r["first_call_s"], g["steps_per_s"] if g else float("nan")))
+      save()
       print(f"{task:9s} B={b:6d}  ours {r['steps_per_s']:12.0f} steps/s  first call {r['first_call_s']:6.1f} s  "
             f"gym sync {rows[-1][4]:10.0f} steps/s", flush=True)
     if not args.no_gym:
       w = os.cpu_count() or 1
       res["gym_async"][task] = bench_gym(task, w, args.gym_steps, asynchronous=True)
+      save()
       print(f"{task:9s} gym AsyncVectorEnv ({w} workers): {res['gym_async'][task]['steps_per_s']:.0f} steps/s", flush=True)
   if not args.no_drift:
     for task in tasks:
@@ -195,10 +205,8 @@ def main(argv=None):
     print(f"\n| task | drift vs gymnasium over {args.drift_steps} steps, max rel err float32 | float64 |\n|---|---|---|")
     for task, d in res["drift"].items():
       print(f"| {task} | {d['float32']['max_rel_err']:.2e} | {d.get('float64', {}).get('max_rel_err', float('nan')):.2e} |")
-  path = args.out or os.path.join("benchmarks", "results", f"env_throughput_{tag}.json")
-  os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-  with open(path, "w") as f:
-    json.dump(res, f, indent=1)
+  res["complete"] = True
+  save()
   print(f"\nwrote {path}")
 
 

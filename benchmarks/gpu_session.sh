@@ -1,16 +1,47 @@
 #!/usr/bin/env bash
-# One lent-GPU session: environment and training throughput. Run from the repo root
-# on the device machine with the wheels of .whl/ installed (see benchmarks/RESULTS.md).
-# Writes JSON and logs under $OUT.
+# One lent-GPU call. Run from the repo root on the device machine with the wheels of
+# .whl/ installed on PYTHONPATH (see benchmarks/RESULTS.md). Writes JSON and logs under
+# $OUT; every script saves its JSON after each measurement, so a step cut off by its
+# time limit keeps what it measured.
+#
+#   STEPS=bench  training throughput (CartPole, Reacher; 1 and 8 seeds; Reacher 8 seeds
+#                with 16 envs a seed) and MJX env throughput at large batches
+#   STEPS=run    full runs: RUNS="env:algo env:algo ..." at the paper's budget, SEEDS seeds,
+#                each under RUN_T seconds; run directories (without checkpoints) go to $OUT/runs
 set -uo pipefail
 export PYTHONUNBUFFERED=1 RPSR_JAX_CACHE_DIR=/tmp/jax_cache
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 python -c "import jax; print(jax.devices())" >> "$OUT/gpu.txt" 2>&1
-timeout ${ENV_T:-240} python -m benchmarks.env_throughput --batch-sizes 1,64,1024,4096,16384,65536 \
-  --tasks ${ENV_TASKS:-reacher,cartpole,swimmer} --steps 200 --gym-steps 4000 --gym-max-batch 256 --no-drift \
-  --machine-tag gpu --out "$OUT/env_throughput_gpu.json" > "$OUT/env.log" 2>&1
-echo "env rc=$?" >> "$OUT/gpu.txt"
-timeout ${TRAIN_T:-300} python -m benchmarks.train_throughput --tasks cartpole,reacher --seeds 1,8 --chunks 5 \
-  --set algo.psr.refine_epochs=${REFINE_EPOCHS:-5} --out "$OUT/train_throughput_gpu.json" > "$OUT/train.log" 2>&1
-echo "train rc=$?" >> "$OUT/gpu.txt"
-tail -30 "$OUT/env.log" "$OUT/train.log"
+nproc >> "$OUT/gpu.txt"
+for step in ${STEPS:-bench}; do
+  case $step in
+  bench)
+    timeout ${TRAIN_T:-300} python -m benchmarks.train_throughput --tasks cartpole,reacher --seeds 1,8 --chunks 3 \
+      --set algo.psr.explore_episodes=40 --set algo.psr.explore_max_len=60 --set algo.psr.refine=false \
+      --out "$OUT/train_throughput_gpu.json" > "$OUT/train.log" 2>&1
+    echo "train rc=$?" >> "$OUT/gpu.txt"
+    timeout ${TRAIN16_T:-150} python -m benchmarks.train_throughput --tasks reacher --seeds 8 --chunks 3 \
+      --set algo.psr.explore_episodes=40 --set algo.psr.explore_max_len=60 --set algo.psr.refine=false \
+      --set env.num_envs=16 --set algo.dqn.replay_ratio=16 \
+      --out "$OUT/train_throughput_gpu_16envs.json" > "$OUT/train16.log" 2>&1
+    echo "train16 rc=$?" >> "$OUT/gpu.txt"
+    timeout ${ENV_T:-120} python -m benchmarks.env_throughput --batch-sizes 1,1024,16384,65536 \
+      --tasks ${ENV_TASKS:-reacher,swimmer} --steps 100 --no-gym --no-drift \
+      --machine-tag gpu --out "$OUT/env_throughput_gpu.json" > "$OUT/env.log" 2>&1
+    echo "env rc=$?" >> "$OUT/gpu.txt"
+    ;;
+  run)
+    mkdir -p "$OUT/runs"
+    for ea in ${RUNS:-cartpole:rpsr_dqn}; do
+      e=${ea%%:*}; a=${ea##*:}; d=/tmp/runs/$e-$a
+      t0=$(date +%s)
+      timeout ${RUN_T:-300} python -m experiments.run env=$e algo=$a seeds=${SEEDS:-8} budget=paper \
+        train.progress=false run_dir=$d ${RUN_ARGS:-} > "$OUT/run-$e-$a.log" 2>&1
+      echo "run $e $a rc=$? wall_s=$(( $(date +%s) - t0 ))" >> "$OUT/gpu.txt"
+      mkdir -p "$OUT/runs/$e-$a" && (cd $d && find . -path ./checkpoints -prune -o -type f -print | \
+        grep -v '\.npz$' | xargs -I{} cp --parents {} "$OUT/runs/$e-$a/") 2>/dev/null
+    done
+    ;;
+  esac
+done
+cat "$OUT/gpu.txt"; tail -n 12 "$OUT"/*.log

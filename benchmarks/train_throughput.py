@@ -65,6 +65,7 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
         "algo": algo,
         "seeds": seeds,
         "num_envs": cfg.env.num_envs,
+        "replay_ratio": cfg.algo.dqn.replay_ratio,
         "chunk_steps": chunk_steps,
         "prepare_s": prep,
         "first_chunk_s": first,
@@ -133,17 +134,6 @@ def main(argv=None):
         k, v = kv.split("=", 1)
         overrides[k] = json.loads(v) if v[:1] in "0123456789-[{tf" and v not in ("true", "false") else (
             v == "true" if v in ("true", "false") else v)
-    rows = []
-    for task in args.tasks.split(","):
-        for s in [int(x) for x in args.seeds.split(",")]:
-            r = measure(task, s, args.algo, args.chunk_steps, args.chunks, overrides)
-            rows.append(r)
-            print(
-                f"{r['task']:9s} seeds={r['seeds']:<3d} prepare {r['prepare_s']:8.1f} s  first chunk "
-                f"{r['first_chunk_s']:7.1f} s  {r['steps_per_s']:10.0f} env steps/s "
-                f"({r['steps_per_s_per_seed']:.0f} per seed)",
-                flush=True,
-            )
     meta = {
         "command": "python -m benchmarks.train_throughput " + " ".join(argv if argv is not None else __import__("sys").argv[1:]),
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
@@ -154,8 +144,25 @@ def main(argv=None):
         "overrides": overrides,
     }
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    rows = []
+
+    def save(complete=False):  # after every row: a run cut off by a time limit keeps what it measured
+        with open(args.out + ".tmp", "w") as f:
+            json.dump({"meta": meta, "rows": rows, "complete": complete}, f, indent=2)
+        os.replace(args.out + ".tmp", args.out)
+
+    for task in args.tasks.split(","):
+        for s in [int(x) for x in args.seeds.split(",")]:
+            r = measure(task, s, args.algo, args.chunk_steps, args.chunks, overrides)
+            rows.append(r)
+            save()
+            print(
+                f"{r['task']:9s} seeds={r['seeds']:<3d} prepare {r['prepare_s']:8.1f} s  first chunk "
+                f"{r['first_chunk_s']:7.1f} s  {r['steps_per_s']:10.0f} env steps/s "
+                f"({r['steps_per_s_per_seed']:.0f} per seed)",
+                flush=True,
+            )
+    save(complete=True)
     print("\n| task | seeds | prepare s | first chunk s | env steps/s | per seed |")
     print("|---|---|---|---|---|---|")
     for r in rows:
