@@ -84,6 +84,12 @@ def build_config(container: dict[str, Any], multirun_dir: str | None = None) -> 
     return cfg
 
 
+def jax_process_index() -> int:
+    import jax
+
+    return jax.process_index()
+
+
 def _fail(msg: str) -> None:
     print(f"error: {msg}", file=sys.stderr, flush=True)
     sys.exit(EXIT_BAD_CONFIG)
@@ -97,10 +103,22 @@ def main(dcfg: DictConfig) -> dict:
     container = OmegaConf.to_container(dcfg, resolve=True)
     hc = HydraConfig.get()
     multirun_dir = hc.runtime.output_dir if hc.mode == RunMode.MULTIRUN else None
+    from rpsr_jax.train import distributed
+
+    try:
+        multi = distributed.initialize()  # several processes: from JAX_COORDINATOR_ADDRESS etc., SLURM, MPI
+    except ValueError as e:
+        _fail(str(e))
+    if multi and container.get("run_dir") is None:
+        _fail("a multi-process job needs run_dir= set to a directory every process can reach")
     try:
         cfg = build_config(container, multirun_dir)
     except (ValueError, RunDirError) as e:
         _fail(str(e))
+    if multi:  # every process checks the run directory before process 0 writes to it
+        distributed.barrier("rpsr_config_checked")
+        if jax_process_index() != 0:
+            print(f"process {jax_process_index()}: seeds of this process under {cfg.run_dir}/process_{jax_process_index()}")
     print(f"run directory: {cfg.run_dir}", flush=True)
     from rpsr_jax.train.loop import train  # heavy imports only after validation
 

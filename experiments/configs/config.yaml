@@ -11,6 +11,7 @@ train:
   chunk_steps: 1000
   checkpoint_every: 10
   progress: true
+  devices: null          # devices the seeds are split over (must divide seeds); null = as many as divide them
 
 seeds: 3
 seed: 0

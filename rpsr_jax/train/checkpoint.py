@@ -100,6 +100,14 @@ class Checkpointer:
                 max_to_keep=max_to_keep,
                 enable_async_checkpointing=False,
                 create=True,
+                # Each process checkpoints its own seeds into its own directory
+                # (rpsr_jax.train.distributed): no cross-process barriers, which
+                # would deadlock once processes finish at different chunks.
+                multiprocessing_options=ocp.options.MultiprocessingOptions(
+                    primary_host=jax.process_index(),
+                    active_processes={jax.process_index()},
+                    barrier_sync_key_prefix=f"rpsr_p{jax.process_index()}",
+                ),
             ),
         )
 

@@ -118,7 +118,7 @@ BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingPr
 
 # Fields that do not change what a run computes: excluded from config_hash so
 # a run can be resumed from another directory or with progress bars off.
-_HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress")
+_HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices")
 
 
 # --------------------------------------------------------------------------
@@ -374,6 +374,7 @@ class TrainConfig:
     chunk_steps: int = 1000
     checkpoint_every: int = 10
     progress: bool = True
+    devices: int | None = None  # devices the seeds are split over; None: the most that divide them evenly
 
     def __post_init__(self) -> None:
         p = self._PATH
@@ -381,6 +382,7 @@ class TrainConfig:
         _int(f"{p}.chunk_steps", self.chunk_steps, 1)
         _int(f"{p}.checkpoint_every", self.checkpoint_every, 1)
         _bool(f"{p}.progress", self.progress)
+        _int(f"{p}.devices", self.devices, 1, optional=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -418,6 +420,9 @@ class ExperimentConfig:
             _fail("run_dir", self.run_dir, "a non-empty path string or None")
         _bool("resume", self.resume)
         _bool("overwrite", self.overwrite)
+        if self.train.devices is not None and self.seeds % self.train.devices:
+            _fail("train.devices", self.train.devices,
+                  f"a divisor of seeds ({self.seeds}) so that every device gets as many seeds, or None")
         if self.resume and self.overwrite:
             _fail("overwrite", self.overwrite, "false when resume is true (they exclude each other)")
 

@@ -54,14 +54,17 @@ def build(cfg) -> Setup:
     return Setup(cfg, env, venv, spec, agent)
 
 
-def seed_keys(seed: int, num_seeds: int) -> tuple[jax.Array, jax.Array]:
+def seed_keys(seed: int, num_seeds: int, indices=None) -> tuple[jax.Array, jax.Array]:
     """Per-seed keys ``[S, 2]`` for preparation and for the agent.
 
-    Seed ``i``'s keys depend on ``(seed, i)`` only, not on how many seeds run,
-    so a seed gives the same results alone or among others.
+    Seed ``i``'s keys depend on ``(seed, i)`` only, not on how many seeds run
+    or where, so a seed gives the same results alone or among others, on one
+    device or many. ``indices``: the global seed indices wanted (default
+    ``0 .. num_seeds - 1``), e.g. one process's block.
     """
     base = jax.random.PRNGKey(seed)
-    keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(num_seeds))
+    idx = jnp.arange(num_seeds) if indices is None else jnp.asarray(indices)
+    keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(idx)
     both = jax.vmap(lambda k: jax.random.split(k, 2))(keys)
     return both[:, 0], both[:, 1]
 
@@ -81,17 +84,21 @@ def over_seeds(fn, backend: str | None = None):
     return jax.vmap(fn)
 
 
-def make_prepare(setup: Setup):
-    """``prepare(keys[S]) -> (enc_params, report)`` jitted over seeds (see :func:`over_seeds`)."""
-    return jax.jit(over_seeds(setup.spec.prepare))
+def make_prepare(setup: Setup, mesh=None):
+    """``prepare(keys[S]) -> (enc_params, report)`` jitted over seeds (see :func:`over_seeds`).
+
+    ``mesh``: a seed mesh (``distributed.seed_mesh``); the seeds are then split
+    over its devices (``distributed.over_devices``).
+    """
+    return jax.jit(_spread(over_seeds(setup.spec.prepare), mesh))
 
 
-def make_init(setup: Setup):
+def make_init(setup: Setup, mesh=None):
     """``init(keys[S], enc_params) -> AgentState`` jitted over seeds."""
-    return jax.jit(jax.vmap(setup.agent.init))
+    return jax.jit(_spread(jax.vmap(setup.agent.init), mesh))
 
 
-def make_chunk(setup: Setup, chunk_steps: int):
+def make_chunk(setup: Setup, chunk_steps: int, mesh=None):
     """``chunk(state) -> (state, metrics)``: ``chunk_steps`` steps of every seed.
 
     ``metrics`` leaves are ``[S, chunk_steps, ...]``.
@@ -100,7 +107,13 @@ def make_chunk(setup: Setup, chunk_steps: int):
     def run(state: AgentState):
         return jax.lax.scan(lambda s, _: setup.agent.step(s), state, None, length=chunk_steps)
 
-    return jax.jit(jax.vmap(run))
+    return jax.jit(_spread(jax.vmap(run), mesh))
+
+
+def _spread(fn, mesh):
+    from rpsr_jax.train import distributed
+
+    return fn if mesh is None else distributed.over_devices(fn, mesh)
 
 
 def finished_episodes(metrics, first_vector_step: int, num_envs: int) -> list[list[tuple[float, int, int]]]:
@@ -159,20 +172,30 @@ def train(cfg, run_dir) -> dict:
             message names the seed and the environment step. Everything
             finished before the last checkpoint stays on disk.
     """
+    from rpsr_jax.train import distributed
     from rpsr_jax.train.checkpoint import Checkpointer
     from rpsr_jax.train.config import resolve
     from rpsr_jax.train.results import RunDir
 
     cfg = resolve(cfg)
     run_dir = pathlib.Path(run_dir)
-    rd = RunDir.create(run_dir, cfg)
+    nproc, pid = jax.process_count(), jax.process_index()
+    # This process's seeds (global indices) and the mesh that splits them over its devices.
+    seeds = distributed.process_seeds(cfg.seeds) if nproc > 1 else np.arange(cfg.seeds)
+    mesh = distributed.seed_mesh(len(seeds), cfg.train.devices)
+    if nproc > 1:  # process 0 owns run_dir; process i writes its seeds under run_dir/process_<i>
+        top = RunDir.create(run_dir, cfg) if pid == 0 else None
+        distributed.barrier("rpsr_run_dir")
+        rd = RunDir.create(run_dir / f"process_{pid}", cfg)
+    else:
+        top = rd = RunDir.create(run_dir, cfg)
     ckpt = Checkpointer(rd.checkpoint_dir, rd.config_hash)
     setup = build(cfg)
-    num_seeds, num_envs, chunk_steps = cfg.seeds, cfg.env.num_envs, cfg.train.chunk_steps
+    num_seeds, num_envs, chunk_steps = len(seeds), cfg.env.num_envs, cfg.train.chunk_steps
     target_episodes = int(cfg.train.episodes)
-    k_prep, k_agent = seed_keys(cfg.seed, num_seeds)
-    prepare, init = make_prepare(setup), make_init(setup)
-    chunk = make_chunk(setup, chunk_steps)
+    k_prep, k_agent = distributed.put(seed_keys(cfg.seed, cfg.seeds, seeds), mesh)
+    prepare, init = make_prepare(setup, mesh), make_init(setup, mesh)
+    chunk = make_chunk(setup, chunk_steps, mesh)
     t_start = time.time()
 
     latest = ckpt.latest_step() if cfg.resume else None
@@ -180,8 +203,9 @@ def train(cfg, run_dir) -> dict:
         target = jax.eval_shape(lambda kp, ka: (lambda pr: (init(ka, pr[0]), pr[1]))(prepare(kp)), k_prep, k_agent)
         target = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), target)
         (state, report), chunks_done, extra = ckpt.restore(target)
+        state, report = distributed.put((state, report), mesh)
         counts = [int(c) for c in extra["episodes_per_seed"]]
-        rd.truncate_to(counts)
+        rd.truncate_to(dict(zip(seeds.tolist(), counts)))
         prep_seconds = float(extra.get("prepare_seconds", float("nan")))
         print(f"resumed {run_dir} at chunk {chunks_done} ({min(counts)} episodes on the slowest seed)", flush=True)
     else:
@@ -208,7 +232,7 @@ def train(cfg, run_dir) -> dict:
             if np.any(nonfinite >= 0):
                 bad = int(np.argmax(nonfinite >= 0))
                 raise FloatingPointError(
-                    f"seed {bad}: the agent's encoder state became non-finite at environment step "
+                    f"seed {int(seeds[bad])}: the agent's encoder state became non-finite at environment step "
                     f"{int(nonfinite[bad])} (chunk {chunks_done + 1}); the last good checkpoint is kept "
                     f"in {rd.checkpoint_dir}"
                 )
@@ -219,7 +243,7 @@ def train(cfg, run_dir) -> dict:
             for s, eps in enumerate(finished):
                 keep = eps[: max(target_episodes - counts[s], 0)]
                 for ret, length, steps in keep:
-                    for c, v in zip(cols, (s, counts[s], ret, length, steps)):
+                    for c, v in zip(cols, (int(seeds[s]), counts[s], ret, length, steps)):
                         c.append(v)
                     counts[s] += 1
                     recent[s] = (recent[s] + [ret])[-25:]
@@ -254,9 +278,33 @@ def train(cfg, run_dir) -> dict:
         "prepare_seconds": prep_seconds,
         "chunks": chunks_done,
         "env_steps_per_seed_run": chunks_done * chunk_steps * num_envs,
-        "devices": [str(d) for d in jax.devices()],
+        "devices": [str(d) for d in mesh.devices.flat],
+        "processes": nproc,
     }
-    return rd.finalize(filter_errors=report_host, extra=extra_summary, print_table=True)
+    if nproc == 1:
+        return rd.finalize(filter_errors=report_host, extra=extra_summary, print_table=True)
+    own = rd.finalize(filter_errors=report_host, extra=extra_summary, print_table=False)
+    distributed.barrier("rpsr_results")
+    if top is None:
+        return own
+    return _merge_processes(top, nproc, extra_summary)
+
+
+def _merge_processes(top, nproc: int, extra: dict) -> dict:
+    """Process 0: every process's episodes into ``run_dir/episodes.csv``, then the summary and curves."""
+    from rpsr_jax.train.results import RunDir
+
+    cols = ([], [], [], [], [])
+    for i in range(nproc):
+        for s, e in RunDir(top.path / f"process_{i}", top.cfg).read_episodes().items():
+            n = len(e["return"])
+            for c, v in zip(cols, ([s] * n, e["episode"], e["return"], e["length"], e["env_steps_at_end"])):
+                c.extend(np.asarray(v).tolist())
+    top.truncate_to({})  # a resumed run: rebuild the merged file from the process files
+    top.append_episodes(*cols)
+    extra = dict(extra, devices="per process: see process_<i>/summary.json",
+                 process_dirs=[f"process_{i}" for i in range(nproc)])
+    return top.finalize(extra=extra, print_table=True)
 
 
 def _save_final_params(path: pathlib.Path, state: AgentState) -> None:

@@ -1,0 +1,209 @@
+"""Seeds over devices (jax.sharding + shard_map) and processes (jax.distributed).
+
+The multi-device tests run in child processes with
+``XLA_FLAGS=--xla_force_host_platform_device_count=8`` (the flag must be set
+before JAX starts); the multi-process test starts two real processes that
+meet through ``jax.distributed.initialize`` on localhost.
+"""
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from rpsr_jax.train import distributed
+from rpsr_jax.train.config import from_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _env(devices=8, **extra):
+    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
+                            XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}", **extra)
+
+
+def _rows(run_dir):
+    with open(Path(run_dir) / "episodes.csv") as f:
+        return sorted((int(r["seed"]), int(r["episode"]), r["return"], r["length"], r["env_steps_at_end"])
+                                    for r in csv.DictReader(f))
+
+
+# -- pure helpers ------------------------------------------------------------
+
+
+def test_device_count_for_picks_the_largest_even_split():
+    assert distributed.device_count_for(8, 8) == 8
+    assert distributed.device_count_for(16, 8) == 8
+    assert distributed.device_count_for(3, 1) == 1
+    with pytest.warns(UserWarning, match="6 seed.*split over 6 of 8"):
+        assert distributed.device_count_for(6, 8) == 6
+    with pytest.warns(UserWarning, match="over 7 of 8"):
+        assert distributed.device_count_for(7, 8) == 7
+    with pytest.warns(UserWarning, match="over 7 of 8"):
+        assert distributed.device_count_for(14, 8) == 7
+    with pytest.warns(UserWarning, match="over 1 of 8"):
+        assert distributed.device_count_for(11, 8) == 1
+    assert distributed.device_count_for(6, 8, requested=3) == 3
+    with pytest.raises(ValueError, match="does not divide"):
+        distributed.device_count_for(6, 8, requested=4)
+    with pytest.raises(ValueError, match="only 8 device"):
+        distributed.device_count_for(16, 8, requested=16)
+
+
+def test_process_seeds_are_contiguous_blocks_covering_all_seeds():
+    blocks = [distributed.process_seeds(10, i, 4).tolist() for i in range(4)]
+    assert blocks == [[0, 1, 2], [3, 4, 5], [6, 7], [8, 9]]
+    with pytest.raises(ValueError, match="fewer than the 4 processes"):
+        distributed.process_seeds(3, 0, 4)
+
+
+def test_distributed_environment_detection_and_errors(monkeypatch):
+    for k in ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID", "SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE"):
+        monkeypatch.delenv(k, raising=False)
+    assert not distributed.wants_distributed()
+    assert distributed.initialize() is False
+    assert distributed.wants_distributed({"SLURM_NTASKS": "4"})
+    assert not distributed.wants_distributed({"SLURM_NTASKS": "1"})
+    monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "localhost:1")
+    with pytest.raises(ValueError, match="JAX_NUM_PROCESSES and JAX_PROCESS_ID"):
+        distributed.initialize()
+    monkeypatch.setenv("JAX_NUM_PROCESSES", "2")
+    monkeypatch.setenv("JAX_PROCESS_ID", "2")
+    with pytest.raises(ValueError, match=r"must be in \[0"):
+        distributed.initialize()
+    monkeypatch.setenv("JAX_PROCESS_ID", "x")
+    with pytest.raises(ValueError, match="expected an integer"):
+        distributed.initialize()
+
+
+def test_config_devices_must_divide_seeds():
+    with pytest.raises(ValueError, match=r"train\.devices.*divisor of seeds \(6\)"):
+        from_dict({"seeds": 6, "train": {"devices": 4}})
+    with pytest.raises(ValueError, match=r"train\.devices"):
+        from_dict({"seeds": 6, "train": {"devices": 0}})
+    assert from_dict({"seeds": 6, "train": {"devices": 3}}).train.devices == 3
+
+
+# -- several devices (child process with 8 CPU devices) ----------------------
+
+_SCRIPT = textwrap.dedent("""
+    import json, sys, warnings
+    import jax
+    from rpsr_jax.train import loop
+    from rpsr_jax.train.config import from_dict
+    assert jax.device_count() == 8, jax.devices()
+    out = sys.argv[1]
+    KFRAMES = {"name": "dqn_kframes", "kframes": 2, "dqn": {"learning_starts_episodes": 5}}
+    RPSR = {"name": "rpsr_dqn", "psr": {"explore_episodes": 40, "explore_max_len": 50, "refine": False},
+                    "dqn": {"learning_starts_episodes": 5}}
+    res = {}
+    for name, algo, seeds, episodes, devs in [
+            ("kframes8", KFRAMES, 8, 40, [8, 1]),
+            ("rpsr2", RPSR, 2, 25, [2, 1]),
+            ("kframes6", KFRAMES, 6, 20, [None, 1]),
+    ]:
+        for d in devs:
+            run = f"{out}/{name}-{d}"
+            cfg = from_dict({"algo": algo, "seeds": seeds, "run_dir": run,
+                                              "train": {"episodes": episodes, "chunk_steps": 100, "progress": False, "devices": d}})
+            with warnings.catch_warnings(record=True) as w:
+                warnings.simplefilter("always")
+                s = loop.train(cfg, run)
+            res[f"{name}-{d}"] = {"devices": s["devices"], "warnings": [str(x.message) for x in w]}
+    json.dump(res, open(f"{out}/res.json", "w"))
+""")
+
+
+def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
+    script = tmp_path / "s.py"
+    script.write_text(_SCRIPT)
+    p = subprocess.run([sys.executable, str(script), str(tmp_path)], cwd=ROOT, env=_env(),
+                                          capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    res = json.loads((tmp_path / "res.json").read_text())
+    # Seeds split over every device (8), over 2 (RPSR-DQN: fit and filter inside shard_map), and
+    # 6 seeds over the 6 of 8 devices that divide them evenly (with a warning).
+    assert len(res["kframes8-8"]["devices"]) == 8
+    assert len(res["rpsr2-2"]["devices"]) == 2
+    assert len(res["kframes6-None"]["devices"]) == 6
+    assert any("split over 6 of 8 devices" in w for w in res["kframes6-None"]["warnings"])
+    for name, n, episodes in (("kframes8", 8, 40), ("rpsr2", 2, 25), ("kframes6", 6, 20)):
+        sharded = _rows(tmp_path / f"{name}-{8 if name == 'kframes8' else 2 if name == 'rpsr2' else 'None'}")
+        single = _rows(tmp_path / f"{name}-1")
+        assert len(single) == n * episodes
+        assert sharded == single, name  # every seed's every episode, bit for bit
+        per_seed = {s: [r[2] for r in single if r[0] == s] for s in range(n)}
+        assert len({tuple(v) for v in per_seed.values()}) == n  # and the seeds differ
+
+
+def _cli(args, env):
+    return subprocess.Popen([sys.executable, "-m", "experiments.run", *args], cwd=ROOT, env=env,
+                                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+_RESUME_ARGS = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=120",
+                                "seeds=4", "train.chunk_steps=100", "train.checkpoint_every=1", "train.progress=false"]
+
+
+def test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run(tmp_path):
+    one, killed = tmp_path / "one", tmp_path / "killed"
+    p = _cli([*_RESUME_ARGS, "train.devices=1", f"run_dir={one}"], _env())
+    out, _ = p.communicate(timeout=600)
+    assert p.returncode == 0, out
+    p = _cli([*_RESUME_ARGS, "train.devices=4", f"run_dir={killed}"], _env())
+    ckpts, deadline = killed / "checkpoints", time.time() + 600
+    while time.time() < deadline and p.poll() is None:
+        steps = [d for d in ckpts.iterdir() if d.name.isdigit()] if ckpts.exists() else []
+        if any(int(d.name) >= 2 for d in steps) and (killed / "episodes.csv").exists():
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the run finished before it could be killed: give it a larger budget"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    # Resume on 2 devices (train.devices is not part of the config hash).
+    p = _cli([*_RESUME_ARGS, "train.devices=2", f"run_dir={killed}", "resume=true"], _env())
+    out, _ = p.communicate(timeout=600)
+    assert p.returncode == 0, out
+    assert "resumed" in out
+    assert _rows(killed) == _rows(one)
+    assert len(_rows(one)) == 4 * 120
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_write_their_seeds_and_process_0_the_summary(tmp_path):
+    args = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=30",
+                    "seeds=5", "train.chunk_steps=100", "train.progress=false"]
+    port = _free_port()
+    multi = tmp_path / "multi"
+    procs = [
+            _cli([*args, f"run_dir={multi}"],
+                      _env(2, JAX_COORDINATOR_ADDRESS=f"localhost:{port}", JAX_NUM_PROCESSES="2", JAX_PROCESS_ID=str(i)))
+            for i in range(2)
+    ]
+    outs = [p.communicate(timeout=600)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], "\n----\n".join(o[-3000:] for o in outs)
+    p = _cli([*args, f"run_dir={tmp_path / 'single'}"], _env(1))
+    out, _ = p.communicate(timeout=600)
+    assert p.returncode == 0, out
+    # 5 seeds over 2 processes: seeds 0-2 in process 0 (2 devices do not divide 3: one device), 3-4 in process 1.
+    assert {r[0] for r in _rows(multi / "process_0")} == {0, 1, 2}
+    assert {r[0] for r in _rows(multi / "process_1")} == {3, 4}
+    assert _rows(multi) == _rows(tmp_path / "single")
+    top = json.loads((multi / "summary.json").read_text())
+    assert sorted(top["per_seed"], key=int) == ["0", "1", "2", "3", "4"]
+    assert top["processes"] == 2 and top["process_dirs"] == ["process_0", "process_1"]
+    assert len(json.loads((multi / "process_1" / "summary.json").read_text())["devices"]) == 2
+    assert "last-25 mean" in outs[0] and "last-25 mean" not in outs[1]
