@@ -57,3 +57,22 @@ def linear_gaussian(seed, n, t_max, min_len=30):
             act[i, t, 0] = a
             vel[i, t] = x[1]
     return obs, act, lengths.astype(np.int32), vel
+
+
+def filter_states(model, obs, act):
+    """Filter states [N, T+1, p] of a fitted model: states[:, t] conditions on (a, o)_{<t}."""
+    import jax
+
+    from rpsr_jax import psr
+
+    po = jax.vmap(jax.vmap(lambda o: psr.obs_features(model, o)))(jnp.asarray(obs))
+    pa = jax.vmap(jax.vmap(lambda a: psr.act_features(model, a)))(jnp.asarray(act))
+    return np.asarray(jax.vmap(lambda o, a: psr.filter_scan(model.filter, model.q0, o, a))(po, pa))
+
+
+def ridge_r2(xtr, ytr, xte, yte, lam=1e-3):
+    """Held-out R^2 per target column of a ridge read-out with intercept."""
+    xtr = np.c_[xtr, np.ones(len(xtr))]
+    xte = np.c_[xte, np.ones(len(xte))]
+    w = np.linalg.solve(xtr.T @ xtr + lam * np.eye(xtr.shape[1]), xtr.T @ ytr)
+    return 1.0 - ((xte @ w - yte) ** 2).mean(0) / yte.var(0)

@@ -15,6 +15,8 @@ built with obs_mask="full", so the masked velocities are available as targets.
 Run with `pytest -s tests/psr/test_cartpole_model.py` to see the figures.
 """
 
+import os
+import sys
 import time
 
 import jax
@@ -24,6 +26,9 @@ import pytest
 
 from rpsr_jax import envs, psr
 from rpsr_jax.envs.rollout import random_episodes
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _helpers import filter_states, ridge_r2  # noqa: E402
 
 MASK = [0, 2]  # the paper's observed coordinates of [x, x_dot, theta, theta_dot]
 VEL = [1, 3]  # the masked velocities
@@ -43,13 +48,6 @@ def _episodes(key, n):
     ep = random_episodes(env, key, n, 200)
     full = np.asarray(ep.obs)
     return full, np.asarray(ep.act), np.asarray(ep.lengths)
-
-
-def _states(model, obs, act):
-    """Filter states [N, T+1, p]: states[:, t] conditions on (a, o)_{<t}."""
-    po = jax.vmap(jax.vmap(lambda o: psr.obs_features(model, o)))(jnp.asarray(obs))
-    pa = jax.vmap(jax.vmap(lambda a: psr.act_features(model, a)))(jnp.asarray(act))
-    return np.asarray(jax.vmap(lambda o, a: psr.filter_scan(model.filter, model.q0, o, a))(po, pa))
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +76,7 @@ def cp():
                                  model.fut_obs_map, model.fut_act_map)))
     d = dict(model=model, cfg=cfg, t0=t0, full_tr=full_tr, full_te=full_te, obs_tr=obs_tr,
              obs_te=obs_te, act_tr=act_tr, act_te=act_te, len_tr=len_tr, len_te=len_te,
-             q_tr=_states(model, obs_tr, act_tr), q_te=_states(model, obs_te, act_te))
+             q_tr=filter_states(model, obs_tr, act_tr), q_te=filter_states(model, obs_te, act_te))
     return d
 
 
@@ -112,14 +110,6 @@ def test_prediction_beats_training_mean(cp):
     assert ek.mean() < meank.mean() and ek[-1] < meank[-1], (ek, meank)
 
 
-def _r2(xtr, ytr, xte, yte, lam=1e-3):
-    """Held-out R^2 per target column of a ridge read-out with intercept."""
-    xtr = np.c_[xtr, np.ones(len(xtr))]
-    xte = np.c_[xte, np.ones(len(xte))]
-    w = np.linalg.solve(xtr.T @ xtr + lam * np.eye(xtr.shape[1]), xtr.T @ ytr)
-    return 1.0 - ((xte @ w - yte) ** 2).mean(0) / yte.var(0)
-
-
 def test_state_reads_out_masked_velocities(cp):
     def rows(q, obs, full, lens):
         t_max = obs.shape[1]
@@ -132,9 +122,9 @@ def test_state_reads_out_masked_velocities(cp):
 
     tr = rows(cp["q_tr"], cp["obs_tr"], cp["full_tr"], cp["len_tr"])
     te = rows(cp["q_te"], cp["obs_te"], cp["full_te"], cp["len_te"])
-    r2_q = _r2(tr[0], tr[3], te[0], te[3])
-    r2_o = _r2(tr[1], tr[3], te[1], te[3])
-    r2_oo = _r2(tr[2], tr[3], te[2], te[3])
+    r2_q = ridge_r2(tr[0], tr[3], te[0], te[3])
+    r2_o = ridge_r2(tr[1], tr[3], te[1], te[3])
+    r2_oo = ridge_r2(tr[2], tr[3], te[2], te[3])
     fmt = lambda r: f"x_dot {r[0]:.3f}, theta_dot {r[1]:.3f}"
     print(f"\n[CP] held-out velocity R^2 ({len(te[0])} steps): from q_t: {fmt(r2_q)}; "
           f"from o_t: {fmt(r2_o)}; from [o_t, o_t-1] (reference): {fmt(r2_oo)}")
