@@ -80,30 +80,42 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
 SECTION = "## Training throughput"
 
 
-def record(json_path: str, md_path: str = "benchmarks/RESULTS.md", note: str = "") -> None:
-    """Writes the "## Training throughput" section of RESULTS.md from a result JSON (figures are never typed)."""
-    with open(json_path) as f:
-        res = json.load(f)
-    meta, rows = res["meta"], res["rows"]
+def record(json_paths, md_path: str = "benchmarks/RESULTS.md", note: str = "", section: str = SECTION) -> None:
+    """Writes a section (default "## Training throughput") of RESULTS.md from result JSONs (figures are never typed).
+
+    Several JSONs (e.g. runs with different overrides) give one table; the first gives the header.
+    """
+    if isinstance(json_paths, str):
+        json_paths = [json_paths]
+    res = [json.load(open(p)) for p in json_paths]
+    meta = res[0]["meta"]
+    rows = [dict(r, _overrides=x["meta"]["overrides"]) for x in res for r in x["rows"]]
+    json_path = ", ".join(f"`{p}`" for p in json_paths)
+    incomplete = [p for p, x in zip(json_paths, res) if not x.get("complete", True)]
     lines = [
-        SECTION,
+        section,
         "",
         f"Command: `{meta['command']}`; devices {meta['devices']}, {meta['cpu_count']} CPU cores, "
-        f"jax {meta['jax']}; date {meta['date']}. Generated from `{json_path}`.",
+        f"jax {meta['jax']}; date {meta['date']}. Generated from {json_path}.",
         "Training env steps per second over all seeds (filter, replay and gradient updates included), "
         "measured over the chunks after the first; prepare = exploration + 2SR fit (+ refinement) with "
         f"the overrides {meta['overrides']} (they change preparation only, not the per-step work).",
     ]
+    if incomplete:
+        lines += ["", f"Cut off by its time limit before the last configuration (rows measured before it are kept): "
+                      f"{', '.join(incomplete)}."]
     if note:
         lines += ["", note]
-    lines += ["", "| task | seeds | prepare s | first chunk (compile) s | env steps/s | per seed |", "|---|---|---|---|---|---|"]
+    lines += ["", "| task | seeds | envs/seed | updates/step | prepare s | first chunk (compile) s | env steps/s | per seed |",
+              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['task']} | {r['seeds']} | {r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
+        lines.append(f"| {r['task']} | {r['seeds']} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
+                     f"{r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
                      f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} |")
     text = open(md_path).read() if os.path.exists(md_path) else "# Benchmark results\n"
     block = "\n".join(lines) + "\n"
-    if SECTION in text:
-        head, rest = text.split(SECTION, 1)
+    if section + "\n" in text:
+        head, rest = text.split(section + "\n", 1)
         nxt = rest.find("\n## ")
         text = head + block + (rest[nxt + 1:] if nxt >= 0 else "")
     else:
@@ -122,11 +134,12 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override, e.g. algo.psr.explore_episodes=200 (repeatable)")
     ap.add_argument("--out", default="benchmarks/results/train_throughput_cpu.json")
-    ap.add_argument("--record", metavar="JSON", help="only write RESULTS.md's section from this JSON")
+    ap.add_argument("--record", metavar="JSON", nargs="+", help="only write a RESULTS.md section from these JSONs")
+    ap.add_argument("--section", default=SECTION, help="the RESULTS.md section --record writes")
     ap.add_argument("--note", default="", help="a line added to the RESULTS.md section (with --record)")
     args = ap.parse_args(argv)
     if args.record:
-        record(args.record, note=args.note)
+        record(args.record, note=args.note, section=args.section)
         return
     _cache()
     overrides = {}

@@ -6,8 +6,7 @@ Three kinds, each checked from exit codes and the files written:
   work with the field named on stderr; an existing run dir is refused;
 * directories with a stand-in trainer (``fake_loop``): the default run dir,
   ``--multirun`` subdirs, no Hydra clutter in the working directory;
-* real training with a tiny budget through ``rpsr_jax.train.loop.train``
-  (skipped, with the reason, while the trainer is not importable).
+* real training with a tiny budget through ``rpsr_jax.train.loop.train``.
 """
 
 import csv
@@ -31,6 +30,7 @@ TINY = [
     "train.episodes=3",
     "algo.psr.explore_episodes=60",
     "algo.psr.explore_max_len=40",
+    "algo.psr.refine=false",
     "seeds=2",
     "algo.dqn.learning_starts_episodes=1",
     "train.chunk_steps=50",
@@ -157,11 +157,10 @@ def test_multirun_under_explicit_run_dir(tmp_path):
 # -- real training, tiny budget ---------------------------------------------
 
 
-def needs_trainer(f):
-    # Real training runs: a tiny budget takes about 2 minutes per run on the
-    # 2-core CPU (explore + 2SR + BPTT + jit), so opt in with -m slow. The trainer
-    # must import: a missing one fails these tests rather than skipping them.
-    return pytest.mark.slow(f)
+# Real training runs in the default suite: the default algorithm (RPSR-DQN) with a
+# tiny budget and no refinement; resume and --multirun with the 1-frame DQN (no
+# filter to fit), which exercise the same CLI and run-directory code.
+DQN1 = ["algo=dqn_1frame"]
 
 
 def check_complete(run_dir, seeds, episodes):
@@ -180,31 +179,28 @@ def check_complete(run_dir, seeds, episodes):
     return rows
 
 
-@needs_trainer
 def test_real_default_run_tiny_budget(tmp_path):
     r = cli(TINY + ["run_dir=run"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     check_complete(tmp_path / "run", 2, 3)
 
 
-@needs_trainer
 def test_real_resume_same_run_dir(tmp_path):
-    r = cli(TINY + ["run_dir=run"], tmp_path)
+    r = cli(DQN1 + TINY + ["run_dir=run"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     before = check_complete(tmp_path / "run", 2, 3)
-    r = cli(TINY + ["run_dir=run", "resume=true"], tmp_path)
+    r = cli(DQN1 + TINY + ["run_dir=run", "resume=true"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     after = check_complete(tmp_path / "run", 2, 3)
     assert after[: len(before)] == before  # nothing rewritten or duplicated
     # Another config on the same run dir is refused.
-    r = cli(TINY + ["run_dir=run", "resume=true", "seed=5"], tmp_path)
+    r = cli(DQN1 + TINY + ["run_dir=run", "resume=true", "seed=5"], tmp_path)
     assert r.returncode != 0 and "another config" in r.stderr
 
 
-@needs_trainer
 def test_real_multirun_two_values(tmp_path):
     args = [a for a in TINY if not a.startswith("seeds=")]
-    r = cli(["--multirun", "seeds=1,2", "run_dir=sweep", *args], tmp_path)
+    r = cli(["--multirun", "seeds=1,2", "run_dir=sweep", *DQN1, *args], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
-    check_complete(tmp_path / "sweep" / "0-cartpole-rpsr_dqn", 1, 3)
-    check_complete(tmp_path / "sweep" / "1-cartpole-rpsr_dqn", 2, 3)
+    check_complete(tmp_path / "sweep" / "0-cartpole-dqn_1frame", 1, 3)
+    check_complete(tmp_path / "sweep" / "1-cartpole-dqn_1frame", 2, 3)
