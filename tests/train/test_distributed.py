@@ -9,18 +9,19 @@ meet through ``jax.distributed.initialize`` on localhost.
 import csv
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
 
 from rpsr_jax.train import distributed
 from rpsr_jax.train.config import from_dict
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _procs import kill_mid_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -159,15 +160,7 @@ def test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run(tmp_p
     out, _ = p.communicate(timeout=600)
     assert p.returncode == 0, out
     p = _cli([*_RESUME_ARGS, "train.devices=4", f"run_dir={killed}"], _env())
-    ckpts, deadline = killed / "checkpoints", time.time() + 600
-    while time.time() < deadline and p.poll() is None:
-        steps = [d for d in ckpts.iterdir() if d.name.isdigit()] if ckpts.exists() else []
-        if any(int(d.name) >= 2 for d in steps) and (killed / "episodes.csv").exists():
-            break
-        time.sleep(0.05)
-    assert p.poll() is None, "the run finished before it could be killed: give it a larger budget"
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
+    kill_mid_run(p, killed, timeout=600)
     # Resume on 2 devices (train.devices is not part of the config hash).
     p = _cli([*_RESUME_ARGS, "train.devices=2", f"run_dir={killed}", "resume=true"], _env())
     out, _ = p.communicate(timeout=600)

@@ -2,10 +2,8 @@
 
 import csv
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -15,6 +13,9 @@ import pytest
 
 from rpsr_jax.train import loop
 from rpsr_jax.train.config import from_dict, resolve
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _procs import kill_mid_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -108,17 +109,7 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, algo):
     assert p.returncode == 0, out
 
     p = _cli(_args(killed, ALGOS[algo]))
-    ckpts = killed / "checkpoints"
-    deadline = time.time() + 900
-    # Kill once at least two chunks are checkpointed and rows are on disk, mid-run.
-    while time.time() < deadline and p.poll() is None:
-        steps = [d for d in ckpts.iterdir() if d.name.isdigit()] if ckpts.exists() else []
-        if any(int(d.name) >= 2 for d in steps) and (killed / "episodes.csv").exists():
-            break
-        time.sleep(0.05)
-    assert p.poll() is None, "the run finished before it could be killed: give it a larger budget"
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
+    kill_mid_run(p, killed)  # once at least two chunks are checkpointed and rows are on disk
     partial = _rows(killed)
     assert 0 < len(partial) < len(_rows(full))
 
