@@ -95,7 +95,7 @@ ALGOS = {
         "train.episodes=150",
         "algo.psr.explore_episodes=80",
         "algo.psr.explore_max_len=60",
-        "algo.psr.refine_epochs=5",
+        "algo.psr.refine=false",  # the fitted model is checkpointed either way; refinement only costs time
         "algo.dqn.learning_starts_episodes=5",
     ],
 }
