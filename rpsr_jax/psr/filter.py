@@ -85,7 +85,10 @@ def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
     # 4. condition on the observation: v = (phi_o C)(C^T C + lam I)^{-1}.
     g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
     rhs = obs_feat @ c_oo
-    v = spd_solve(g, rhs, unroll=k_o <= 32)  # Cholesky: G is SPD (lam > 0)
+    # Cholesky: G is SPD (lam > 0). Loops unrolled by 4: measured on the 2-core CPU
+    # (CartPole RPSR-DQN training chunk, p = 20), 4 gave 2372 env steps/s and 6.1 s
+    # to compile, full unrolling 1278 steps/s and 15.2 s, no unrolling 1999 and 5.5 s.
+    v = spd_solve(g, rhs, unroll=4)
     # 5.-6. project the shifted future and read the new state.
     a = jnp.einsum("jir,i->jr", params.U_efo.reshape(k_fo, k_o, k_efo), v)  # [K_fo, K_efo]
     return (a @ c_efo_fa).reshape(-1) @ params.U_st

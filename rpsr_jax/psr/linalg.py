@@ -13,13 +13,14 @@ import jax
 import jax.numpy as jnp
 
 
-def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool = False) -> jax.Array:
+def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
     """Solve g x = rhs for symmetric positive-definite g by Cholesky.
 
     Args:
       g: [n, n] SPD.
       rhs: [n] or [n, m].
-      unroll: fully unroll the column loops (fast for small n, larger programs).
+      unroll: how many iterations of each column loop to unroll (``fori_loop``'s
+        ``unroll``): False = 1, True = all of them, or an int.
     Returns:
       x with rhs's shape.
     """
@@ -27,7 +28,7 @@ def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool = False) -> jax.Array:
     vec = rhs.ndim == 1
     b = rhs[:, None] if vec else rhs
     idx = jnp.arange(n)
-    un = n if unroll else 1
+    un = n if unroll is True else 1 if unroll is False else max(1, min(int(unroll), n))
 
     def chol_col(j, lmat):
         v = g[:, j] - lmat @ lmat[j, :]  # columns >= j of lmat are still zero
