@@ -80,6 +80,16 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
 SECTION = "## Training throughput"
 
 
+def paper_budget_steps(task: str) -> int | None:
+    """Env steps a seed of the paper's budget trains for, where episodes never end early (Swimmer, Reacher)."""
+    from rpsr_jax.train.config import TASK_DEFAULTS
+
+    if task == "cartpole":  # terminates: the step count depends on how well it learns
+        return None
+    d = TASK_DEFAULTS[task]
+    return int(d["train.episodes"]) * int(d["env.max_steps"])
+
+
 def record(json_paths, md_path: str = "benchmarks/RESULTS.md", note: str = "", section: str = SECTION) -> None:
     """Writes a section (default "## Training throughput") of RESULTS.md from result JSONs (figures are never typed).
 
@@ -106,12 +116,15 @@ def record(json_paths, md_path: str = "benchmarks/RESULTS.md", note: str = "", s
                       f"{', '.join(incomplete)}."]
     if note:
         lines += ["", note]
-    lines += ["", "| task | seeds | envs/seed | updates/step | prepare s | first chunk (compile) s | env steps/s | per seed |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| task | seeds | envs/seed | updates/vector step | prepare s | first chunk (compile) s | env steps/s "
+              "| per seed | paper budget's training steps at this rate (projection) |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        steps = paper_budget_steps(r["task"])
+        proj = f"{steps / r['steps_per_s_per_seed'] / 60:.1f} min ({steps} steps a seed)" if steps else "- (episodes end early)"
         lines.append(f"| {r['task']} | {r['seeds']} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
                      f"{r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
-                     f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} |")
+                     f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} | {proj} |")
     text = open(md_path).read() if os.path.exists(md_path) else "# Benchmark results\n"
     block = "\n".join(lines) + "\n"
     if section + "\n" in text:
