@@ -130,7 +130,7 @@ def record(json_paths, md_path: str = "benchmarks/RESULTS.md", note: str = "", s
     if section + "\n" in text:
         head, rest = text.split(section + "\n", 1)
         nxt = rest.find("\n## ")
-        text = head + block + (rest[nxt + 1:] if nxt >= 0 else "")
+        text = head + block + ("\n" + rest[nxt + 1:] if nxt >= 0 else "")
     else:
         text = text.rstrip("\n") + "\n\n" + block
     with open(md_path, "w") as f:
