@@ -56,6 +56,14 @@ def _check_params(params: FilterParams, p: int, k_o: int, k_a: int) -> None:
     chex.assert_shape(params.U_st, (k_fo * k_fa, p))
 
 
+# Iterations of the Cholesky column loops of `filter_update` unrolled (read at
+# trace time). For K_o = 20 on the CPU, 4 compiles the training step in about
+# half the time of full unrolling, runs faster with one seed and about as fast
+# with 8; `python -m benchmarks.unroll_ab` measures it (benchmarks/RESULTS.md,
+# "Cholesky unrolling").
+CHOLESKY_UNROLL = 4
+
+
 def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
                   act_feat: jax.Array) -> jax.Array:
     """One filter step for ONE stream, exactly SPEC sec. 4.
@@ -85,10 +93,8 @@ def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
     # 4. condition on the observation: v = (phi_o C)(C^T C + lam I)^{-1}.
     g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
     rhs = obs_feat @ c_oo
-    # Cholesky: G is SPD (lam > 0). Loops unrolled by 4: measured on the 2-core CPU
-    # (CartPole RPSR-DQN training chunk, p = 20), 4 gave 2372 env steps/s and 6.1 s
-    # to compile, full unrolling 1278 steps/s and 15.2 s, no unrolling 1999 and 5.5 s.
-    v = spd_solve(g, rhs, unroll=4)
+    # Cholesky: G is SPD (lam > 0). Loop unrolling: see CHOLESKY_UNROLL.
+    v = spd_solve(g, rhs, unroll=CHOLESKY_UNROLL)
     # 5.-6. project the shifted future and read the new state.
     a = jnp.einsum("jir,i->jr", params.U_efo.reshape(k_fo, k_o, k_efo), v)  # [K_fo, K_efo]
     return (a @ c_efo_fa).reshape(-1) @ params.U_st
