@@ -23,6 +23,7 @@ import time
 import jax
 import numpy as np
 
+from benchmarks._results import RESULTS_MD, write_section
 from rpsr_jax.train import loop
 from rpsr_jax.train.config import from_dict, resolve
 
@@ -90,7 +91,7 @@ def paper_budget_steps(task: str) -> int | None:
     return int(d["train.episodes"]) * int(d["env.max_steps"])
 
 
-def record(json_paths, md_path: str = "benchmarks/RESULTS.md", note: str = "", section: str = SECTION) -> None:
+def record(json_paths, md_path: str = RESULTS_MD, note: str = "", section: str = SECTION) -> None:
     """Writes a section (default "## Training throughput") of RESULTS.md from result JSONs (figures are never typed).
 
     Several JSONs (e.g. runs with different overrides) give one table; the first gives the header.
@@ -99,12 +100,10 @@ def record(json_paths, md_path: str = "benchmarks/RESULTS.md", note: str = "", s
         json_paths = [json_paths]
     res = [json.load(open(p)) for p in json_paths]
     meta = res[0]["meta"]
-    rows = [dict(r, _overrides=x["meta"]["overrides"]) for x in res for r in x["rows"]]
+    rows = [r for x in res for r in x["rows"]]
     json_path = ", ".join(f"`{p}`" for p in json_paths)
     incomplete = [p for p, x in zip(json_paths, res) if not x.get("complete", True)]
     lines = [
-        section,
-        "",
         f"Command: `{meta['command']}`; devices {meta['devices']}, {meta['cpu_count']} CPU cores, "
         f"jax {meta['jax']}; date {meta['date']}. Generated from {json_path}.",
         "Training env steps per second over all seeds (filter, replay and gradient updates included), "
@@ -125,16 +124,7 @@ def record(json_paths, md_path: str = "benchmarks/RESULTS.md", note: str = "", s
         lines.append(f"| {r['task']} | {r['seeds']} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
                      f"{r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
                      f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} | {proj} |")
-    text = open(md_path).read() if os.path.exists(md_path) else "# Benchmark results\n"
-    block = "\n".join(lines) + "\n"
-    if section + "\n" in text:
-        head, rest = text.split(section + "\n", 1)
-        nxt = rest.find("\n## ")
-        text = head + block + ("\n" + rest[nxt + 1:] if nxt >= 0 else "")
-    else:
-        text = text.rstrip("\n") + "\n\n" + block
-    with open(md_path, "w") as f:
-        f.write(text)
+    write_section(section, lines, md_path)
 
 
 def main(argv=None):

@@ -20,33 +20,19 @@ import time
 
 import jax
 
+from benchmarks import train_throughput
+from benchmarks._results import write_section
 from rpsr_jax.psr import filter as psr_filter
-from rpsr_jax.train import loop
-from rpsr_jax.train.config import from_dict, resolve
 
 SECTION = "## Cholesky unrolling"
+# Preparation cut down (it is not what is measured): 40 short exploration episodes, no refinement.
+PREP = {"algo.psr.explore_episodes": 40, "algo.psr.explore_max_len": 60, "algo.psr.refine": False}
 
 
 def measure(unroll: str, seeds: int, chunk_steps: int, chunks: int) -> dict:
-    psr_filter.CHOLESKY_UNROLL = True if unroll == "full" else int(unroll)
-    cfg = resolve(from_dict({
-        "algo": {"name": "rpsr_dqn", "psr": {"explore_episodes": 40, "explore_max_len": 60, "refine": False}},
-        "seeds": seeds, "train": {"chunk_steps": chunk_steps},
-    }))
-    setup = loop.build(cfg)
-    kp, ka = loop.seed_keys(0, seeds)
-    state = loop.make_init(setup)(ka, loop.make_prepare(setup)(kp)[0])
-    chunk = loop.make_chunk(setup, chunk_steps)  # a new jit: traced with this unroll value
-    t0 = time.perf_counter()
-    state, _ = chunk(state)
-    jax.block_until_ready(state)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for _ in range(chunks):
-        state, _ = chunk(state)
-    jax.block_until_ready(state)
-    rate = chunks * chunk_steps * seeds / (time.perf_counter() - t0)
-    return {"unroll": unroll, "seeds": seeds, "first_chunk_s": first, "steps_per_s": rate}
+    psr_filter.CHOLESKY_UNROLL = True if unroll == "full" else int(unroll)  # read when the chunk is traced
+    r = train_throughput.measure("cartpole", seeds, "rpsr_dqn", chunk_steps, chunks, PREP)
+    return {"unroll": unroll, "seeds": seeds, "first_chunk_s": r["first_chunk_s"], "steps_per_s": r["steps_per_s"]}
 
 
 def main(argv=None):
@@ -76,21 +62,11 @@ def main(argv=None):
     table += [f"| {r['seeds']} | {r['unroll']} | {r['first_chunk_s']:.1f} | {r['steps_per_s']:.0f} |" for r in rows]
     print("\n" + "\n".join(table))
     if args.record:
-        md = "benchmarks/RESULTS.md"
-        text = open(md).read()
-        block = "\n".join([SECTION, "", f"Command: `{meta['command']}`; devices {meta['devices']}, {meta['cpu_count']} CPU "
-                           f"cores, jax {meta['jax']}; date {meta['date']}. Generated from `{args.out}`. CartPole "
-                           "RPSR-DQN training chunks of "
-                           f"{args.chunk_steps} steps (p = 20, K_o = 20), compile cache off, every variant in one process; "
-                           "`full` unrolls all 20 iterations of each column loop.", ""] + table) + "\n"
-        if SECTION + "\n" in text:
-            head, rest = text.split(SECTION + "\n", 1)
-            nxt = rest.find("\n## ")
-            text = head + block + ("\n" + rest[nxt + 1:] if nxt >= 0 else "")
-        else:
-            text = text.rstrip("\n") + "\n\n" + block
-        open(md, "w").write(text)
-
+        write_section(SECTION, [
+            f"Command: `{meta['command']}`; devices {meta['devices']}, {meta['cpu_count']} CPU cores, jax {meta['jax']}; "
+            f"date {meta['date']}. Generated from `{args.out}`. CartPole RPSR-DQN training chunks of {args.chunk_steps} "
+            "steps (p = 20, K_o = 20), compile cache off, every variant in one process; `full` unrolls all 20 "
+            "iterations of each column loop.", "", *table])
 
 if __name__ == "__main__":
     main()

@@ -84,12 +84,6 @@ def build_config(container: dict[str, Any], multirun_dir: str | None = None) -> 
     return cfg
 
 
-def jax_process_index() -> int:
-    import jax
-
-    return jax.process_index()
-
-
 def _fail(msg: str) -> None:
     print(f"error: {msg}", file=sys.stderr, flush=True)
     sys.exit(EXIT_BAD_CONFIG)
@@ -117,8 +111,6 @@ def main(dcfg: DictConfig) -> dict:
         _fail(str(e))
     if multi:  # every process checks the run directory before process 0 writes to it
         distributed.barrier("rpsr_config_checked")
-        if jax_process_index() != 0:
-            print(f"process {jax_process_index()}: seeds of this process under {cfg.run_dir}/process_{jax_process_index()}")
     print(f"run directory: {cfg.run_dir}", flush=True)
     from rpsr_jax.train.loop import train  # heavy imports only after validation
 

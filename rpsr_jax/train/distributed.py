@@ -4,17 +4,17 @@ Seeds are independent: nothing flows between them during training. So the
 seed axis is the one that is split.
 
 * Over the devices of one process: a one-axis ``jax.sharding.Mesh`` named
-    ``"seed"``; every per-seed program (preparation, initialisation, the
-    training chunk) is wrapped in ``jax.shard_map`` with ``P("seed")`` on every
-    input and output, so each device runs the unchanged per-seed program on its
-    block of seeds and no collective is needed. The state lives as arrays with
-    ``NamedSharding(mesh, P("seed"))``.
+  ``"seed"``; every per-seed program (preparation, initialisation, the
+  training chunk) is wrapped in ``jax.shard_map`` with ``P("seed")`` on every
+  input and output, so each device runs the unchanged per-seed program on its
+  block of seeds and no collective is needed. The state lives as arrays with
+  ``NamedSharding(mesh, P("seed"))``.
 * Over processes (several hosts, or several processes on one host):
-    ``jax.distributed.initialize`` from the environment (:func:`initialize`);
-    process ``i`` of ``P`` owns a contiguous block of the seeds
-    (:func:`process_seeds`), runs it on its local devices as above, and writes
-    only those seeds' results; process 0 writes the merged summary after a
-    barrier (``rpsr_jax.train.loop.train``).
+  ``jax.distributed.initialize`` from the environment (:func:`initialize`);
+  process ``i`` of ``P`` owns a contiguous block of the seeds
+  (:func:`process_seeds`), runs it on its local devices as above, and writes
+  only those seeds' results; process 0 writes the merged summary after a
+  barrier (``rpsr_jax.train.loop.train``).
 
 A seed's keys depend only on ``(cfg.seed, global seed index)``
 (``loop.seed_keys``), so every seed gives the same result however seeds are
@@ -40,10 +40,12 @@ SEED_AXIS = "seed"
 ENV_COORDINATOR = "JAX_COORDINATOR_ADDRESS"
 ENV_NUM_PROCESSES = "JAX_NUM_PROCESSES"
 ENV_PROCESS_ID = "JAX_PROCESS_ID"
+# Task counts of the cluster managers JAX detects.
+ENV_TASK_COUNTS = ("SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE")
 
 
-def _env_int(name: str) -> int | None:
-    v = os.environ.get(name)
+def _env_int(name: str, environ=None) -> int | None:
+    v = (os.environ if environ is None else environ).get(name)
     if v is None or v == "":
         return None
     try:
@@ -59,15 +61,7 @@ def wants_distributed(environ: dict[str, str] | None = None) -> bool:
     more than one task.
     """
     env = os.environ if environ is None else environ
-    if env.get(ENV_COORDINATOR):
-        return True
-    for key in ("SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE"):
-        try:
-            if int(env.get(key, "1")) > 1:
-                return True
-        except ValueError:
-            pass
-    return False
+    return bool(env.get(ENV_COORDINATOR)) or any((_env_int(k, env) or 1) > 1 for k in ENV_TASK_COUNTS)
 
 
 def initialize() -> bool:
@@ -80,7 +74,8 @@ def initialize() -> bool:
 
     Raises:
         ValueError: ``JAX_COORDINATOR_ADDRESS`` is set but the process count or
-            id is missing or malformed, and no cluster manager supplies them.
+            id is missing or malformed, and no cluster manager supplies them;
+            or a cluster manager's task count is not an integer.
     """
     if not wants_distributed():
         return False
@@ -88,23 +83,19 @@ def initialize() -> bool:
         return True
     coord = os.environ.get(ENV_COORDINATOR) or None
     n, pid = _env_int(ENV_NUM_PROCESSES), _env_int(ENV_PROCESS_ID)
-    managed = any(k in os.environ for k in ("SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE"))
+    managed = any(k in os.environ for k in ENV_TASK_COUNTS)
     if coord and not managed and (n is None or pid is None):
         raise ValueError(
-                f"{ENV_COORDINATOR} is set but {ENV_NUM_PROCESSES} and {ENV_PROCESS_ID} are not both set "
-                "(and no SLURM / Open MPI job supplies them)")
+            f"{ENV_COORDINATOR} is set but {ENV_NUM_PROCESSES} and {ENV_PROCESS_ID} are not both set "
+            "(and no SLURM / Open MPI job supplies them)")
     if n is not None and pid is not None and not 0 <= pid < n:
         raise ValueError(f"{ENV_PROCESS_ID}={pid} must be in [0, {ENV_NUM_PROCESSES}={n})")
-    # The barrier (and any cross-process CPU collective) needs the CPU
-    # client's collectives; gloo ships with jaxlib.
-    if jax.config.jax_cpu_collectives_implementation in (None, "", "none"):
-        jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator_address=coord, num_processes=n, process_id=pid)
     return True
 
 
 def process_seeds(num_seeds: int, process_index: int | None = None,
-                                    process_count: int | None = None) -> np.ndarray:
+                  process_count: int | None = None) -> np.ndarray:
     """The global seed indices owned by one process: a contiguous block.
 
     Blocks are as even as possible (``np.array_split``): with 10 seeds over 4
@@ -117,7 +108,7 @@ def process_seeds(num_seeds: int, process_index: int | None = None,
     n = jax.process_count() if process_count is None else process_count
     if num_seeds < n:
         raise ValueError(f"seeds={num_seeds} is fewer than the {n} processes of this job: every process needs "
-                                          f"at least one seed (use seeds >= {n})")
+                         f"at least one seed (use seeds >= {n})")
     return np.array_split(np.arange(num_seeds), n)[i]
 
 
@@ -125,29 +116,29 @@ def device_count_for(num_seeds: int, available: int, requested: int | None = Non
     """How many devices the seeds are split over.
 
     Args:
-        num_seeds: this process's seeds.
-        available: its devices.
-        requested: ``train.devices`` (None: as many as divide the seeds evenly).
+      num_seeds: this process's seeds.
+      available: its devices.
+      requested: ``train.devices`` (None: as many as divide the seeds evenly).
 
     Returns:
-        ``requested`` if given, else the largest divisor of ``num_seeds`` that is
-        at most ``available`` (a warning says so when that leaves devices idle).
+      ``requested`` if given, else the largest divisor of ``num_seeds`` that is
+      at most ``available`` (a warning says so when that leaves devices idle).
 
     Raises:
-        ValueError: ``requested`` exceeds ``available`` or does not divide the seeds.
+      ValueError: ``requested`` exceeds ``available`` or does not divide the seeds.
     """
     if requested is not None:
         if requested > available:
             raise ValueError(f"train.devices={requested} but only {available} device(s) are visible to this process")
         if num_seeds % requested:
             raise ValueError(f"train.devices={requested} does not divide this process's {num_seeds} seed(s) evenly; "
-                                              f"use a divisor of {num_seeds} or leave train.devices unset")
+                             f"use a divisor of {num_seeds} or leave train.devices unset")
         return requested
     n = max(d for d in range(1, min(available, num_seeds) + 1) if num_seeds % d == 0)
     if n < available:
         warnings.warn(
-                f"{num_seeds} seed(s) split over {n} of {available} devices (the largest count that divides them evenly); "
-                f"use a multiple of {available} seeds to use every device", stacklevel=2)
+            f"{num_seeds} seed(s) split over {n} of {available} devices (the largest count that divides them evenly); "
+            f"use a multiple of {available} seeds to use every device", stacklevel=2)
     return n
 
 
@@ -191,14 +182,14 @@ def barrier(name: str) -> None:
 
 
 __all__ = [
-        "SEED_AXIS",
-        "barrier",
-        "device_count_for",
-        "initialize",
-        "over_devices",
-        "process_seeds",
-        "put",
-        "seed_mesh",
-        "seed_sharding",
-        "wants_distributed",
+    "SEED_AXIS",
+    "barrier",
+    "device_count_for",
+    "initialize",
+    "over_devices",
+    "process_seeds",
+    "put",
+    "seed_mesh",
+    "seed_sharding",
+    "wants_distributed",
 ]

@@ -294,14 +294,11 @@ def _merge_processes(top, nproc: int, extra: dict) -> dict:
     """Process 0: every process's episodes into ``run_dir/episodes.csv``, then the summary and curves."""
     from rpsr_jax.train.results import RunDir
 
-    cols = ([], [], [], [], [])
+    top.truncate_to({})  # a resumed run: rebuild the merged file from the process files
     for i in range(nproc):
         for s, e in RunDir(top.path / f"process_{i}", top.cfg).read_episodes().items():
-            n = len(e["return"])
-            for c, v in zip(cols, ([s] * n, e["episode"], e["return"], e["length"], e["env_steps_at_end"])):
-                c.extend(np.asarray(v).tolist())
-    top.truncate_to({})  # a resumed run: rebuild the merged file from the process files
-    top.append_episodes(*cols)
+            top.append_episodes(np.full(len(e["return"]), s), e["episode"], e["return"], e["length"],
+                                e["env_steps_at_end"])
     extra = dict(extra, devices="per process: see process_<i>/summary.json",
                  process_dirs=[f"process_{i}" for i in range(nproc)])
     return top.finalize(extra=extra, print_table=True)

@@ -73,6 +73,8 @@ def test_distributed_environment_detection_and_errors(monkeypatch):
     assert distributed.initialize() is False
     assert distributed.wants_distributed({"SLURM_NTASKS": "4"})
     assert not distributed.wants_distributed({"SLURM_NTASKS": "1"})
+    with pytest.raises(ValueError, match="SLURM_NTASKS='x': expected an integer"):
+        distributed.wants_distributed({"SLURM_NTASKS": "x"})
     monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "localhost:1")
     with pytest.raises(ValueError, match="JAX_NUM_PROCESSES and JAX_PROCESS_ID"):
         distributed.initialize()

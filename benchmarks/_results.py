@@ -1,0 +1,21 @@
+"""Shared by the benchmark scripts: writing one section of benchmarks/RESULTS.md."""
+
+from __future__ import annotations
+
+import os
+
+RESULTS_MD = "benchmarks/RESULTS.md"
+
+
+def write_section(section: str, lines: list[str], md_path: str = RESULTS_MD) -> None:
+    """Replaces the ``section`` heading's block of ``md_path`` with ``lines`` (or appends it)."""
+    text = open(md_path).read() if os.path.exists(md_path) else "# Benchmark results\n"
+    block = "\n".join([section, "", *lines]) + "\n"
+    if section + "\n" in text:
+        head, rest = text.split(section + "\n", 1)
+        nxt = rest.find("\n## ")
+        text = head + block + ("\n" + rest[nxt + 1:] if nxt >= 0 else "")
+    else:
+        text = text.rstrip("\n") + "\n\n" + block
+    with open(md_path, "w") as f:
+        f.write(text)
