@@ -8,6 +8,14 @@
 #                with 16 envs a seed) and MJX env throughput at large batches
 #   STEPS=run    full runs: RUNS="env:algo env:algo ..." at the paper's budget, SEEDS seeds,
 #                each under RUN_T seconds; run directories (without checkpoints) go to $OUT/runs
+#   STEPS=full   the comparison's runs, all at once: RUNS="env:algo ..." at the paper's budget with
+#                SEEDS seeds, launched in parallel, each under RUN_T seconds. Batched for the GPU:
+#                DQN-family runs step E_DQN envs a seed with E_DQN updates a vector step (the paper's
+#                one gradient update per env step; DRQN's per-env sequence ring gets 50000/E_DQN
+#                steps, the paper's capacity in all), RPSP steps E_RPSP envs a seed. An entry
+#                env:algo:a=1,b=2 adds its own overrides (they win). Run directories
+#                (no checkpoints) and logs come back as one archive, $OUT/full.tgz (the device
+#                returns at most 8 files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1 RPSR_JAX_CACHE_DIR=/tmp/jax_cache
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
@@ -41,6 +49,33 @@ for step in ${STEPS:-bench}; do
       mkdir -p "$OUT/runs/$e-$a" && (cd $d && find . -path ./checkpoints -prune -o -type f -print | \
         grep -v '\.npz$' | xargs -I{} cp --parents {} "$OUT/runs/$e-$a/") 2>/dev/null
     done
+    ;;
+  full)
+    mkdir -p /tmp/runs "$OUT/logs"
+    E=${E_DQN:-64}; ER=${E_RPSP:-32}
+    nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 10 > "$OUT/logs/smi.csv" 2>&1 &
+    smi=$!
+    for ea in ${RUNS:-cartpole:rpsr_dqn}; do
+      IFS=: read -r e a own <<< "$ea"
+      case $a in
+        rpsp) args="env.num_envs=$ER" ;;
+        drqn) args="env.num_envs=$E algo.dqn.replay_ratio=$E algo.dqn.buffer_capacity=$(( (50000 + E - 1) / E ))" ;;
+        *) args="env.num_envs=$E algo.dqn.replay_ratio=$E" ;;
+      esac
+      args="$args ${own//,/ }"
+      (
+        t0=$(date +%s)
+        TQDM_MININTERVAL=15 XLA_PYTHON_CLIENT_PREALLOCATE=false timeout ${RUN_T:-500} \
+          python -m experiments.run env=$e algo=$a seeds=${SEEDS:-8} budget=paper $args \
+          train.chunk_steps=${CHUNK:-250} train.checkpoint_every=1000000 run_dir=/tmp/runs/$e-$a ${RUN_ARGS:-} \
+          > "$OUT/logs/run-$e-$a.log" 2>&1
+        echo "full $e $a rc=$? wall_s=$(( $(date +%s) - t0 )) args: $args" >> "$OUT/gpu.txt"
+      ) &
+    done
+    wait $(jobs -p | grep -v "^$smi$")
+    kill $smi 2>/dev/null
+    cp "$OUT/gpu.txt" "$OUT/logs/"
+    (cd /tmp && tar czf "$OUT/full.tgz" --exclude=checkpoints runs -C "$OUT" logs) && rm -rf "$OUT/logs"
     ;;
   esac
 done

@@ -4,7 +4,10 @@ The state pytree (NamedTuples, flax structs, dicts of jax/NumPy arrays) is
 flattened to its leaves, which orbax stores as ``{"00000": leaf, ...}``;
 a JSON item beside it records the config hash, the tree structure
 (``str(treedef)``), each leaf's path, shape, dtype and SHA-256, and the
-caller's ``extra`` dict. Restoring checks all of that against the target
+caller's ``extra`` dict. Zero-size leaves (MJX data has several, e.g. the
+contact arrays of a model without contacts) are not array files: orbax
+refuses them, and their shape and dtype in the JSON item rebuild them.
+Restoring checks all of that against the target
 tree, so a checkpoint of another config, another state layout or a damaged
 file is refused with :class:`CheckpointError` instead of being half-loaded.
 
@@ -133,7 +136,7 @@ class Checkpointer:
         if latest == step:
             self._manager.delete(step)
         leaves, treedef = _flatten(state_pytree)
-        arrays = {_name(i): _to_host(x) for i, (_, x) in enumerate(leaves)}
+        arrays = {_name(i): h for i, (_, x) in enumerate(leaves) if (h := _to_host(x)).size}
         meta = {
             "format": FORMAT_VERSION,
             "config_hash": self.config_hash,
@@ -227,6 +230,7 @@ class Checkpointer:
         abstract = {
             _name(i): jax.ShapeDtypeStruct(tuple(m["shape"]), np.dtype(m["dtype"]))
             for i, m in enumerate(meta["leaves"])
+            if np.prod(m["shape"], dtype=np.int64)
         }
         try:
             arrays = self._manager.restore(
@@ -238,7 +242,11 @@ class Checkpointer:
         out = []
         for i, ((_, like), m) in enumerate(zip(leaves, meta["leaves"])):
             try:
-                host = np.asarray(arrays[_name(i)])
+                host = (
+                    np.asarray(arrays[_name(i)])
+                    if _name(i) in abstract
+                    else np.zeros(m["shape"], np.dtype(m["dtype"]))
+                )
             except Exception as e:
                 raise CheckpointError(f"{where}: leaf {m['path']} is unreadable: {e}") from e
             digest = hashlib.sha256(np.ascontiguousarray(host).tobytes()).hexdigest()

@@ -81,6 +81,18 @@ def test_round_trip_namedtuple_flax_struct_and_keys(tmp_path):
     jax.random.normal(state.typed_key[0], (2,))
 
 
+def test_round_trip_zero_size_leaves(tmp_path):
+    # MJX data carries zero-size arrays (contacts of a model without any); orbax
+    # refuses to write them, so they live in the metadata alone.
+    saved = {"w": jnp.arange(3.0), "contact": jnp.zeros((8, 0, 3)), "ids": np.zeros((0,), np.int32)}
+    ck = Checkpointer(tmp_path, "h")
+    ck.save(1, saved)
+    state, _, _ = ck.restore({"w": jnp.zeros(3), "contact": jnp.zeros((8, 0, 3)), "ids": np.zeros((0,), np.int32)})
+    assert_tree_equal(state, saved)
+    with pytest.raises(CheckpointError, match="shape"):
+        ck.restore({"w": jnp.zeros(3), "contact": jnp.zeros((8, 0, 4)), "ids": np.zeros((0,), np.int32)})
+
+
 def test_keeps_last_two_and_restores_latest(tmp_path):
     ck = Checkpointer(tmp_path, "h")
     for s in (1, 2, 3):
