@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +68,12 @@ def _leaf_meta(path: Any, x: Any) -> dict[str, Any]:
 
 def _flatten(tree: Any) -> tuple[list[tuple[Any, Any]], Any]:
     return jax.tree_util.tree_flatten_with_path(tree)
+
+
+def _structure(treedef: Any) -> str:
+    """``str(treedef)`` without object addresses: MJX data's static fields print as
+    ``<... object at 0x7f...>``, which differ from one process to the next."""
+    return re.sub(r" at 0x[0-9a-fA-F]+", "", str(treedef))
 
 
 def _name(i: int) -> str:
@@ -141,7 +148,7 @@ class Checkpointer:
             "format": FORMAT_VERSION,
             "config_hash": self.config_hash,
             "step": step,
-            "treedef": str(treedef),
+            "treedef": _structure(treedef),
             "leaves": [_leaf_meta(p, x) for p, x in leaves],
             "extra": extra,
         }
@@ -214,10 +221,10 @@ class Checkpointer:
 
         leaves, treedef = _flatten(target_pytree)
         want = [_leaf_meta(p, x) for p, x in leaves]
-        if meta["treedef"] != str(treedef) or len(meta["leaves"]) != len(want):
+        if _structure(meta["treedef"]) != _structure(treedef) or len(meta["leaves"]) != len(want):
             raise CheckpointError(
                 f"{where} holds another state structure:\n  saved:  {meta['treedef'][:500]}\n"
-                f"  target: {str(treedef)[:500]}"
+                f"  target: {_structure(treedef)[:500]}"
             )
         for got, exp in zip(meta["leaves"], want):
             for field in ("path", "shape", "dtype", "prng_key"):

@@ -204,3 +204,20 @@ def test_real_multirun_two_values(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     check_complete(tmp_path / "sweep" / "0-cartpole-dqn_1frame", 1, 3)
     check_complete(tmp_path / "sweep" / "1-cartpole-dqn_1frame", 2, 3)
+
+
+def test_real_mjx_run_checkpoints_and_resumes(tmp_path):
+    # An MJX task through the whole CLI: its state (MJX data, zero-size contact
+    # arrays included) is checkpointed and restored by a resume.
+    args = DQN1 + [a for a in TINY if not a.startswith(("train.episodes", "train.chunk_steps"))] + [
+        "env=reacher", "env.num_envs=2", "train.episodes=2", "train.chunk_steps=25",
+        "train.checkpoint_every=1", "run_dir=run",
+    ]
+    r = cli(args, tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    before = check_complete(tmp_path / "run", 2, 2)
+    assert {int(row["length"]) for row in before} == {50}  # Reacher's fixed episode length
+    r = cli(args + ["resume=true"], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "resumed" in r.stdout
+    assert check_complete(tmp_path / "run", 2, 2) == before
