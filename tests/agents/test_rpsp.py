@@ -90,10 +90,10 @@ LEARN = {
 }
 
 
-# Slow: about 16,000 env steps per seed are needed; measured with /tmp/rpsp_learn.py
-# (the same settings, loop.make_chunk) on this shared 2-core CPU: ~350 s for
-# last-25 means of 50.2 / 56.6 (seeds 0 / 1) after ~430 episodes vs ~22-25 random.
-@pytest.mark.slow
+# In the default suite since the filter's Cholesky unrolls by 4 (it took ~350 s
+# before): `python -m pytest -n 0 -s tests/agents/test_rpsp.py -k learns` on this
+# 2-core CPU, 2026-12-13: 91 s, last-25 mean 58.8 over both seeds vs random 24.9
+# (2.4x).
 def test_rpsp_learns_partially_observed_cartpole(tmp_path):
     cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path)}))
     loop.train(cfg, tmp_path)
