@@ -104,12 +104,15 @@ class Checkpointer:
             raise ValueError(f"max_to_keep must be >= 1, got {max_to_keep}")
         self.directory = Path(directory).absolute()
         self.config_hash = config_hash
+        # Created here, not with ``create=True``: newer orbax refuses that option
+        # together with ``active_processes``.
+        self.directory.mkdir(parents=True, exist_ok=True)
         self._manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(
                 max_to_keep=max_to_keep,
                 enable_async_checkpointing=False,
-                create=True,
+                create=False,
                 # Each process checkpoints its own seeds into its own directory
                 # (rpsr_jax.train.distributed): no cross-process barriers, which
                 # would deadlock once processes finish at different chunks.

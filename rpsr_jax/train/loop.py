@@ -210,10 +210,12 @@ def train(cfg, run_dir) -> dict:
         print(f"resumed {run_dir} at chunk {chunks_done} ({min(counts)} episodes on the slowest seed)", flush=True)
     else:
         t0 = time.time()
+        print(f"preparing {num_seeds} seed(s): exploration, encoder fit and refinement (one compiled program)", flush=True)
         enc_params, report = prepare(k_prep)
         state = init(k_agent, enc_params)
         jax.block_until_ready(state)
         prep_seconds = time.time() - t0
+        print(f"prepared in {prep_seconds:.1f} s, compile included", flush=True)
         chunks_done, counts = 0, [0] * num_seeds
         ckpt.save(0, (state, report), {"episodes_per_seed": counts, "prepare_seconds": prep_seconds})
     report_host = _report_to_host(report)
