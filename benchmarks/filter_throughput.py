@@ -4,7 +4,8 @@ Run from the repo root: python -m benchmarks.filter_throughput [--quick] [--reps
 Default: JAX scans of 200 steps (best of --reps=1 timed runs after a warm-up call), then
 the 2SR fit and BPTT refinement wall time for the CartPole configuration in a child
 process (--fit-child), whose ru_maxrss gives the peak memory.
-Writes benchmarks/results/filter_throughput_cpu.json. Figures printed by this run only.
+Writes benchmarks/results/filter_throughput_cpu.json; --record also writes the
+"## Filter throughput" section of benchmarks/RESULTS.md from it. Figures printed by this run only.
 """
 
 from __future__ import annotations
@@ -111,6 +112,7 @@ def main():
     ap.add_argument("--refine-epochs", type=int, default=1)
     ap.add_argument("--fit-child", action="store_true")
     ap.add_argument("--skip-fit", action="store_true")
+    ap.add_argument("--record", action="store_true", help="also write the RESULTS.md section")
     args = ap.parse_args()
     if args.fit_child:
         return fit_child(args.fit_episodes, args.refine_epochs)
@@ -195,6 +197,56 @@ def main():
     with open("benchmarks/results/filter_throughput_cpu.json", "w") as f:
         json.dump(out, f, indent=1)
     print(json.dumps({k: v for k, v in out.items() if k != "rows"}))
+    if args.record:
+        record(out, "benchmarks/results/filter_throughput_cpu.json")
+
+
+def record(out, path):
+    """Writes RESULTS.md's "## Filter throughput" section from this run's JSON."""
+    from benchmarks._results import write_section
+
+    rate = out["matmul_gflops"] * 1e9
+    fr = lambda r, k: f"{r[k]:.3g} ({r[k + '_frac_matmul']:.1%})" if k in r else "-"
+    lines = [f"Command: `{out['command']}` (JAX scans {out['rows'][0]['steps']} steps, best of {out['reps']} timed "
+             f"run(s) after a warm-up call); machine: {out['cpus']}-core {out['machine']} CPU, jax {out['jax']}; "
+             f"date {out['date']}. Generated from {path}.",
+             f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s. Peak RSS of the parent (getrusage): "
+             f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `psr.filter_scan_batched` (scalar-plane "
+             "Cholesky since 2026-12-16; the variants tried: section 'Filter variants').", "",
+             "| p | B | JAX vmap scan /s (frac) | JAX batched unrolled-Cholesky /s (frac) | JAX batched LAPACK /s (frac) "
+             "| NumPy one-stream /s | NumPy batched /s | with features /s (frac) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in out["rows"]:
+        lines.append(f"| {r['p']} | {r['batch']} | {fr(r, 'jax_vmap_scan')} | {fr(r, 'jax_batched_unrolled')} | "
+                     f"{fr(r, 'jax_batched_lapack')} | {r['numpy_one_stream']:.3g} | {r['numpy_batched_f32']:.3g} | "
+                     f"{fr(r, 'jax_batched_with_features')} |")
+    goal = [r for r in out["rows"] if r["p"] == 20 and r["batch"] == 4096]
+    if goal:
+        r = goal[0]
+        best = max(r["jax_vmap_scan"], r["jax_batched_unrolled"], r["jax_batched_lapack"])
+        frac, x_np, x_one = best * r["flops_per_update"] / rate, best / r["numpy_batched_f32"], best / r["numpy_one_stream"]
+        ok = frac >= 0.25 and x_np >= 5 and x_one >= 50
+        lines += ["", f"Goals at p=20, B=4096 (>= 25 % of matmul, >= 5x batched NumPy, >= 50x one-stream NumPy): best "
+                      f"JAX path {frac:.1%} of matmul, {x_np:.2f}x batched NumPy, {x_one:.0f}x one-stream NumPy: "
+                      f"{'met' if ok else 'NOT met'}."]
+    fit = out.get("fit_cartpole")
+    if fit:
+        c = fit["config"]
+        lines += ["", f"2SR fit and refinement, CartPole configuration (PO CartPole, {fit['n_episodes']} random-policy "
+                      f"episodes: {fit['usable_episodes']} usable, {fit['windows']} windows, T={fit['T']}; p={c['p']}, "
+                      f"kw={c['kw']}, D={c['num_rff']}, max_windows={c['max_windows']}, "
+                      f"max_bandwidth_rows={c['max_bandwidth_rows']}; other settings SPEC defaults), in a child process:",
+                  "", "| step | first call (incl. compile) s | warm call s | peak RSS after (MiB) |", "|---|---|---|---|",
+                  f"| (before) | - | - | {fit['peak_rss_mib_before_fit']:.0f} |",
+                  f"| 2SR fit | {fit['fit_s_first_call']:.1f} | {fit['fit_s']:.1f} | {fit['peak_rss_mib_after_fit']:.0f} |",
+                  f"| refinement, {fit['refine_epochs']} epoch(s) on {fit['refine_trajectories']} trajectories | "
+                  f"{fit['refine_s_first_call']:.1f} | {fit['refine_s']:.1f} | {fit['peak_rss_mib_after_refine']:.0f} |",
+                  "", f"Refinement: {fit['refine_s_per_epoch']:.1f} s per epoch measured (one Adam step per trajectory, "
+                      f"full BPTT over T); SPEC's cap of 100 epochs would take about "
+                      f"{fit['refine_100_epochs_projected_s']:.0f} s (projection from the epoch(s) measured, not a run; "
+                      f"the schedule usually stops earlier). Memory: {fit['memory_note']} (the child inherits the parent's "
+                      "ru_maxrss at fork on Linux, so the 'before' figure is the parent's peak)."]
+    write_section("## Filter throughput", lines)
 
 
 if __name__ == "__main__":

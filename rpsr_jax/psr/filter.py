@@ -170,8 +170,12 @@ def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     """Solve g x = rhs for a batch of small SPD matrices, batch on the minor axis.
 
     An unrolled Cholesky-Banachiewicz factorisation and two triangular solves
-    written as elementwise ops over the batch, which XLA:CPU vectorises
-    (LAPACK's per-matrix calls cost microseconds each at n = 20).
+    written on scalar planes: every entry of L is a [B] vector and every
+    operation is elementwise over the batch, which XLA:CPU fuses and
+    vectorises (LAPACK's per-matrix calls cost microseconds each at n = 20).
+    An earlier version kept L as column slices [n - j, B] joined by
+    concatenates; the planes run the solve about 3.6 times faster at n = 20,
+    B = 4096 on this project's CPU (benchmarks/RESULTS.md, filter variants).
 
     Args:
       g: [B, n, n] SPD.
@@ -182,29 +186,31 @@ def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     n = g.shape[-1]
     gt = jnp.moveaxis(g, 0, -1)  # [n, n, B]
     r = jnp.moveaxis(rhs, 0, -1)  # [n, B]
-    cols = []  # cols[j]: [n - j, B], L[j:, j]
-    diag = []
+    low = [[None] * n for _ in range(n)]  # low[i][j]: L[i, j], i >= j, each [B]
+    inv = [None] * n  # 1 / L[j, j]
     for j in range(n):
-        s = gt[j:, j]  # [n-j, B]
+        s = gt[j, j]
         for k in range(j):
-            s = s - cols[k][j - k:] * cols[k][j - k]
-        d = jnp.sqrt(s[0])
-        cols.append(jnp.concatenate([d[None], s[1:] / d], axis=0))
-        diag.append(d)
-    # forward: L y = r
-    y = []
+            s = s - low[j][k] * low[j][k]
+        d = jnp.sqrt(s)
+        low[j][j], inv[j] = d, 1.0 / d
+        for i in range(j + 1, n):
+            s = gt[i, j]
+            for k in range(j):
+                s = s - low[i][k] * low[j][k]
+            low[i][j] = s * inv[j]
+    y = [None] * n  # forward: L y = r
     for i in range(n):
         acc = r[i]
         for k in range(i):
-            acc = acc - cols[k][i - k] * y[k]
-        y.append(acc / diag[i])
-    # backward: L^T x = y
-    x = [None] * n
+            acc = acc - low[i][k] * y[k]
+        y[i] = acc * inv[i]
+    x = [None] * n  # backward: L^T x = y
     for i in reversed(range(n)):
         acc = y[i]
         for k in range(i + 1, n):
-            acc = acc - cols[i][k - i] * x[k]
-        x[i] = acc / diag[i]
+            acc = acc - low[k][i] * x[k]
+        x[i] = acc * inv[i]
     return jnp.stack(x, axis=-1)  # [B, n]
 
 
@@ -227,14 +233,18 @@ def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
     k_o, k_a = obs_feat.shape[1], act_feat.shape[1]
     _check_params(params, p, k_o, k_a)
     k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
+    # Every batched product contracts the minor axis of both operands (XLA:CPU's
+    # fast form; contracting a middle axis costs about 4 times as much here):
+    # hence C_efo,fa and C_oo are formed transposed.
     c_ex = (q @ params.W_s2ex).reshape(bsz, k_efo, k_efa)
     bm = (act_feat @ params.U_efa.reshape(k_a, k_fa * k_efa)).reshape(bsz, k_fa, k_efa)
-    c_efo_fa = jnp.einsum("brs,bjs->brj", c_ex, bm)  # [B, K_efo, K_fa]
+    c_fa_efo = jnp.einsum("bjs,brs->bjr", bm, c_ex)  # [B, K_fa, K_efo] = C_efo,fa^T
     wq = (q @ params.W_s2oo).reshape(bsz, k_oo, k_a)
     c = jnp.einsum("bri,bi->br", wq, act_feat)
-    c_oo = (c @ params.U_oo.T).reshape(bsz, k_o, k_o)
-    g = jnp.einsum("bki,bkj->bij", c_oo, c_oo) + params.reg * jnp.eye(k_o, dtype=q.dtype)
-    rhs = jnp.einsum("bi,bij->bj", obs_feat, c_oo)
+    u_oo_t = params.U_oo.reshape(k_o, k_o, k_oo).transpose(1, 0, 2).reshape(k_o * k_o, k_oo)
+    c_oo_t = (c @ u_oo_t.T).reshape(bsz, k_o, k_o)  # [B, i, k] = C_oo[k, i]
+    g = jnp.einsum("bik,bjk->bij", c_oo_t, c_oo_t) + params.reg * jnp.eye(k_o, dtype=q.dtype)
+    rhs = jnp.einsum("bjk,bk->bj", c_oo_t, obs_feat)
     if solver == "unrolled":
         v = batched_cholesky_solve(g, rhs)
     elif solver == "lapack":
@@ -244,7 +254,7 @@ def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
         raise ValueError(f"solver must be 'unrolled' or 'lapack', got {solver!r}")
     u_efo = params.U_efo.reshape(k_fo, k_o, k_efo).transpose(1, 0, 2).reshape(k_o, k_fo * k_efo)
     a = (v @ u_efo).reshape(bsz, k_fo, k_efo)
-    m = jnp.einsum("bjr,brl->bjl", a, c_efo_fa)
+    m = jnp.einsum("bjr,blr->bjl", a, c_fa_efo)
     return m.reshape(bsz, k_fo * k_fa) @ params.U_st
 
 

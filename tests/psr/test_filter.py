@@ -117,6 +117,20 @@ def test_finite_for_finite_inputs(seed, scale):
     assert np.all(np.isfinite(np.asarray(out)))
 
 
+@pytest.mark.parametrize("n", [1, 3, 20])
+def test_batched_cholesky_solve_matches_numpy(n):
+    rng = np.random.default_rng(n)
+    c = rng.normal(size=(17, n, n))
+    g = np.einsum("bki,bkj->bij", c, c) + 0.01 * np.eye(n)  # SPD, condition up to ~1e4
+    rhs = rng.normal(size=(17, n))
+    got = psr.batched_cholesky_solve(jnp.asarray(g, jnp.float32), jnp.asarray(rhs, jnp.float32))
+    want = np.linalg.solve(g, rhs[..., None])[..., 0]
+    # residual relative to ||g|| ||x||: float32 backward error of a Cholesky solve
+    res = np.einsum("bij,bj->bi", g, np.asarray(got, np.float64)) - rhs
+    scale = np.linalg.norm(g, axis=(1, 2)) * np.linalg.norm(want, axis=1)
+    assert np.max(np.linalg.norm(res, axis=1) / scale) < 1e-5
+
+
 @pytest.mark.parametrize("solver", ["unrolled", "lapack"])
 def test_batched_fast_path_matches_filter_update(solver):
     P, _ = random_params(4, **SIZES)
