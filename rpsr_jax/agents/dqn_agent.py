@@ -54,6 +54,12 @@ class StepMetrics(NamedTuple):
     loss: jnp.ndarray  # [] mean TD loss of this step's updates (0 before learning starts)
     epsilon: jnp.ndarray  # []
 
+    @classmethod
+    def of(cls, done, info, loss, epsilon) -> "StepMetrics":
+        """From an environment step's ``done`` and ``info`` (episode_return, episode_length)."""
+        return cls(done=done, episode_return=info["episode_return"],
+                   episode_length=info["episode_length"], loss=loss, epsilon=epsilon)
+
 
 class AgentHyper(NamedTuple):
     hidden: tuple[int, ...]
@@ -177,13 +183,6 @@ def make_agent(venv, encoder: Encoder, hp: AgentHyper) -> Agent:
             episodes=episodes,
             nonfinite_step=nonfinite_step,
         )
-        metrics = StepMetrics(
-            done=done,
-            episode_return=info["episode_return"],
-            episode_length=info["episode_length"],
-            loss=loss,
-            epsilon=eps,
-        )
-        return new, metrics
+        return new, StepMetrics.of(done, info, loss, eps)
 
     return Agent(init=init, step=step, q_values=lambda params, x: net.apply(params, x))

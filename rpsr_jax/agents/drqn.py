@@ -278,14 +278,7 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
             episodes=episodes,
             nonfinite_step=nonfinite_step,
         )
-        metrics = StepMetrics(
-            done=done,
-            episode_return=info["episode_return"],
-            episode_length=info["episode_length"],
-            loss=loss,
-            epsilon=eps,
-        )
-        return new, metrics
+        return new, StepMetrics.of(done, info, loss, eps)
 
     def q_values(params, xs):
         starts = jnp.zeros((xs.shape[0],), xs.dtype).at[0].set(1.0)

@@ -287,10 +287,7 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
         nonfinite_step = jnp.where((state.nonfinite_step < 0) & ~finite, env_steps, state.nonfinite_step)
         new = RPSPState(env_state, model, dq, q, seg, seg_q, jnp.where(full, 0, seg_pos), key,
                         env_steps, episodes, nonfinite_step)
-        metrics = StepMetrics(done=done, episode_return=info["episode_return"],
-                              episode_length=info["episode_length"], loss=loss,
-                              epsilon=jnp.zeros((), dt))
-        return new, metrics
+        return new, StepMetrics.of(done, info, loss, jnp.zeros((), dt))
 
     agent = Agent(init=init, step=step, q_values=lambda params, q: policy.apply(params["policy"], q))
     return agent, joint_loss

@@ -39,6 +39,7 @@ import numpy as np
 from scipy import stats
 
 from rpsr_jax.train import metrics, plots
+from rpsr_jax.train.results import jsonable
 
 ALGO_ORDER = ("rpsr_dqn", "drqn", "dqn_1frame", "dqn_kframes", "dqn_full", "rpsp")
 TASK_ORDER = ("cartpole", "swimmer", "reacher")
@@ -676,21 +677,6 @@ def compare(
         "claims": evaluate_claims(groups, speed),
         "alpha": ALPHA,
     }
-
-
-def jsonable(obj):
-    """NaN/inf -> None, NumPy -> Python, tuples -> lists, keys -> str."""
-    if isinstance(obj, Mapping):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 __all__ = [

@@ -78,19 +78,19 @@ def _fsync_dir(d: Path) -> None:
 
 
 def _json(obj: Any) -> str:
-    return json.dumps(_clean(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
+    return json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
 
 
-def _clean(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
     """JSON-ready: NaN/inf -> None, NumPy -> Python, tuples -> lists, keys -> str."""
     if isinstance(obj, Mapping):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, np.generic):
-        return _clean(obj.item())
+        return jsonable(obj.item())
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
@@ -342,14 +342,14 @@ class RunDir:
         """
         s = self.summarize()
         if extra:
-            s.update(_clean(dict(extra)))
+            s.update(jsonable(dict(extra)))
         self.write_summary(s)
         if filter_errors is not None:
             self.write_filter_errors(filter_errors)
         self.plot()
         if print_table:
             print(format_table(s), flush=True)
-        return _clean(s)
+        return jsonable(s)
 
 
 def _fmt(x: Any) -> str:
