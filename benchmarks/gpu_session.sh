@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One lent-GPU call. Run from the repo root on the device machine with the wheels of
-# .whl/ installed on PYTHONPATH (see benchmarks/RESULTS.md). Writes JSON and logs under
+# .whl/ (benchmarks/device_wheels.sh fetches them) installed on PYTHONPATH. Writes JSON and logs under
 # $OUT; every script saves its JSON after each measurement, so a step cut off by its
 # time limit keeps what it measured.
 #
@@ -51,6 +51,7 @@ for step in ${STEPS:-bench}; do
     done
     ;;
   full)
+    rm -rf /tmp/runs  # a warm machine keeps /tmp: the CLI would (rightly) refuse to reuse a run dir
     mkdir -p /tmp/runs "$OUT/logs"
     E=${E_DQN:-64}; ER=${E_RPSP:-32}
     nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 10 > "$OUT/logs/smi.csv" 2>&1 &
