@@ -72,12 +72,18 @@ def chol_columns(g, rhs):
     return jnp.stack(x, axis=-1)
 
 
-def update_v0(P, q, o, a):
+def _first_products(P, q, o, a):
+    """Sizes and the two products every variant starts with: q W_s2ex and phi_a U_efa."""
     bsz, p = q.shape
-    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(P, o.shape[1], a.shape[1])
     k_o, k_a = o.shape[1], a.shape[1]
+    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(P, k_o, k_a)
     c_ex = (q @ P.W_s2ex).reshape(bsz, k_efo, k_efa)
     bm = (a @ P.U_efa.reshape(k_a, k_fa * k_efa)).reshape(bsz, k_fa, k_efa)
+    return (bsz, p, k_o, k_a, k_efo, k_efa, k_fo, k_fa, k_oo), c_ex, bm
+
+
+def update_v0(P, q, o, a):
+    (bsz, p, k_o, k_a, k_efo, k_efa, k_fo, k_fa, k_oo), c_ex, bm = _first_products(P, q, o, a)
     c_efo_fa = jnp.einsum("brs,bjs->brj", c_ex, bm)
     c = jnp.einsum("bri,bi->br", (q @ P.W_s2oo).reshape(bsz, k_oo, k_a), a)
     c_oo = (c @ P.U_oo.T).reshape(bsz, k_o, k_o)
@@ -89,11 +95,7 @@ def update_v0(P, q, o, a):
 
 
 def update_minor(P, q, o, a, solve, kron=False):
-    bsz, p = q.shape
-    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(P, o.shape[1], a.shape[1])
-    k_o, k_a = o.shape[1], a.shape[1]
-    c_ex = (q @ P.W_s2ex).reshape(bsz, k_efo, k_efa)
-    bm = (a @ P.U_efa.reshape(k_a, k_fa * k_efa)).reshape(bsz, k_fa, k_efa)
+    (bsz, p, k_o, k_a, k_efo, k_efa, k_fo, k_fa, k_oo), c_ex, bm = _first_products(P, q, o, a)
     c_t = jnp.einsum("bjs,brs->bjr", bm, c_ex)
     if kron:
         w2 = P.W_s2oo.reshape(p, k_oo, k_a).transpose(0, 2, 1).reshape(p * k_a, k_oo)

@@ -174,8 +174,8 @@ def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     operation is elementwise over the batch, which XLA:CPU fuses and
     vectorises (LAPACK's per-matrix calls cost microseconds each at n = 20).
     An earlier version kept L as column slices [n - j, B] joined by
-    concatenates; the planes run the solve about 3.6 times faster at n = 20,
-    B = 4096 on this project's CPU (benchmarks/RESULTS.md, filter variants).
+    concatenates; `python -m benchmarks.filter_variants` measures both
+    (v1-minor against v2-planes, benchmarks/RESULTS.md "Filter variants").
 
     Args:
       g: [B, n, n] SPD.
@@ -234,8 +234,8 @@ def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
     _check_params(params, p, k_o, k_a)
     k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
     # Every batched product contracts the minor axis of both operands (XLA:CPU's
-    # fast form; contracting a middle axis costs about 4 times as much here):
-    # hence C_efo,fa and C_oo are formed transposed.
+    # fast form; a middle-axis contraction transposes first): hence C_efo,fa and
+    # C_oo are formed transposed (v0 against v1 in benchmarks/filter_variants.py).
     c_ex = (q @ params.W_s2ex).reshape(bsz, k_efo, k_efa)
     bm = (act_feat @ params.U_efa.reshape(k_a, k_fa * k_efa)).reshape(bsz, k_fa, k_efa)
     c_fa_efo = jnp.einsum("bjs,brs->bjr", bm, c_ex)  # [B, K_fa, K_efo] = C_efo,fa^T
