@@ -3,7 +3,8 @@
 Per seed, all under ``vmap`` by the caller:
 
 1. explore: ``explore_episodes`` random-policy episodes of at most
-   ``explore_max_len`` observations, never stepped past termination; the budget
+   ``explore_max_len`` observations (the task's training time limit does not
+   apply: SPEC sec. 6), never stepped past termination; the budget
    is stated in episodes, and the usable windows they give are counted and
    reported (SPEC section 2);
 2. fit: RFF + PCA features and the two-stage regression (``rpsr_jax.psr.fit``);
@@ -125,11 +126,15 @@ def make(cfg, env):
     ref_cfg = refine_config(cfg)
     n_explore, max_len = int(pc.explore_episodes), int(pc.explore_max_len)
     n_eval = num_eval_episodes(cfg)
+    # Exploration episodes last up to explore_max_len observations whatever the
+    # training time limit (SPEC sec. 6: Reacher explored 50 x 500, its limit of
+    # 50 lifted); they still end at termination (SPEC sec. 2).
+    explore_env = env.without_time_limit()
 
     def prepare(key):
         k_explore, k_eval, k_fit = jax.random.split(key, 3)
-        data = random_episodes(env, k_explore, n_explore, max_len)
-        held = random_episodes(env, k_eval, n_eval, max_len)
+        data = random_episodes(explore_env, k_explore, n_explore, max_len)
+        held = random_episodes(explore_env, k_eval, n_eval, max_len)
         model = psr.fit(k_fit, data.obs, data.act, data.lengths, fit_cfg)
         report = {
             "explore_episodes": jnp.asarray(n_explore),

@@ -88,6 +88,19 @@ class POEnv(Env, abc.ABC):
     self.full_obs_size = int(full_obs_size)
     self.max_steps = int(max_steps)
 
+  def without_time_limit(self) -> "POEnv":
+    """A copy of this env with no time limit (``max_steps = 0``); termination unchanged.
+
+    For exploration, whose episode length is its own budget (SPEC sec. 2 and
+    6: the authors explore Reacher with 500-step episodes, its time limit of
+    50 lifted). The copy shares the model and is a different static argument.
+    """
+    import copy
+
+    env = copy.copy(self)
+    env.max_steps = 0
+    return env
+
   # ---- brax Env interface -------------------------------------------------
 
   @property

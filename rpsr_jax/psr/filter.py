@@ -120,6 +120,75 @@ def filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
     return jnp.concatenate([q0[None], qs], axis=0)
 
 
+def hoisted_inputs(params: FilterParams, act_feats: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The state-independent factors of every step of a known action sequence.
+
+    SPEC sec. 4's C_efo,fa and C_oo are linear in q for a fixed action, so
+    C_efo,fa(t) = q @ P_t and vec C_oo(t) = q @ N_t with
+
+        P_t = W_s2ex (as [p, K_efo, K_efa]) contracted with phi_a(a_t) U_efa,
+        N_t = W_s2oo (as [p, K_oo, K_a]) contracted with phi_a(a_t), then U_oo^T.
+
+    Computed for all t at once (large products, outside any scan).
+
+    Args:
+      act_feats: [T, K_a].
+    Returns:
+      (P [T, p, K_efo*K_fa], N [T, p, K_o*K_o]).
+    """
+    t = act_feats.shape[0]
+    p = params.W_s2ex.shape[0]
+    k_a = act_feats.shape[1]
+    k_o = int(round(params.U_oo.shape[0] ** 0.5))
+    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
+    b = jnp.einsum("ijr,ti->trj", params.U_efa.reshape(k_a, k_fa, k_efa), act_feats)
+    pm = jnp.einsum("mrc,tcf->tmrf", params.W_s2ex.reshape(p, k_efo, k_efa), b)
+    wa = jnp.einsum("mlk,tk->tml", params.W_s2oo.reshape(p, k_oo, k_a), act_feats)
+    nm = jnp.einsum("tml,nl->tmn", wa, params.U_oo)
+    return pm.reshape(t, p, k_efo * k_fa), nm
+
+
+def filter_update_hoisted(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
+                          p_t: jax.Array, n_t: jax.Array) -> jax.Array:
+    """filter_update given step t's hoisted factors (`hoisted_inputs`): same maths.
+
+    Steps 1-3 of `filter_update` become two vector-matrix products; the solve
+    and steps 5-6 are unchanged. p_t [p, K_efo*K_fa], n_t [p, K_o*K_o].
+    """
+    k_o = obs_feat.shape[0]
+    k_efo = params.U_efo.shape[1]
+    k_fo = params.U_efo.shape[0] // k_o
+    c_efo_fa = (q @ p_t).reshape(k_efo, -1)
+    c_oo = (q @ n_t).reshape(k_o, k_o)
+    g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
+    v = spd_solve(g, obs_feat @ c_oo, unroll=CHOLESKY_UNROLL)
+    a = jnp.einsum("jir,i->jr", params.U_efo.reshape(k_fo, k_o, k_efo), v)
+    return (a @ c_efo_fa).reshape(-1) @ params.U_st
+
+
+def filter_scan_hoisted(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
+                        act_feats: jax.Array) -> jax.Array:
+    """filter_scan with the state-independent products hoisted out of the scan.
+
+    The same states as `filter_scan` (up to float rounding; tested). Fewer,
+    smaller operations run in sequence, which is what bounds a scan of one
+    stream on an accelerator (refinement's BPTT); the hoisted products cost
+    memory [T, p, K_efo*K_fa + K_o^2] and some more flops, done in parallel.
+
+    Args / Returns: as `filter_scan`.
+    """
+    chex.assert_rank([q0, obs_feats, act_feats], [1, 2, 2])
+    _check_params(params, q0.shape[0], obs_feats.shape[1], act_feats.shape[1])
+    pm, nm = hoisted_inputs(params, act_feats)
+
+    def step(q, x):
+        q1 = filter_update_hoisted(params, q, *x)
+        return q1, q1
+
+    _, qs = jax.lax.scan(step, q0, (obs_feats, pm, nm))
+    return jnp.concatenate([q0[None], qs], axis=0)
+
+
 def checked_filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
                         act_feats: jax.Array) -> tuple[jax.Array, jax.Array]:
     """filter_scan plus the first step whose output is non-finite.

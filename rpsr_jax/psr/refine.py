@@ -18,8 +18,11 @@ import jax.numpy as jnp
 import optax
 
 from rpsr_jax.psr.features import apply_features, kron_rows
-from rpsr_jax.psr.filter import filter_scan
+from rpsr_jax.psr.filter import filter_scan, filter_scan_hoisted
 from rpsr_jax.psr.regression import RPSRModel
+
+
+_SCANS = {"hoisted": filter_scan_hoisted, "stepwise": filter_scan}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +37,11 @@ class RefineConfig:
     check_every: int = 5  # epochs between validation checks
     tol: float = 1e-3  # 0.1 %: rise -> halve & revert; change below -> stop
     min_lr: float = 1e-5  # floor: stop when halving would go below it
+    # How the filter is unrolled in the loss (the same maths either way):
+    # "hoisted" = filter_scan_hoisted (state-independent products outside the
+    # scan: fewer sequential operations, faster BPTT), "stepwise" = filter_scan.
+    # `python -m benchmarks.refine_variants` measures both.
+    scan: str = "hoisted"
 
     def __post_init__(self):
         for name in ("max_epochs", "num_val", "check_every"):
@@ -46,6 +54,8 @@ class RefineConfig:
         for name in ("b1", "b2"):
             if not 0.0 <= float(getattr(self, name)) < 1.0:
                 raise ValueError(f"RefineConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+        if self.scan not in _SCANS:
+            raise ValueError(f"RefineConfig.scan must be one of {sorted(_SCANS)}, got {self.scan!r}")
         if self.min_lr > self.lr:
             raise ValueError(f"RefineConfig.min_lr={self.min_lr} exceeds lr={self.lr}")
 
@@ -115,10 +125,10 @@ def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array
                     mask=mask)
 
 
-def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData) -> jax.Array:
+def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "hoisted") -> jax.Array:
     """sum_t mask_t ||kron(q_t, phi_fa(a_{t..t+k-1})) W_h - o_{t..t+k-1}||^2 for one trajectory."""
     m = _with(model, tp)
-    states = filter_scan(m.filter, tp.q0, d.obs_feats, d.act_feats)  # [T-k+1, p]
+    states = _SCANS[scan](m.filter, tp.q0, d.obs_feats, d.act_feats)  # [T-k+1, p]
     pred = kron_rows(states, d.fut_act_feats) @ tp.W_h
     err = jnp.sum((pred - d.targets) ** 2, axis=-1)
     return jnp.sum(jnp.where(d.mask > 0, err, 0.0))
@@ -163,10 +173,10 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]
     n_usable = jnp.maximum(jnp.sum(usable), 1)
     adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
-    loss_grad = jax.value_and_grad(lambda tp, d: _traj_loss(model, tp, d))
+    loss_grad = jax.value_and_grad(lambda tp, d: _traj_loss(model, tp, d, cfg.scan))
 
     def val_loss(tp):
-        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d))(val))
+        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.scan))(val))
 
     def epoch(tp, opt, lr):
         def step(carry, xs):

@@ -288,6 +288,12 @@ def test_random_episodes_vmapped_over_seeds_and_truncation():
   assert not np.allclose(ep.obs[0], ep.obs[1])  # seeds differ
   np.testing.assert_array_equal(ep.lengths, 5)  # 4 steps -> 5 observations
   assert (np.asarray(ep.obs)[:, :, 5:] == 0).all()
+  # Without the time limit, episodes end at termination (or max_len) only.
+  free = jax.device_get(random_episodes(env.without_time_limit(), jax.random.PRNGKey(0), 50, 200))
+  assert free.lengths.max() > 5 and free.lengths.max() < 200
+  for i in range(50):
+    n = free.lengths[i]
+    assert (free.act_index[i, n:] == -1).all() and (free.obs[i, n:] == 0).all()
   one = random_episodes(env, jax.random.PRNGKey(0), 5, 1)
   assert one.obs.shape == (5, 1, 2) and (np.asarray(one.lengths) == 1).all()
 
@@ -300,3 +306,8 @@ def test_random_episodes_mujoco(name):
   assert (ep.obs[:, 7:] == 0).all() and np.abs(ep.obs[:, :7]).sum(-1).min() > 0
   np.testing.assert_array_equal(ep.act[:, 0], 0.0)
   assert ep.act.shape == (3, 10, 2) and ep.obs.dtype == np.float32
+  # Exploration lifts the time limit (SPEC sec. 6); the original env keeps it.
+  free = env.without_time_limit()
+  assert (free.max_steps, env.max_steps) == (0, 6)
+  ep = jax.device_get(random_episodes(free, jax.random.PRNGKey(2), 3, 10))
+  np.testing.assert_array_equal(ep.lengths, 10)

@@ -45,12 +45,14 @@ class FilterUpdateTest(chex.TestCase):
                                        rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.parametrize("scan", [psr.filter_scan, psr.filter_scan_hoisted],
+                         ids=["stepwise", "hoisted"])
 @settings(max_examples=8, deadline=None)
 @given(seed=st.integers(0, 2**16))
-def test_scan_float32_vs_float64_reference_200_steps(seed):
+def test_scan_float32_vs_float64_reference_200_steps(scan, seed):
     P, q0 = random_params(seed, **SIZES)
     po, pa = random_feats(seed, 200, SIZES["k_o"], SIZES["k_a"])
-    got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
+    got = np.asarray(jax.jit(scan)(P, q0, po, pa))
     want = ref.filter_scan_ref(P, q0, np.asarray(po, np.float64), np.asarray(pa, np.float64))
     assert got.shape == (201, SIZES["p"])
     err = np.abs(got - want).max() / np.abs(want).max()
@@ -73,6 +75,8 @@ for seed in range(3):
     assert got.dtype == np.float64
     want = ref.filter_scan_ref(P, q0, np.asarray(po), np.asarray(pa))
     e = np.abs(got - want).max() / np.abs(want).max()
+    got_h = np.asarray(jax.jit(psr.filter_scan_hoisted)(P, q0, po, pa))
+    e = max(e, np.abs(got_h - want).max() / np.abs(want).max())
     # one-step errors along a non-trivial (chaotic) trajectory of larger W_s2ex
     P = P._replace(W_s2ex=P.W_s2ex * 10)
     want = ref.filter_scan_ref(P, q0, np.asarray(po), np.asarray(pa))

@@ -168,3 +168,27 @@ def test_refinement_lowers_heldout_horizon_loss(lg):
           f"{float(hist.best_val):.4f}; held-out horizon loss/window {b:.5f} -> {a_:.5f}")
     print("[LG] refine train loss per epoch", np.round(np.asarray(hist.train_loss), 4))
     assert np.isfinite(a_) and a_ < b
+
+
+def test_refinement_hoisted_and_stepwise_scans_agree(lg):
+    """RefineConfig.scan only changes how the filter is unrolled, not the result."""
+    d = lg
+    sub = slice(0, 30)
+    o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
+    out = {}
+    for scan in ("stepwise", "hoisted"):
+        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, scan=scan)
+        out[scan] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
+    (m_s, h_s), (m_h, h_h) = out["stepwise"], out["hoisted"]
+    np.testing.assert_allclose(h_h.train_loss[:5], h_s.train_loss[:5], rtol=1e-4)
+    np.testing.assert_allclose(h_h.best_val, h_s.best_val, rtol=1e-4)
+    for f in ("W_s2ex", "W_s2oo"):
+        x, y = getattr(m_h.filter, f), getattr(m_s.filter, f)
+        assert np.abs(x - y).max() <= 1e-4 * np.abs(y).max(), f
+    assert np.abs(m_h.W_h - m_s.W_h).max() <= 1e-4 * np.abs(m_s.W_h).max()
+    assert not np.allclose(m_s.W_h, d["model"].W_h)  # refinement moved the parameters
+
+
+def test_refine_config_rejects_unknown_scan():
+    with pytest.raises(ValueError, match="RefineConfig.scan"):
+        psr.RefineConfig(scan="fast")

@@ -1,0 +1,187 @@
+"""BPTT refinement (SPEC sec. 5) of a task's real model: the variants side by side.
+
+    python -m benchmarks.refine_variants --task reacher --seeds 8 [--epochs 5] [--backend gpu]
+        [--variants stepwise-u4,hoisted-u4,hoisted-ufull,hoisted-cusolver] [--record]
+
+One process: the task's random-policy exploration data and its two-stage
+regression fit (the experiment's defaults for the task, `budget=paper`), for
+every seed, then `psr.refine` for all seeds at once (vmapped on an
+accelerator, `lax.map` on the CPU, as `train.loop.over_seeds` does) with
+`--epochs` epochs, once per variant: a first call (compile + run) and a warm
+call, timed. Each variant is the same maths; the benchmark checks that every
+variant's starting validation loss and best validation loss agree with the
+first variant's before reporting it.
+
+Variants, `<scan>-<solve>`:
+
+* scan `stepwise`: `psr.filter_scan` (the per-step `filter_update`);
+  `hoisted`: `psr.filter_scan_hoisted` (the products that do not depend on
+  the state done for all steps before the scan).
+* solve `u4`: the library's Cholesky (`linalg.spd_solve`) with its column
+  loops unrolled by 4 (`filter.CHOLESKY_UNROLL`, the default); `ufull`: fully
+  unrolled; `cusolver`: `jax.scipy.linalg.cho_factor`/`cho_solve` (LAPACK on
+  the CPU, where jaxlib 0.10.2's batched LAPACK solves deadlock on 2 cores:
+  accelerators only).
+
+Writes JSON (`--out`); `--record` also writes the "## Refinement variants"
+section of benchmarks/RESULTS.md from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks._results import write_section
+from rpsr_jax import psr
+from rpsr_jax.agents import rpsr_dqn
+from rpsr_jax.envs.rollout import random_episodes
+from rpsr_jax.psr import filter as filter_mod
+from rpsr_jax.psr import linalg
+from rpsr_jax.train import loop
+from rpsr_jax.train.config import from_dict, resolve
+
+SECTION = "## Refinement variants"
+DEFAULT_VARIANTS = "stepwise-u4,hoisted-u4,hoisted-ufull,hoisted-cusolver"
+
+
+def _cusolver_solve(g, rhs, unroll=None):
+    del unroll
+    return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(g, lower=True), rhs)
+
+
+def _set_solve(name: str):
+    """Patch the filter module's solve (read at trace time) for variant `name`."""
+    filter_mod.spd_solve = linalg.spd_solve if name != "cusolver" else _cusolver_solve
+    filter_mod.CHOLESKY_UNROLL = {"u4": 4, "ufull": True, "cusolver": 4}[name]
+
+
+def prepare_data(task: str, seeds: int, backend: str):
+    cfg = resolve(from_dict({"env": {"name": task}, "algo": {"name": "rpsr_dqn"}, "seeds": seeds,
+                             "budget": "paper"}))
+    setup = loop.build(cfg)
+    fit_cfg = rpsr_dqn.psr_config(cfg)
+    n, t = int(cfg.algo.psr.explore_episodes), int(cfg.algo.psr.explore_max_len)
+    keys, _ = loop.seed_keys(cfg.seed, seeds)
+
+    def one(key):
+        k_explore, _, k_fit = jax.random.split(key, 3)
+        data = random_episodes(setup.env, k_explore, n, t)
+        return psr.fit(k_fit, data.obs, data.act, data.lengths, fit_cfg), data
+
+    t0 = time.perf_counter()
+    model, data = jax.jit(loop.over_seeds(one, backend))(keys)
+    jax.block_until_ready(model)
+    return cfg, model, data, time.perf_counter() - t0
+
+
+def time_variant(model, data, name: str, epochs: int, backend: str) -> dict:
+    scan, solve = name.split("-")
+    _set_solve(solve)
+    rcfg = psr.RefineConfig(max_epochs=epochs, scan=scan)
+    fn = jax.jit(loop.over_seeds(lambda m, o, a, ln: psr.refine(m, o, a, ln, rcfg)[1], backend))
+    t0 = time.perf_counter()
+    hist = jax.block_until_ready(fn(model, data.obs, data.act, data.lengths))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    hist = jax.block_until_ready(fn(model, data.obs, data.act, data.lengths))
+    warm = time.perf_counter() - t0
+    ran = np.asarray(hist.num_epochs)
+    return {"variant": name, "first_call_s": first, "warm_s": warm,
+            "epochs_run": ran.tolist(), "s_per_epoch": warm / float(np.max(ran)),
+            "val_init": np.asarray(hist.val_init).tolist(),
+            "best_val": np.asarray(hist.best_val).tolist()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", default="reacher", choices=("cartpole", "swimmer", "reacher"))
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--epochs", type=int, default=5, help="refinement epochs per timed call")
+    ap.add_argument("--backend", default=None, help="cpu or gpu (default: JAX's default)")
+    ap.add_argument("--variants", default=None,
+                    help=f"comma list (default {DEFAULT_VARIANTS}; no cusolver on the CPU)")
+    ap.add_argument("--rtol", type=float, default=1e-3,
+                    help="allowed relative difference of validation losses between variants")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--record", action="store_true", help="also write the RESULTS.md section")
+    args = ap.parse_args(argv)
+    if args.seeds < 1 or args.epochs < 1:
+        ap.error("--seeds and --epochs must be at least 1")
+    backend = args.backend or jax.default_backend()
+    names = (args.variants or DEFAULT_VARIANTS).split(",")
+    if backend == "cpu" and args.variants is None:
+        names = [v for v in names if not v.endswith("cusolver")]
+    for v in names:
+        scan, _, solve = v.partition("-")
+        if scan not in ("stepwise", "hoisted") or solve not in ("u4", "ufull", "cusolver"):
+            ap.error(f"unknown variant {v!r}: <stepwise|hoisted>-<u4|ufull|cusolver>")
+    out = args.out or f"benchmarks/results/refine_variants_{args.task}_{backend}.json"
+    with jax.default_device(jax.devices(backend)[0]):
+        cfg, model, data, prep_s = prepare_data(args.task, args.seeds, backend)
+        lengths = np.asarray(data.lengths)
+        print(f"{args.task}: {args.seeds} seed(s), {lengths.shape[1]} trajectories of at most "
+              f"{data.obs.shape[2]} steps (mean length {lengths.mean():.1f}), p={cfg.algo.psr.p}; "
+              f"exploration + fit {prep_s:.1f} s", flush=True)
+        rows = []
+        for v in names:
+            r = time_variant(model, data, v, args.epochs, backend)
+            ref = rows[0] if rows else r
+            for key in ("val_init", "best_val"):
+                a, b = np.asarray(r[key]), np.asarray(ref[key])
+                if not np.allclose(a, b, rtol=args.rtol, atol=0):
+                    sys.exit(f"{v}: {key} {a} differs from {ref['variant']}'s {b}")
+            rows.append(r)
+            print(f"  {v:18s} first call {r['first_call_s']:7.1f} s  warm {r['warm_s']:7.2f} s  "
+                  f"{r['s_per_epoch']:.3f} s/epoch", flush=True)
+    meta = {"command": "python -m benchmarks.refine_variants " + " ".join(argv or sys.argv[1:]),
+            "date": datetime.datetime.now().isoformat(timespec="seconds"),
+            "devices": [str(d) for d in jax.devices(backend)], "jax": jax.__version__,
+            "cpu_count": os.cpu_count(), "machine": platform.machine(), "task": args.task,
+            "seeds": args.seeds, "epochs": args.epochs, "backend": backend,
+            "trajectories": int(lengths.shape[1]), "t_max": int(data.obs.shape[2]),
+            "mean_length": float(lengths.mean()), "p": int(cfg.algo.psr.p),
+            "explore_fit_s": prep_s}
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    with open(out, "w") as f:
+        json.dump({"meta": meta, "rows": rows}, f, indent=1)
+    print(f"wrote {out}")
+    if args.record:
+        record_files([out])
+
+
+def record_files(paths: list[str]) -> None:
+    """Writes the RESULTS.md section from saved JSON files (one table per file)."""
+    lines = ["Generated by `benchmarks/refine_variants.py` (`record_files`) from "
+             + ", ".join(f"`{p}`" for p in paths) + ". Each table is one process: the "
+             "variants (the script's docstring) refine the same fitted models; their "
+             "validation losses agree (checked by the script). Compare rows within a table.", ""]
+    for p in paths:
+        with open(p) as f:
+            d = json.load(f)
+        m = d["meta"]
+        lines += [f"Command: `{m['command']}`; devices {m['devices']}, {m['cpu_count']} CPU cores, "
+                  f"jax {m['jax']}; date {m['date']}. {m['task']}: {m['seeds']} seed(s), "
+                  f"{m['trajectories']} trajectories (mean length {m['mean_length']:.1f} of "
+                  f"{m['t_max']}), p = {m['p']}, {m['epochs']} epochs a call.", "",
+                  "| variant | first call (compile + run) s | warm call s | s per epoch | "
+                  "vs first row |", "|---|---|---|---|---|"]
+        base = d["rows"][0]["s_per_epoch"]
+        for r in d["rows"]:
+            lines.append(f"| {r['variant']} | {r['first_call_s']:.1f} | {r['warm_s']:.2f} | "
+                         f"{r['s_per_epoch']:.3f} | {base / r['s_per_epoch']:.2f}x |")
+        lines.append("")
+    write_section(SECTION, lines)
+
+
+if __name__ == "__main__":
+    main()
