@@ -21,7 +21,8 @@ Variants, `<scan>-<solve>`:
   loops unrolled by 4 (`filter.CHOLESKY_UNROLL`, the default); `ufull`: fully
   unrolled; `cusolver`: `jax.scipy.linalg.cho_factor`/`cho_solve` (LAPACK on
   the CPU, where jaxlib 0.10.2's batched LAPACK solves deadlock on 2 cores:
-  accelerators only).
+  accelerators only); `planes`: `psr.batched_cholesky_solve` (every entry of
+  the factor a scalar: elementwise operations only, which XLA can fuse).
 
 Writes JSON (`--out`); `--record` also writes the "## Refinement variants"
 section of benchmarks/RESULTS.md from it.
@@ -59,10 +60,18 @@ def _cusolver_solve(g, rhs, unroll=None):
     return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(g, lower=True), rhs)
 
 
+def _planes_solve(g, rhs, unroll=None):
+    del unroll
+    return filter_mod.batched_cholesky_solve(g[None], rhs[None])[0]
+
+
+SOLVES = {"u4": (linalg.spd_solve, 4), "ufull": (linalg.spd_solve, True),
+          "cusolver": (_cusolver_solve, 4), "planes": (_planes_solve, 4)}
+
+
 def _set_solve(name: str):
     """Patch the filter module's solve (read at trace time) for variant `name`."""
-    filter_mod.spd_solve = linalg.spd_solve if name != "cusolver" else _cusolver_solve
-    filter_mod.CHOLESKY_UNROLL = {"u4": 4, "ufull": True, "cusolver": 4}[name]
+    filter_mod.spd_solve, filter_mod.CHOLESKY_UNROLL = SOLVES[name]
 
 
 def prepare_data(task: str, seeds: int, backend: str):
@@ -73,9 +82,11 @@ def prepare_data(task: str, seeds: int, backend: str):
     n, t = int(cfg.algo.psr.explore_episodes), int(cfg.algo.psr.explore_max_len)
     keys, _ = loop.seed_keys(cfg.seed, seeds)
 
+    env = setup.env.without_time_limit()  # as rpsr_dqn.make explores
+
     def one(key):
         k_explore, _, k_fit = jax.random.split(key, 3)
-        data = random_episodes(setup.env, k_explore, n, t)
+        data = random_episodes(env, k_explore, n, t)
         return psr.fit(k_fit, data.obs, data.act, data.lengths, fit_cfg), data
 
     t0 = time.perf_counter()
@@ -123,8 +134,8 @@ def main(argv=None):
         names = [v for v in names if not v.endswith("cusolver")]
     for v in names:
         scan, _, solve = v.partition("-")
-        if scan not in ("stepwise", "hoisted") or solve not in ("u4", "ufull", "cusolver"):
-            ap.error(f"unknown variant {v!r}: <stepwise|hoisted>-<u4|ufull|cusolver>")
+        if scan not in ("stepwise", "hoisted") or solve not in SOLVES:
+            ap.error(f"unknown variant {v!r}: <stepwise|hoisted>-<{'|'.join(SOLVES)}>")
     out = args.out or f"benchmarks/results/refine_variants_{args.task}_{backend}.json"
     with jax.default_device(jax.devices(backend)[0]):
         cfg, model, data, prep_s = prepare_data(args.task, args.seeds, backend)
@@ -133,6 +144,7 @@ def main(argv=None):
               f"{data.obs.shape[2]} steps (mean length {lengths.mean():.1f}), p={cfg.algo.psr.p}; "
               f"exploration + fit {prep_s:.1f} s", flush=True)
         rows = []
+        meta = _meta(argv, args, backend, cfg, data, lengths, prep_s)
         for v in names:
             r = time_variant(model, data, v, args.epochs, backend)
             ref = rows[0] if rows else r
@@ -141,22 +153,30 @@ def main(argv=None):
                 if not np.allclose(a, b, rtol=args.rtol, atol=0):
                     sys.exit(f"{v}: {key} {a} differs from {ref['variant']}'s {b}")
             rows.append(r)
+            _write(out, meta, rows)  # after every variant: a time limit keeps what ran
             print(f"  {v:18s} first call {r['first_call_s']:7.1f} s  warm {r['warm_s']:7.2f} s  "
                   f"{r['s_per_epoch']:.3f} s/epoch", flush=True)
-    meta = {"command": "python -m benchmarks.refine_variants " + " ".join(argv or sys.argv[1:]),
+    print(f"wrote {out}")
+    if args.record:
+        record_files([out])
+
+
+def _meta(argv, args, backend, cfg, data, lengths, prep_s) -> dict:
+    return {"command": "python -m benchmarks.refine_variants " + " ".join(argv or sys.argv[1:]),
             "date": datetime.datetime.now().isoformat(timespec="seconds"),
             "devices": [str(d) for d in jax.devices(backend)], "jax": jax.__version__,
             "cpu_count": os.cpu_count(), "machine": platform.machine(), "task": args.task,
             "seeds": args.seeds, "epochs": args.epochs, "backend": backend,
             "trajectories": int(lengths.shape[1]), "t_max": int(data.obs.shape[2]),
             "mean_length": float(lengths.mean()), "p": int(cfg.algo.psr.p),
-            "explore_fit_s": prep_s}
+            "explore_fit_s": prep_s, "variants_requested": args.variants or DEFAULT_VARIANTS}
+
+
+def _write(out: str, meta: dict, rows: list) -> None:
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out, "w") as f:
+    with open(out + ".tmp", "w") as f:
         json.dump({"meta": meta, "rows": rows}, f, indent=1)
-    print(f"wrote {out}")
-    if args.record:
-        record_files([out])
+    os.replace(out + ".tmp", out)
 
 
 def record_files(paths: list[str]) -> None:

@@ -46,7 +46,9 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
     setup = loop.build(cfg)
     k_prep, k_agent = loop.seed_keys(cfg.seed, seeds)
     t0 = time.perf_counter()
-    enc, _ = loop.make_prepare(setup)(k_prep)
+    prepare = (loop.prepare_on_cpu(setup, seeds, None) if cfg.train.prepare_on == "cpu"
+               else loop.make_prepare(setup))
+    enc, _ = prepare(k_prep)
     state = loop.make_init(setup)(k_agent, enc)
     jax.block_until_ready(state)
     prep = time.perf_counter() - t0

@@ -12,6 +12,7 @@ train:
   checkpoint_every: 10
   progress: true
   devices: null          # devices the seeds are split over (must divide seeds); null = as many as divide them
+  prepare_on: default    # default | cpu: exploration, fit and refinement on the host CPU devices, then train
 
 seeds: 3
 seed: 0

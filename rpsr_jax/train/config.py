@@ -93,6 +93,7 @@ TASK_DEFAULTS: Mapping[str, Mapping[str, Any]] = types.MappingProxyType(
 )
 
 BUDGETS = ("cpu", "paper")
+PREPARE_ON = ("default", "cpu")
 
 # budget="cpu" (the CLI's no-argument run): smaller budgets for the tasks a
 # 2-core CPU can train in about ten minutes; a task absent here keeps the paper's
@@ -117,8 +118,9 @@ BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingPr
 )
 
 # Fields that do not change what a run computes: excluded from config_hash so
-# a run can be resumed from another directory or with progress bars off.
-_HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices")
+# a run can be resumed from another directory, with progress bars off, or on
+# other devices (train.devices, train.prepare_on: where the work runs).
+_HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices", "train.prepare_on")
 
 
 # --------------------------------------------------------------------------
@@ -375,6 +377,13 @@ class TrainConfig:
     checkpoint_every: int = 10
     progress: bool = True
     devices: int | None = None  # devices the seeds are split over; None: the most that divide them evenly
+    # Where the per-seed preparation (exploration, encoder fit, refinement) runs:
+    # "default" = JAX's default device(s), like training; "cpu" = the host's CPU
+    # devices, seeds split over them, then training on the default device(s).
+    # On a GPU, refinement's BPTT (a long chain of small steps) can run faster on
+    # CPU cores; XLA_FLAGS=--xla_force_host_platform_device_count=N gives N CPU
+    # devices that prepare N seed blocks in parallel.
+    prepare_on: str = "default"
 
     def __post_init__(self) -> None:
         p = self._PATH
@@ -383,6 +392,7 @@ class TrainConfig:
         _int(f"{p}.checkpoint_every", self.checkpoint_every, 1)
         _bool(f"{p}.progress", self.progress)
         _int(f"{p}.devices", self.devices, 1, optional=True)
+        _choice(f"{p}.prepare_on", self.prepare_on, PREPARE_ON)
 
 
 @dataclasses.dataclass(frozen=True)

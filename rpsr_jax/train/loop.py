@@ -110,6 +110,25 @@ def make_chunk(setup: Setup, chunk_steps: int, mesh=None):
     return jax.jit(_spread(jax.vmap(run), mesh))
 
 
+def prepare_on_cpu(setup: Setup, num_seeds: int, mesh):
+    """``prepare`` run on the host's CPU devices (seeds split over them), results put on ``mesh``
+    (``None``: the default device).
+
+    ``train.prepare_on=cpu``. The keys come in on ``mesh`` and are copied to
+    the CPU devices; the prepared encoder parameters and report are copied back.
+    """
+    from rpsr_jax.train import distributed
+
+    cpu_mesh = distributed.seed_mesh(num_seeds, None, devices=jax.devices("cpu"))
+    run = jax.jit(_spread(over_seeds(setup.spec.prepare, "cpu"), cpu_mesh))
+
+    def prepare(keys):
+        out = jax.device_get(run(distributed.put(jax.device_get(keys), cpu_mesh)))
+        return jax.device_put(out) if mesh is None else distributed.put(out, mesh)
+
+    return prepare
+
+
 def _spread(fn, mesh):
     from rpsr_jax.train import distributed
 
@@ -195,6 +214,8 @@ def train(cfg, run_dir) -> dict:
     target_episodes = int(cfg.train.episodes)
     k_prep, k_agent = distributed.put(seed_keys(cfg.seed, cfg.seeds, seeds), mesh)
     prepare, init = make_prepare(setup, mesh), make_init(setup, mesh)
+    # `prepare` also gives the checkpoint's shapes on resume; `run_prepare` does the work.
+    run_prepare = prepare_on_cpu(setup, num_seeds, mesh) if cfg.train.prepare_on == "cpu" else prepare
     chunk = make_chunk(setup, chunk_steps, mesh)
     t_start = time.time()
 
@@ -211,7 +232,7 @@ def train(cfg, run_dir) -> dict:
     else:
         t0 = time.time()
         print(f"preparing {num_seeds} seed(s): exploration, encoder fit and refinement (one compiled program)", flush=True)
-        enc_params, report = prepare(k_prep)
+        enc_params, report = run_prepare(k_prep)
         state = init(k_agent, enc_params)
         jax.block_until_ready(state)
         prep_seconds = time.time() - t0

@@ -32,6 +32,7 @@ BAD = [
     ({"overwrite": 1}, "overwrite must be a bool"),
     ({"resume": True, "overwrite": True}, "overwrite must be false when resume is true"),
     ({"env": {"name": "pong"}}, "env.name must be one of ['cartpole', 'swimmer', 'reacher'], got 'pong'"),
+    ({"train": {"prepare_on": "tpu"}}, "train.prepare_on must be one of ['default', 'cpu'], got 'tpu'"),
     ({"env": {"obs_mask": "half"}}, "env.obs_mask must be one of ['paper', 'full']"),
     ({"env": {"obs_mask": [0, 0]}}, "env.obs_mask must be"),
     ({"env": {"obs_mask": [-1]}}, "env.obs_mask must be"),

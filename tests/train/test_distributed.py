@@ -121,6 +121,14 @@ _SCRIPT = textwrap.dedent("""
                 warnings.simplefilter("always")
                 s = loop.train(cfg, run)
             res[f"{name}-{d}"] = {"devices": s["devices"], "warnings": [str(x.message) for x in w]}
+    # Preparation on the CPU devices (2 of the 8 take the 2 seeds), training on one device.
+    run = f"{out}/rpsr2-cpuprep"
+    cfg = from_dict({"algo": RPSR, "seeds": 2, "run_dir": run, "train": {
+        "episodes": 25, "chunk_steps": 100, "progress": False, "devices": 1, "prepare_on": "cpu"}})
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        s = loop.train(cfg, run)
+    res["rpsr2-cpuprep"] = {"devices": s["devices"], "warnings": [str(x.message) for x in w]}
     json.dump(res, open(f"{out}/res.json", "w"))
 """)
 
@@ -145,6 +153,10 @@ def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
         assert sharded == single, name  # every seed's every episode, bit for bit
         per_seed = {s: [r[2] for r in single if r[0] == s] for s in range(n)}
         assert len({tuple(v) for v in per_seed.values()}) == n  # and the seeds differ
+    # train.prepare_on=cpu: prepared over 2 CPU devices, trained on 1: the same episodes.
+    assert len(res["rpsr2-cpuprep"]["devices"]) == 1
+    assert any("split over 2 of 8 devices" in w for w in res["rpsr2-cpuprep"]["warnings"])
+    assert _rows(tmp_path / "rpsr2-cpuprep") == _rows(tmp_path / "rpsr2-1")
 
 
 def _cli(args, env):
