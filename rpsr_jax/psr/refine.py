@@ -38,10 +38,11 @@ class RefineConfig:
     tol: float = 1e-3  # 0.1 %: rise -> halve & revert; change below -> stop
     min_lr: float = 1e-5  # floor: stop when halving would go below it
     # How the filter is unrolled in the loss (the same maths either way):
-    # "hoisted" = filter_scan_hoisted (state-independent products outside the
-    # scan: fewer sequential operations, faster BPTT), "stepwise" = filter_scan.
-    # `python -m benchmarks.refine_variants` measures both.
-    scan: str = "hoisted"
+    # "stepwise" = filter_scan; "hoisted" = filter_scan_hoisted (the
+    # state-independent products outside the scan: fewer operations in
+    # sequence, more work in parallel). On this project's 2-core CPU stepwise
+    # is the faster (`python -m benchmarks.refine_variants`, RESULTS.md).
+    scan: str = "stepwise"
 
     def __post_init__(self):
         for name in ("max_epochs", "num_val", "check_every"):
@@ -125,7 +126,7 @@ def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array
                     mask=mask)
 
 
-def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "hoisted") -> jax.Array:
+def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwise") -> jax.Array:
     """sum_t mask_t ||kron(q_t, phi_fa(a_{t..t+k-1})) W_h - o_{t..t+k-1}||^2 for one trajectory."""
     m = _with(model, tp)
     states = _SCANS[scan](m.filter, tp.q0, d.obs_feats, d.act_feats)  # [T-k+1, p]
