@@ -60,8 +60,11 @@ def find_run_dirs(paths: list[str]) -> list[Path]:
     return out
 
 
-def read_episodes(path: Path) -> dict[int, tuple[list[float], list[float]]]:
-    """seed -> (returns, env_steps_at_end) from episodes.csv; torn lines skipped."""
+def read_episodes(path: Path, max_episodes: int | None = None) -> dict[int, tuple[list[float], list[float]]]:
+    """seed -> (returns, env_steps_at_end) from episodes.csv; torn lines skipped.
+
+    ``max_episodes``: keep each seed's first ``max_episodes`` episodes only.
+    """
     per: dict[int, tuple[list[float], list[float]]] = {}
     with open(path / "episodes.csv", encoding="utf-8", newline="") as f:
         for row in csv.DictReader(f):
@@ -70,8 +73,9 @@ def read_episodes(path: Path) -> dict[int, tuple[list[float], list[float]]]:
             except (KeyError, TypeError, ValueError):
                 continue
             per.setdefault(s, ([], []))
-            per[s][0].append(r)
-            per[s][1].append(st)
+            if max_episodes is None or len(per[s][0]) < max_episodes:
+                per[s][0].append(r)
+                per[s][1].append(st)
     return per
 
 
@@ -86,8 +90,13 @@ def _flat(d, prefix=""):
     return out
 
 
-def load_groups(run_dirs: list[Path]) -> tuple[dict, list[str]]:
-    """{(env, algo): compare.Group} and warnings."""
+def load_groups(run_dirs: list[Path], max_episodes: int | None = None) -> tuple[dict, list[str]]:
+    """{(env, algo): compare.Group} and warnings.
+
+    ``max_episodes``: every seed's first ``max_episodes`` episodes only (runs cut
+    off at different points compared on one budget); a seed with fewer is
+    used as it is, with a warning.
+    """
     groups: dict = {}
     configs: dict = {}
     warnings: list[str] = []
@@ -99,10 +108,15 @@ def load_groups(run_dirs: list[Path]) -> tuple[dict, list[str]]:
         except (OSError, ValueError, KeyError, TypeError) as e:
             warnings.append(f"skipping {d}: unreadable config.json ({e!r})")
             continue
-        eps = read_episodes(d)
+        eps = read_episodes(d, max_episodes)
         if not eps:
             warnings.append(f"skipping {d}: episodes.csv holds no finished episode")
             continue
+        short = sorted(s for s, (r, _) in eps.items() if max_episodes is not None and len(r) < max_episodes)
+        if short:
+            fewest = min(len(eps[s][0]) for s in short)
+            warnings.append(f"{d}: seed(s) {short} have fewer than --episodes={max_episodes} episodes "
+                            f"(fewest {fewest}); used as they are")
         key = (env, algo)
         g = groups.setdefault(key, compare.Group(env, algo))
         flat = {k: v for k, v in _flat(cfg).items() if k not in IGNORED_KEYS}
@@ -144,11 +158,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="learning-speed target of a task (default: best last-25 mean over algorithms)")
     ap.add_argument("--baseline", action="append", default=[], metavar="TASK=VALUE",
                     help="learning-speed baseline of a task (default: 0, or the start level for a negative target)")
+    ap.add_argument("--episodes", type=int, default=None, metavar="N",
+                    help="use each seed's first N episodes only: runs cut off at different points "
+                         "compared on one budget (default: every finished episode)")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     args = ap.parse_args(argv)
     try:
         if args.window < 1:
             raise NoRunsError(f"--window must be >= 1, got {args.window}")
+        if args.episodes is not None and args.episodes < 1:
+            raise NoRunsError(f"--episodes must be >= 1, got {args.episodes}")
         if not 0.0 < args.fraction <= 1.0:
             raise NoRunsError(f"--fraction must be in (0, 1], got {args.fraction}")
         targets = _pairs(args.target, "--target")
@@ -159,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"no run directories (a directory with config.json and episodes.csv) found under: "
                 f"{', '.join(args.run_dirs)}"
             )
-        groups, warnings = load_groups(run_dirs)
+        groups, warnings = load_groups(run_dirs, args.episodes)
         for w in warnings:
             print(f"warning: {w}", file=sys.stderr)
         if not groups:
@@ -170,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
 
     result = compare.compare(groups, args.fraction, args.window, targets, baselines)
     result["warnings"] = warnings
-    result["args"] = {"run_dirs": args.run_dirs, "fraction": args.fraction, "window": args.window,
+    result["args"] = {"run_dirs": args.run_dirs, "episodes": args.episodes, "fraction": args.fraction,
+                      "window": args.window,
                       "targets": targets, "baselines": baselines}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

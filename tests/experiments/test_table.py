@@ -272,3 +272,19 @@ def test_cli_errors_on_dir_without_runs(tmp_path):
     assert p.returncode == 2 and "does not exist" in p.stderr
     assert table.main([str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
     assert not (tmp_path / "o").exists()
+
+
+def test_episodes_option_cuts_every_seed_to_one_budget(tmp_path):
+    # Seed 0: 30 episodes, the last 10 much higher; seed 1: only 15 episodes.
+    runs = {"a": ("cartpole", "rpsr_dqn", [const(10, 20) + const(100, 10), const(12, 15)])}
+    dirs = [make_run(tmp_path / n, *spec) for n, spec in runs.items()]
+    full, _ = table.load_groups(dirs)
+    cut, warnings = table.load_groups(dirs, max_episodes=20)
+    best_full = compare.metric_table(full, "best")["cartpole"]["rpsr_dqn"]["mean"]
+    best_cut = compare.metric_table(cut, "best")["cartpole"]["rpsr_dqn"]["mean"]
+    assert best_full == pytest.approx((100 + 12) / 2)
+    assert best_cut == pytest.approx((10 + 12) / 2)  # episodes 20.. of seed 0 dropped
+    assert any("fewer than --episodes=20" in w and "fewest 15" in w for w in warnings)
+    out = subprocess.run([sys.executable, "-m", "experiments.table", str(tmp_path / "a"), "--episodes", "0",
+                          "--out", str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode != 0 and "--episodes must be >= 1" in out.stderr
