@@ -74,6 +74,25 @@ class AgentHyper(NamedTuple):
     replay_ratio: int
 
 
+# The name of the seed axis of the training loop's vmap (``train.loop.make_chunk``).
+SEED_AXIS_NAME = "seeds"
+
+
+def any_over_seeds(flag: jax.Array) -> jax.Array:
+    """``flag`` or-ed over the seeds of the loop's vmap (unbatched), else ``flag`` itself.
+
+    Under ``vmap`` a ``lax.cond`` on a per-seed predicate runs both branches
+    for every seed (it becomes a select). A predicate reduced over the named
+    seed axis is one value, so the cond skips its branch when no seed needs
+    it; the branch must then still select per seed. Outside the loop's vmap
+    (the axis name unbound) the flag is returned unchanged.
+    """
+    try:
+        return jax.lax.pmax(flag.astype(jnp.int32), SEED_AXIS_NAME) > 0
+    except NameError:  # not under the loop's named vmap
+        return flag
+
+
 class Agent(NamedTuple):
     init: Callable[[jax.Array, Any], AgentState]
     step: Callable[[AgentState], tuple[AgentState, StepMetrics]]

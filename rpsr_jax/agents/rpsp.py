@@ -48,7 +48,7 @@ import optax
 
 from rpsr_jax import psr
 from rpsr_jax.agents import rpsr_dqn
-from rpsr_jax.agents.dqn_agent import Agent, AgentHyper, StepMetrics
+from rpsr_jax.agents.dqn_agent import Agent, AgentHyper, StepMetrics, any_over_seeds
 from rpsr_jax.psr.refine import Trainable, _trainable, _with
 
 
@@ -273,10 +273,14 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
         seg_pos = state.seg_pos + 1
         full = seg_pos >= K
         mid = state._replace(seg=seg)
+        keep = (state.dqn, model, jnp.zeros((), dt))
+        # One update every K steps: the cond's predicate is or-ed over the seeds
+        # (they step in lockstep), so that under the loop's vmap the update is
+        # skipped on the other K - 1 steps instead of computed and discarded.
         dq, model, loss = jax.lax.cond(
-            full,
-            lambda: update(mid),
-            lambda: (state.dqn, model, jnp.zeros((), dt)),
+            any_over_seeds(full),
+            lambda: jax.tree.map(lambda a, b: jnp.where(full, a, b), update(mid), keep),
+            lambda: keep,
         )
         # The next segment starts from the state the env is now in (the filter
         # state is carried on with the parameters it was computed with).

@@ -25,7 +25,7 @@ import numpy as np
 
 from rpsr_jax import envs
 from rpsr_jax.agents import algorithms
-from rpsr_jax.agents.dqn_agent import Agent, AgentState, make_agent
+from rpsr_jax.agents.dqn_agent import SEED_AXIS_NAME, Agent, AgentState, make_agent
 
 
 class Setup(NamedTuple):
@@ -107,7 +107,8 @@ def make_chunk(setup: Setup, chunk_steps: int, mesh=None):
     def run(state: AgentState):
         return jax.lax.scan(lambda s, _: setup.agent.step(s), state, None, length=chunk_steps)
 
-    return jax.jit(_spread(jax.vmap(run), mesh))
+    # The named axis lets an agent skip work no seed needs (agents.dqn_agent.any_over_seeds).
+    return jax.jit(_spread(jax.vmap(run, axis_name=SEED_AXIS_NAME), mesh))
 
 
 def prepare_on_cpu(setup: Setup, num_seeds: int, mesh):

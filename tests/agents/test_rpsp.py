@@ -106,3 +106,30 @@ def test_rpsp_learns_partially_observed_cartpole(tmp_path):
     rand = float(jnp.mean(jnp.sum(ep.reward, axis=1)))
     print(f"RPSP last-25 mean {last:.1f} vs random {rand:.1f}")
     assert last >= 2.0 * rand, (last, rand)
+
+
+def test_update_is_a_real_cond_under_the_loops_vmap(setup):
+    """Under the loop's named seed vmap the segment update stays a cond (skipped on K - 1 of
+    K steps), not a select that computes it every step; the step's results are unchanged."""
+    cfg, s, model = setup
+    hp = algorithms.agent_hyper(cfg)
+    agent, _ = rpsp.make_agent(s.venv, hp, rpsp.RPSPHyper(rollout_len=8), fut_len=5)
+    models = jax.tree.map(lambda x: jnp.stack([x, x]), model)
+    states = jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(1), 2), models)
+
+    def batched_preds(closed):  # predicates of the top-level conds of a jaxpr
+        return [e.invars[0].aval.shape for e in closed.jaxpr.eqns if e.primitive.name == "cond"]
+
+    named = jax.make_jaxpr(jax.vmap(agent.step, axis_name=loop.SEED_AXIS_NAME))(states)
+    plain = jax.make_jaxpr(jax.vmap(agent.step))(states)
+    assert batched_preds(named) == [()]  # one cond, on an unbatched predicate
+    assert batched_preds(plain) == []  # without the axis name it is a select
+    run_named = jax.jit(jax.vmap(agent.step, axis_name=loop.SEED_AXIS_NAME))
+    run_plain = jax.jit(jax.vmap(agent.step))
+    a = b = states
+    for _ in range(9):  # past one update
+        (a, ma), (b, mb) = run_named(a), run_plain(b)
+    assert int(a.dqn.updates[0]) == 1
+    chex.assert_trees_all_close(a.dqn.params, b.dqn.params, rtol=1e-5, atol=1e-6)
+    chex.assert_trees_all_close(a.q, b.q, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(ma.done, mb.done)
