@@ -93,7 +93,8 @@ LEARN = {
 # In the default suite since the filter's Cholesky unrolls by 4 (it took ~350 s
 # before): `python -m pytest -n 0 -s tests/agents/test_rpsp.py -k learns` on this
 # 2-core CPU, 2026-12-13: 91 s, last-25 mean 58.8 over both seeds vs random 24.9
-# (2.4x).
+# (2.4x); 2026-12-16, with the segment update a real cond under the loop's vmap:
+# 39 s (18 s with a warm compilation cache), last-25 mean 57.8 vs random 24.9.
 def test_rpsp_learns_partially_observed_cartpole(tmp_path):
     cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path)}))
     loop.train(cfg, tmp_path)
