@@ -17,6 +17,8 @@ rate measured in the same run.
   vector) - the library's `psr.filter_update_batched` since this benchmark.
 * v3-kron: v2 with C_oo's input c formed as kron(q, phi_a) @ W (one K = p K_a
   product instead of a product and a batched matrix-vector product).
+* v4-batch-minor: the streams on the minor axis of every intermediate, the
+  per-stream contractions as broadcast multiply-and-reduce over that layout.
 * v2-blocked-<n>: v2 with the streams split into blocks of n, each block's
   whole scan run in turn (`lax.map`), so that a block's intermediates stay in
   cache.
@@ -111,11 +113,34 @@ def update_minor(P, q, o, a, solve, kron=False):
     return m.reshape(bsz, k_fo * k_fa) @ P.U_st
 
 
+def update_batch_minor(P, q, o, a):
+    """v4: the streams on the minor axis of every intermediate ([., B]); the per-stream
+    contractions as broadcast multiply-and-reduce (vectorised over B), the weight products
+    as W^T @ [., B]."""
+    bsz, p = q.shape
+    k_o, k_a = o.shape[1], a.shape[1]
+    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(P, k_o, k_a)
+    qt, ot, at = q.T, o.T, a.T
+    c_ex = (P.W_s2ex.T @ qt).reshape(k_efo, k_efa, bsz)
+    bm = (P.U_efa.reshape(k_a, k_fa * k_efa).T @ at).reshape(k_fa, k_efa, bsz)
+    cfe = jnp.sum(bm[:, None] * c_ex[None], axis=2)  # [K_fa, K_efo, B] = C_efo,fa^T
+    c = jnp.sum((P.W_s2oo.T @ qt).reshape(k_oo, k_a, bsz) * at[None], axis=1)
+    c_oo = (P.U_oo @ c).reshape(k_o, k_o, bsz)
+    g = jnp.sum(c_oo[:, :, None] * c_oo[:, None, :], axis=0) + P.reg * jnp.eye(k_o, dtype=q.dtype)[:, :, None]
+    rhs = jnp.sum(c_oo * ot[:, None], axis=0)
+    v = psr.batched_cholesky_solve(jnp.moveaxis(g, -1, 0), rhs.T).T
+    u_efo = P.U_efo.reshape(k_fo, k_o, k_efo).transpose(0, 2, 1).reshape(k_fo * k_efo, k_o)
+    am = (u_efo @ v).reshape(k_fo, k_efo, bsz)
+    m = jnp.sum(am[:, None] * cfe[None], axis=2)
+    return (P.U_st.T @ m.reshape(k_fo * k_fa, bsz)).T
+
+
 VARIANTS = {
     "v0-columns": update_v0,
     "v1-minor": lambda P, q, o, a: update_minor(P, q, o, a, chol_columns),
     "v2-planes": lambda P, q, o, a: update_minor(P, q, o, a, psr.batched_cholesky_solve),
     "v3-kron": lambda P, q, o, a: update_minor(P, q, o, a, psr.batched_cholesky_solve, kron=True),
+    "v4-batch-minor": update_batch_minor,
     "library": psr.filter_update_batched,
 }
 
@@ -200,7 +225,7 @@ def record(meta, rows, path):
         "size p). Variants (benchmarks/filter_variants.py's docstring): v0-columns is the first batched update, "
         "v1-minor contracts minor axes only, v2-planes adds the scalar-plane Cholesky (the library's "
         "filter_update_batched, `library`, is the same code: the two rows differ by this machine's noise), "
-        "v3-kron forms C_oo's input as one kron product, v2-blocked-n runs the streams in blocks of n. Every "
+        "v3-kron forms C_oo's input as one kron product, v4-batch-minor keeps the streams on the minor axis of every intermediate, v2-blocked-n runs the streams in blocks of n. Every "
         "variant is checked against filter_update before timing. Compare rows of this table with each other: "
         "this shared machine's matmul rate varies markedly from run to run, so fractions from different runs "
         "do not compare.", "", *_table(rows)])
