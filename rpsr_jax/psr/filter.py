@@ -90,6 +90,15 @@ def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
     # 3. observation covariance after the action (symmetric by construction).
     c = (q @ params.W_s2oo).reshape(k_oo, k_a) @ act_feat  # [K_oo]
     c_oo = (params.U_oo @ c).reshape(k_o, k_o)
+    return _condition_on_obs(params, c_efo_fa, c_oo, obs_feat)
+
+
+def _condition_on_obs(params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array,
+                      obs_feat: jax.Array) -> jax.Array:
+    """Steps 4-6 of SPEC sec. 4 for one stream: c_efo_fa [K_efo, K_fa], c_oo [K_o, K_o] -> [p]."""
+    k_o = obs_feat.shape[0]
+    k_efo = params.U_efo.shape[1]
+    k_fo = params.U_efo.shape[0] // k_o
     # 4. condition on the observation: v = (phi_o C)(C^T C + lam I)^{-1}.
     g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
     rhs = obs_feat @ c_oo
@@ -120,7 +129,7 @@ def filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
     return jnp.concatenate([q0[None], qs], axis=0)
 
 
-def hoisted_inputs(params: FilterParams, act_feats: jax.Array) -> tuple[jax.Array, jax.Array]:
+def hoisted_inputs(params: FilterParams, act_feats: jax.Array, k_o: int) -> tuple[jax.Array, jax.Array]:
     """The state-independent factors of every step of a known action sequence.
 
     SPEC sec. 4's C_efo,fa and C_oo are linear in q for a fixed action, so
@@ -133,13 +142,13 @@ def hoisted_inputs(params: FilterParams, act_feats: jax.Array) -> tuple[jax.Arra
 
     Args:
       act_feats: [T, K_a].
+      k_o: K_o, the observation feature size.
     Returns:
       (P [T, p, K_efo*K_fa], N [T, p, K_o*K_o]).
     """
     t = act_feats.shape[0]
     p = params.W_s2ex.shape[0]
     k_a = act_feats.shape[1]
-    k_o = int(round(params.U_oo.shape[0] ** 0.5))
     k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
     b = jnp.einsum("ijr,ti->trj", params.U_efa.reshape(k_a, k_fa, k_efa), act_feats)
     pm = jnp.einsum("mrc,tcf->tmrf", params.W_s2ex.reshape(p, k_efo, k_efa), b)
@@ -152,18 +161,13 @@ def filter_update_hoisted(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
                           p_t: jax.Array, n_t: jax.Array) -> jax.Array:
     """filter_update given step t's hoisted factors (`hoisted_inputs`): same maths.
 
-    Steps 1-3 of `filter_update` become two vector-matrix products; the solve
-    and steps 5-6 are unchanged. p_t [p, K_efo*K_fa], n_t [p, K_o*K_o].
+    Steps 1-3 of `filter_update` become two vector-matrix products; steps 4-6
+    are `filter_update`'s own. p_t [p, K_efo*K_fa], n_t [p, K_o*K_o].
     """
     k_o = obs_feat.shape[0]
-    k_efo = params.U_efo.shape[1]
-    k_fo = params.U_efo.shape[0] // k_o
-    c_efo_fa = (q @ p_t).reshape(k_efo, -1)
+    c_efo_fa = (q @ p_t).reshape(params.U_efo.shape[1], -1)
     c_oo = (q @ n_t).reshape(k_o, k_o)
-    g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
-    v = spd_solve(g, obs_feat @ c_oo, unroll=CHOLESKY_UNROLL)
-    a = jnp.einsum("jir,i->jr", params.U_efo.reshape(k_fo, k_o, k_efo), v)
-    return (a @ c_efo_fa).reshape(-1) @ params.U_st
+    return _condition_on_obs(params, c_efo_fa, c_oo, obs_feat)
 
 
 def filter_scan_hoisted(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
@@ -179,7 +183,7 @@ def filter_scan_hoisted(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     """
     chex.assert_rank([q0, obs_feats, act_feats], [1, 2, 2])
     _check_params(params, q0.shape[0], obs_feats.shape[1], act_feats.shape[1])
-    pm, nm = hoisted_inputs(params, act_feats)
+    pm, nm = hoisted_inputs(params, act_feats, obs_feats.shape[1])
 
     def step(q, x):
         q1 = filter_update_hoisted(params, q, *x)
