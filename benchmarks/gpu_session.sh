@@ -16,8 +16,28 @@
 #                env:algo:a=1,b=2 adds its own overrides (they win). Run directories
 #                (no checkpoints) and logs come back as one archive, $OUT/full.tgz (the device
 #                returns at most 8 files).
+#   STEPS=queue  QUEUE="env:algo env:algo|env:algo ...": groups of such runs one after another
+#                (a group's runs at once), all within DEADLINE seconds of the script's start.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 RPSR_JAX_CACHE_DIR=/tmp/jax_cache
+# launch ENV ALGO OWN_OVERRIDES TIMEOUT: one paper-budget run of the comparison, batched
+# for the GPU (see STEPS=full above), its log under $OUT/logs, its wall time in gpu.txt.
+launch() {
+  local e=$1 a=$2 own=$3 T=$4 E=${E_DQN:-64} ER=${E_RPSP:-32} args t0 name
+  case $a in
+    rpsp) args="env.num_envs=$ER" ;;
+    drqn) args="env.num_envs=$E algo.dqn.replay_ratio=$E algo.dqn.buffer_capacity=$(( (50000 + E - 1) / E ))" ;;
+    *) args="env.num_envs=$E algo.dqn.replay_ratio=$E" ;;
+  esac
+  args="$args ${own//,/ }"
+  name=$e-$a${NAME_SUFFIX:-}
+  t0=$(date +%s)
+  TQDM_MININTERVAL=15 XLA_PYTHON_CLIENT_PREALLOCATE=false timeout "$T" \
+    python -m experiments.run env=$e algo=$a seeds=${SEEDS:-8} budget=paper $args \
+    train.chunk_steps=${CHUNK:-250} train.checkpoint_every=1000000 run_dir=/tmp/runs/$name ${RUN_ARGS:-} \
+    > "$OUT/logs/run-$name.log" 2>&1
+  echo "full $e $a rc=$? wall_s=$(( $(date +%s) - t0 )) timeout=$T args: $args" >> "$OUT/gpu.txt"
+}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 python -c "import jax; print(jax.devices())" >> "$OUT/gpu.txt" 2>&1
 nproc >> "$OUT/gpu.txt"
@@ -50,33 +70,32 @@ for step in ${STEPS:-bench}; do
         grep -v '\.npz$' | xargs -I{} cp --parents {} "$OUT/runs/$e-$a/") 2>/dev/null
     done
     ;;
-  full)
+  full|queue)
+    # full: RUNS all at once, each under RUN_T s. queue: QUEUE="group|group|...", the groups
+    # one after another, the runs of a group at once, all under DEADLINE s from this
+    # script's start (a group gets what is left); full.tgz is rewritten after each group,
+    # so a call cut off later still returns the groups that ended.
     rm -rf /tmp/runs  # a warm machine keeps /tmp: the CLI would (rightly) refuse to reuse a run dir
     mkdir -p /tmp/runs "$OUT/logs"
-    E=${E_DQN:-64}; ER=${E_RPSP:-32}
     nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 10 > "$OUT/logs/smi.csv" 2>&1 &
     smi=$!
-    for ea in ${RUNS:-cartpole:rpsr_dqn}; do
-      IFS=: read -r e a own <<< "$ea"
-      case $a in
-        rpsp) args="env.num_envs=$ER" ;;
-        drqn) args="env.num_envs=$E algo.dqn.replay_ratio=$E algo.dqn.buffer_capacity=$(( (50000 + E - 1) / E ))" ;;
-        *) args="env.num_envs=$E algo.dqn.replay_ratio=$E" ;;
-      esac
-      args="$args ${own//,/ }"
-      (
-        t0=$(date +%s)
-        TQDM_MININTERVAL=15 XLA_PYTHON_CLIENT_PREALLOCATE=false timeout ${RUN_T:-500} \
-          python -m experiments.run env=$e algo=$a seeds=${SEEDS:-8} budget=paper $args \
-          train.chunk_steps=${CHUNK:-250} train.checkpoint_every=1000000 run_dir=/tmp/runs/$e-$a ${RUN_ARGS:-} \
-          > "$OUT/logs/run-$e-$a.log" 2>&1
-        echo "full $e $a rc=$? wall_s=$(( $(date +%s) - t0 )) args: $args" >> "$OUT/gpu.txt"
-      ) &
+    if [ "$step" = full ]; then groups=("${RUNS:-cartpole:rpsr_dqn}"); else IFS='|' read -r -a groups <<< "$QUEUE"; fi
+    for group in "${groups[@]}"; do
+      T=${RUN_T:-500}
+      [ "$step" = queue ] && T=$(( ${DEADLINE:-570} - SECONDS ))
+      [ "$T" -lt 30 ] && { echo "queue: no time left for: $group" >> "$OUT/gpu.txt"; continue; }
+      pids=()
+      for ea in $group; do
+        IFS=: read -r e a own <<< "$ea"
+        launch "$e" "$a" "${own:-}" "$T" &
+        pids+=($!)
+      done
+      wait "${pids[@]}"
+      cp "$OUT/gpu.txt" "$OUT/logs/"
+      (cd /tmp && tar czf "$OUT/full.tgz" --exclude=checkpoints runs -C "$OUT" logs)
     done
-    wait $(jobs -p | grep -v "^$smi$")
     kill $smi 2>/dev/null
-    cp "$OUT/gpu.txt" "$OUT/logs/"
-    (cd /tmp && tar czf "$OUT/full.tgz" --exclude=checkpoints runs -C "$OUT" logs) && rm -rf "$OUT/logs"
+    rm -rf "$OUT/logs"
     ;;
   esac
 done

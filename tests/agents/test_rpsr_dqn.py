@@ -54,3 +54,11 @@ def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
     assert any(not np.array_equal(params[k][0], params[k][1]) for k in enc)
     assert errors["explore_episodes"] == [300, 300]
     assert errors["explore_env_steps"][0] != errors["explore_env_steps"][1]
+
+
+def test_refine_scan_option_reaches_refinement():
+    from rpsr_jax.agents.rpsr_dqn import refine_config
+
+    for scan in ("stepwise", "hoisted"):
+        cfg = resolve(from_dict({"algo": {"psr": {"refine_scan": scan}}}))
+        assert refine_config(cfg).scan == scan
