@@ -49,7 +49,7 @@ def psr_config(cfg) -> psr.PSRConfig:
 
 def refine_config(cfg) -> psr.RefineConfig:
     pc = cfg.algo.psr
-    return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs), scan=str(pc.refine_scan))
+    return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs))
 
 
 def num_eval_episodes(cfg) -> int:

@@ -94,7 +94,6 @@ TASK_DEFAULTS: Mapping[str, Mapping[str, Any]] = types.MappingProxyType(
 
 BUDGETS = ("cpu", "paper")
 PREPARE_ON = ("default", "cpu")
-REFINE_SCANS = ("stepwise", "hoisted")
 
 # budget="cpu" (the CLI's no-argument run): smaller budgets for the tasks a
 # 2-core CPU can train in about ten minutes; a task absent here keeps the paper's
@@ -279,12 +278,6 @@ class PSRConfigSpec:
     refine: bool = True
     refine_epochs: int | None = None  # None = task default (100)
     refine_lr: float = 1e-4
-    # How refinement's BPTT unrolls the filter (rpsr_jax.psr.RefineConfig.scan):
-    # "stepwise" (filter_scan) or "hoisted" (filter_scan_hoisted: the
-    # state-independent products computed once, outside the scan). Same maths,
-    # different rounding; "hoisted" is faster on CPU (benchmarks/RESULTS.md,
-    # 'Refinement variants'), equal on an H100.
-    refine_scan: str = "stepwise"
 
     def __post_init__(self) -> None:
         p = self._PATH
@@ -304,7 +297,6 @@ class PSRConfigSpec:
         # fewer epochs than that would silently change nothing.
         _int(f"{p}.refine_epochs", self.refine_epochs, 5, optional=True)
         _set(self, "refine_lr", _float(f"{p}.refine_lr", self.refine_lr, 0.0, lo_open=True))
-        _choice(f"{p}.refine_scan", self.refine_scan, REFINE_SCANS)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -59,7 +59,6 @@ BAD = [
     ({"algo": {"psr": {"refine": 1}}}, "algo.psr.refine must be a bool"),
     ({"algo": {"psr": {"refine_epochs": -1}}}, "algo.psr.refine_epochs must be an int >= 5 or None"),
     ({"algo": {"psr": {"refine_lr": -1e-3}}}, "algo.psr.refine_lr must be"),
-    ({"algo": {"psr": {"refine_scan": "fast"}}}, "algo.psr.refine_scan must be one of"),
     ({"algo": {"dqn": {"hidden": [40, 0]}}}, "algo.dqn.hidden must be a non-empty list of ints >= 1"),
     ({"algo": {"dqn": {"hidden": []}}}, "algo.dqn.hidden must be"),
     ({"algo": {"dqn": {"hidden": 40}}}, "algo.dqn.hidden must be"),
@@ -212,15 +211,14 @@ def test_config_hash_is_stable_and_sensitive():
     same = from_dict({"run_dir": "elsewhere", "resume": True, "train": {"progress": False}})
     assert config_hash(same) == config_hash(a)
     for change in ({"seeds": 4}, {"seed": 1}, {"algo": {"dqn": {"lr": 3e-4}}},
-                   {"env": {"name": "reacher"}}, {"train": {"episodes": 10}},
-                   {"algo": {"psr": {"refine_scan": "hoisted"}}}):
+                   {"env": {"name": "reacher"}}, {"train": {"episodes": 10}}):
         assert config_hash(from_dict(change)) != config_hash(a), change
 
 
 def test_config_hash_fixed_value():
     # Pinned so an accidental change of the hashing scheme or of a default
     # (which makes old checkpoints unresumable) is noticed. Update deliberately.
-    assert config_hash(ExperimentConfig()) == "f42ef10adc1f9c66"
+    assert config_hash(ExperimentConfig()) == "8cc1130df35c0913"
 
 
 def test_unknown_task_without_defaults(monkeypatch):

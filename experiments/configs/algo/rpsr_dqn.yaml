@@ -15,7 +15,6 @@ psr:
   refine: true
   refine_epochs: null     # null = task default (100; 10 under budget=cpu on cartpole)
   refine_lr: 1.0e-4
-  refine_scan: stepwise    # or hoisted: same maths, faster on CPU (train.prepare_on=cpu)
 dqn:
   hidden: null
   lr: null
