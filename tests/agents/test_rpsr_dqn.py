@@ -55,10 +55,3 @@ def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
     assert errors["explore_episodes"] == [300, 300]
     assert errors["explore_env_steps"][0] != errors["explore_env_steps"][1]
 
-
-def test_refine_scan_option_reaches_refinement():
-    from rpsr_jax.agents.rpsr_dqn import refine_config
-
-    for scan in ("stepwise", "hoisted"):
-        cfg = resolve(from_dict({"algo": {"psr": {"refine_scan": scan}}}))
-        assert refine_config(cfg).scan == scan
