@@ -23,6 +23,9 @@ Variants, `<scan>-<solve>`:
   the CPU, where jaxlib 0.10.2's batched LAPACK solves deadlock on 2 cores:
   accelerators only); `planes`: `psr.batched_cholesky_solve` (every entry of
   the factor a scalar: elementwise operations only, which XLA can fuse).
+* optional `-c<chunk>`: `RefineConfig.chunk` (the unroll in chunks of that many
+  steps, chunks wholly past a trajectory's end skipped; 0 = one scan over all
+  padded steps); without it, RefineConfig's default.
 
 Writes JSON (`--out`); `--record` also writes the "## Refinement variants"
 section of benchmarks/RESULTS.md from it.
@@ -31,6 +34,7 @@ section of benchmarks/RESULTS.md from it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import os
@@ -95,10 +99,26 @@ def prepare_data(task: str, seeds: int, backend: str):
     return cfg, model, data, time.perf_counter() - t0
 
 
+def parse_variant(name: str) -> tuple[str, str, int | None]:
+    """``<scan>-<solve>[-c<chunk>]`` -> (scan, solve, chunk or None: RefineConfig's default)."""
+    parts = name.split("-")
+    scan, solve = (parts + [""])[:2]
+    chunk = None
+    if len(parts) == 3 and parts[2][:1] == "c" and parts[2][1:].isdigit():
+        chunk = int(parts[2][1:])
+    elif len(parts) != 2:
+        scan = ""  # malformed
+    if scan not in ("stepwise", "hoisted") or solve not in SOLVES:
+        raise ValueError(f"unknown variant {name!r}: <stepwise|hoisted>-<{'|'.join(SOLVES)}>[-c<chunk>]")
+    return scan, solve, chunk
+
+
 def time_variant(model, data, name: str, epochs: int, backend: str) -> dict:
-    scan, solve = name.split("-")
+    scan, solve, chunk = parse_variant(name)
     _set_solve(solve)
     rcfg = psr.RefineConfig(max_epochs=epochs, scan=scan)
+    if chunk is not None:
+        rcfg = dataclasses.replace(rcfg, chunk=chunk)
     fn = jax.jit(loop.over_seeds(lambda m, o, a, ln: psr.refine(m, o, a, ln, rcfg)[1], backend))
     t0 = time.perf_counter()
     hist = jax.block_until_ready(fn(model, data.obs, data.act, data.lengths))
@@ -133,9 +153,10 @@ def main(argv=None):
     if backend == "cpu" and args.variants is None:
         names = [v for v in names if not v.endswith("cusolver")]
     for v in names:
-        scan, _, solve = v.partition("-")
-        if scan not in ("stepwise", "hoisted") or solve not in SOLVES:
-            ap.error(f"unknown variant {v!r}: <stepwise|hoisted>-<{'|'.join(SOLVES)}>")
+        try:
+            parse_variant(v)
+        except ValueError as e:
+            ap.error(str(e))
     out = args.out or f"benchmarks/results/refine_variants_{args.task}_{backend}.json"
     with jax.default_device(jax.devices(backend)[0]):
         cfg, model, data, prep_s = prepare_data(args.task, args.seeds, backend)

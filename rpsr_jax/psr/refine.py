@@ -43,8 +43,18 @@ class RefineConfig:
     # sequence, more work in parallel). On this project's 2-core CPU stepwise
     # is the faster (`python -m benchmarks.refine_variants`, RESULTS.md).
     scan: str = "stepwise"
+    # The filter is unrolled in chunks of `chunk` steps, and a chunk whose
+    # states all lie past the trajectory's last valid t (mask 0: padding after
+    # the episode ended) is skipped by a lax.cond: the same loss and gradient,
+    # without the work on padding (CartPole's random episodes last ~22 of their
+    # 200 padded steps). A real skip where seeds are lax.map-ped (the CPU,
+    # train.loop.over_seeds); under vmap the cond becomes a select and both
+    # branches run. 0: one scan over all steps.
+    chunk: int = 25
 
     def __post_init__(self):
+        if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 0:
+            raise ValueError(f"RefineConfig.chunk must be an int >= 0, got {self.chunk!r}")
         for name in ("max_epochs", "num_val", "check_every"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -126,10 +136,47 @@ def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array
                     mask=mask)
 
 
-def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwise") -> jax.Array:
+def states_upto(scan_fn, params, q0: jax.Array, obs_feats: jax.Array, act_feats: jax.Array,
+                n_states: jax.Array, chunk: int) -> jax.Array:
+    """``scan_fn(params, q0, obs_feats, act_feats)`` ([T+1, p]) where only states[:n_states] count.
+
+    The T steps run in chunks of ``chunk``; a chunk whose output states all lie
+    at or past ``n_states`` is skipped (``lax.cond``) and gives zeros. States
+    before ``n_states`` are those of one scan over all steps. The last chunk is
+    padded with copies of the last step's features (finite inputs, results
+    dropped). ``chunk`` 0 or >= T: one scan.
+    """
+    t = obs_feats.shape[0]
+    if chunk <= 0 or chunk >= t:
+        return scan_fn(params, q0, obs_feats, act_feats)
+    nc = -(-t // chunk)
+    pad = ((0, nc * chunk - t), (0, 0))
+    o = jnp.pad(obs_feats, pad, mode="edge").reshape(nc, chunk, -1)
+    a = jnp.pad(act_feats, pad, mode="edge").reshape(nc, chunk, -1)
+
+    def run(q, oc, ac):
+        s = scan_fn(params, q, oc, ac)
+        return s[-1], s[1:]
+
+    def skip(q, oc, ac):
+        return q, jnp.zeros((chunk,) + q.shape, q.dtype)
+
+    def body(q, xs):
+        c, oc, ac = xs
+        # chunk c's steps give states c*chunk + 1 .. c*chunk + chunk
+        return jax.lax.cond(c * chunk + 1 < n_states, run, skip, q, oc, ac)
+
+    _, qs = jax.lax.scan(body, q0, (jnp.arange(nc), o, a))
+    return jnp.concatenate([q0[None], qs.reshape(nc * chunk, -1)[:t]], axis=0)
+
+
+def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwise",
+               chunk: int = 0) -> jax.Array:
     """sum_t mask_t ||kron(q_t, phi_fa(a_{t..t+k-1})) W_h - o_{t..t+k-1}||^2 for one trajectory."""
     m = _with(model, tp)
-    states = _SCANS[scan](m.filter, tp.q0, d.obs_feats, d.act_feats)  # [T-k+1, p]
+    # mask_t = [t + k <= len]: a prefix, so the valid states are q_0 .. q_{n-1}
+    n_valid = jnp.sum(d.mask > 0)
+    states = states_upto(_SCANS[scan], m.filter, tp.q0, d.obs_feats, d.act_feats, n_valid, chunk)
     pred = kron_rows(states, d.fut_act_feats) @ tp.W_h
     err = jnp.sum((pred - d.targets) ** 2, axis=-1)
     return jnp.sum(jnp.where(d.mask > 0, err, 0.0))
@@ -174,10 +221,10 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]
     n_usable = jnp.maximum(jnp.sum(usable), 1)
     adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
-    loss_grad = jax.value_and_grad(lambda tp, d: _traj_loss(model, tp, d, cfg.scan))
+    loss_grad = jax.value_and_grad(lambda tp, d: _traj_loss(model, tp, d, cfg.scan, cfg.chunk))
 
     def val_loss(tp):
-        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.scan))(val))
+        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.scan, cfg.chunk))(val))
 
     def epoch(tp, opt, lr):
         def step(carry, xs):

@@ -189,6 +189,56 @@ def test_refinement_hoisted_and_stepwise_scans_agree(lg):
     assert not np.allclose(m_s.W_h, d["model"].W_h)  # refinement moved the parameters
 
 
+@pytest.mark.parametrize("scan", ["stepwise", "hoisted"])
+def test_states_upto_skips_only_states_past_n(scan):
+    """The chunked unroll's first n states are the full scan's; the rest are the skipped zeros."""
+    from _helpers import random_feats, random_params
+    from rpsr_jax.psr.refine import _SCANS, states_upto
+
+    params, q0 = random_params(3)
+    po, pa = random_feats(3, 23, 5, 4)
+    full = _SCANS[scan](params, q0, po, pa)  # [24, p]
+    f = jax.jit(lambda n: states_upto(_SCANS[scan], params, q0, po, pa, n, 5))
+    for n in (0, 1, 2, 5, 6, 7, 11, 20, 21, 22, 24):
+        got = f(jnp.int32(n))
+        assert got.shape == full.shape
+        np.testing.assert_allclose(got[:n], full[:n], rtol=1e-6, atol=1e-7)
+        # the chunks after the one holding state n-1 were skipped
+        first_skipped = 1 + 5 * max(0, -(-(n - 1) // 5)) if n > 1 else 1
+        assert np.all(np.asarray(got[first_skipped:]) == 0), n
+    # chunk 0 (or >= T) is the plain scan
+    np.testing.assert_array_equal(states_upto(_SCANS[scan], params, q0, po, pa, 3, 0), full)
+
+
+def test_refinement_chunked_skip_agrees_with_one_scan(lg):
+    """RefineConfig.chunk skips padding work only: the same losses and parameters as chunk=0."""
+    d = lg
+    sub = slice(0, 30)
+    o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
+    out = {}
+    for chunk in (0, 10):
+        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, chunk=chunk)
+        out[chunk] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
+    (m_0, h_0), (m_c, h_c) = out[0], out[10]
+    np.testing.assert_allclose(h_c.train_loss[:5], h_0.train_loss[:5], rtol=1e-5)
+    np.testing.assert_allclose(h_c.val_init, h_0.val_init, rtol=1e-5)
+    np.testing.assert_allclose(h_c.best_val, h_0.best_val, rtol=1e-5)
+    for f in ("W_s2ex", "W_s2oo"):
+        x, y = getattr(m_c.filter, f), getattr(m_0.filter, f)
+        assert np.abs(x - y).max() <= 1e-5 * np.abs(y).max(), f
+    assert np.abs(m_c.W_h - m_0.W_h).max() <= 1e-5 * np.abs(m_0.W_h).max()
+    assert np.abs(m_c.q0 - m_0.q0).max() <= 1e-5 * np.abs(m_0.q0).max()
+    assert not np.allclose(m_0.W_h, d["model"].W_h)  # refinement moved the parameters
+    # the data have episodes short enough for whole chunks to be skipped
+    assert int(np.min(d["lengths"][sub])) - 9 <= 40
+
+
+def test_refine_config_rejects_bad_chunk():
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="RefineConfig.chunk"):
+            psr.RefineConfig(chunk=bad)
+
+
 def test_refine_config_rejects_unknown_scan():
     with pytest.raises(ValueError, match="RefineConfig.scan"):
         psr.RefineConfig(scan="fast")
