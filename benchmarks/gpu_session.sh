@@ -13,7 +13,8 @@
 #                DQN-family runs step E_DQN envs a seed with E_DQN updates a vector step (the paper's
 #                one gradient update per env step; DRQN's per-env sequence ring gets 50000/E_DQN
 #                steps, the paper's capacity in all), RPSP steps E_RPSP envs a seed. An entry
-#                env:algo:a=1,b=2 adds its own overrides (they win). Run directories
+#                env:algo:a=1,b=2 adds its own overrides (they win, also over the chunk and
+#                checkpoint defaults: Hydra keeps the last value of a repeated key). Run directories
 #                (no checkpoints) and logs come back as one archive, $OUT/full.tgz (the device
 #                returns at most 8 files).
 #   STEPS=queue  QUEUE="env:algo env:algo|env:algo ...": groups of such runs one after another
@@ -33,8 +34,8 @@ launch() {
   name=$e-$a${NAME_SUFFIX:-}
   t0=$(date +%s)
   TQDM_MININTERVAL=15 XLA_PYTHON_CLIENT_PREALLOCATE=false timeout "$T" \
-    python -m experiments.run env=$e algo=$a seeds=${SEEDS:-8} budget=paper $args \
-    train.chunk_steps=${CHUNK:-250} train.checkpoint_every=1000000 run_dir=/tmp/runs/$name ${RUN_ARGS:-} \
+    python -m experiments.run env=$e algo=$a seeds=${SEEDS:-8} budget=paper \
+    train.chunk_steps=${CHUNK:-250} train.checkpoint_every=1000000 run_dir=/tmp/runs/$name $args ${RUN_ARGS:-} \
     > "$OUT/logs/run-$name.log" 2>&1
   echo "full $e $a rc=$? wall_s=$(( $(date +%s) - t0 )) timeout=$T args: $args" >> "$OUT/gpu.txt"
 }

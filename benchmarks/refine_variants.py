@@ -18,8 +18,10 @@ Variants, `<scan>-<solve>`:
   `hoisted`: `psr.filter_scan_hoisted` (the products that do not depend on
   the state done for all steps before the scan).
 * solve `u4`: the library's Cholesky (`linalg.spd_solve`) with its column
-  loops unrolled by 4 (`filter.CHOLESKY_UNROLL`, the default); `ufull`: fully
-  unrolled; `cusolver`: `jax.scipy.linalg.cho_factor`/`cho_solve` (LAPACK on
+  loops unrolled by 4 (`filter.CHOLESKY_UNROLL`, the default) and its own VJP
+  (two triangular solves with the saved factor); `u4ad`: the same forward,
+  differentiated through every loop step (the library before 2026-12-16's
+  custom VJP); `ufull`: fully unrolled; `cusolver`: `jax.scipy.linalg.cho_factor`/`cho_solve` (LAPACK on
   the CPU, where jaxlib 0.10.2's batched LAPACK solves deadlock on 2 cores:
   accelerators only); `planes`: `psr.batched_cholesky_solve` (every entry of
   the factor a scalar: elementwise operations only, which XLA can fuse).
@@ -64,12 +66,21 @@ def _cusolver_solve(g, rhs, unroll=None):
     return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(g, lower=True), rhs)
 
 
+def _autodiff_solve(g, rhs, unroll=4):
+    """linalg.spd_solve's forward without its custom VJP: reverse mode through every loop step."""
+    n = g.shape[0]
+    un = n if unroll is True else max(1, min(int(unroll), n))
+    b = rhs[:, None] if rhs.ndim == 1 else rhs
+    x = linalg._cho_solve(linalg._cholesky(g, un), b, un)
+    return x[:, 0] if rhs.ndim == 1 else x
+
+
 def _planes_solve(g, rhs, unroll=None):
     del unroll
     return filter_mod.batched_cholesky_solve(g[None], rhs[None])[0]
 
 
-SOLVES = {"u4": (linalg.spd_solve, 4), "ufull": (linalg.spd_solve, True),
+SOLVES = {"u4": (linalg.spd_solve, 4), "u4ad": (_autodiff_solve, 4), "ufull": (linalg.spd_solve, True),
           "cusolver": (_cusolver_solve, 4), "planes": (_planes_solve, 4)}
 
 

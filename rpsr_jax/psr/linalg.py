@@ -9,12 +9,22 @@ vmap as ordinary dense ops and cannot deadlock.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
 
 def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
     """Solve g x = rhs for symmetric positive-definite g by Cholesky.
+
+    Differentiable by its own VJP (``jax.custom_vjp``; reverse mode only):
+    with x = g^{-1} rhs, rhs_bar = g^{-1} x_bar (two triangular solves with the
+    factor already computed) and g_bar = -rhs_bar x^T, instead of the
+    derivative of every step of the factorization loop. For symmetric
+    perturbations of g (g = C^T C + lam I in the filter, the 2SR's normal
+    matrices) this is the derivative of the solve; refinement's BPTT is
+    mostly these backward passes.
 
     Args:
       g: [n, n] SPD.
@@ -25,10 +35,15 @@ def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.A
       x with rhs's shape.
     """
     n = g.shape[0]
-    vec = rhs.ndim == 1
-    b = rhs[:, None] if vec else rhs
-    idx = jnp.arange(n)
     un = n if unroll is True else 1 if unroll is False else max(1, min(int(unroll), n))
+    vec = rhs.ndim == 1
+    x = _spd_solve(g, rhs[:, None] if vec else rhs, un)
+    return x[:, 0] if vec else x
+
+
+def _cholesky(g: jax.Array, un: int) -> jax.Array:
+    n = g.shape[0]
+    idx = jnp.arange(n)
 
     def chol_col(j, lmat):
         v = g[:, j] - lmat @ lmat[j, :]  # columns >= j of lmat are still zero
@@ -36,7 +51,12 @@ def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.A
         col = jnp.where(idx > j, v / d, jnp.where(idx == j, d, 0.0))
         return lmat.at[:, j].set(col)
 
-    lmat = jax.lax.fori_loop(0, n, chol_col, jnp.zeros_like(g), unroll=un)
+    return jax.lax.fori_loop(0, n, chol_col, jnp.zeros_like(g), unroll=un)
+
+
+def _cho_solve(lmat: jax.Array, b: jax.Array, un: int) -> jax.Array:
+    """(L L^T)^{-1} b, b [n, m], by forward then backward substitution."""
+    n = lmat.shape[0]
     diag = jnp.diagonal(lmat)
 
     def fwd(i, y):
@@ -50,5 +70,24 @@ def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.A
         xi = (y[i] - lmat[:, i] @ x) / diag[i]
         return x.at[i].set(xi)
 
-    x = jax.lax.fori_loop(0, n, bwd, jnp.zeros_like(b), unroll=un)
-    return x[:, 0] if vec else x
+    return jax.lax.fori_loop(0, n, bwd, jnp.zeros_like(b), unroll=un)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def _spd_solve(g: jax.Array, b: jax.Array, un: int) -> jax.Array:
+    return _cho_solve(_cholesky(g, un), b, un)
+
+
+def _spd_solve_fwd(g, b, un):
+    lmat = _cholesky(g, un)
+    x = _cho_solve(lmat, b, un)
+    return x, (lmat, x)
+
+
+def _spd_solve_bwd(un, res, x_bar):
+    lmat, x = res
+    b_bar = _cho_solve(lmat, x_bar, un)
+    return -b_bar @ x.T, b_bar
+
+
+_spd_solve.defvjp(_spd_solve_fwd, _spd_solve_bwd)

@@ -162,3 +162,56 @@ def test_nonfinite_state_is_reported_with_its_step():
     assert int(first) == 17
     with pytest.raises(checkify.JaxRuntimeError, match="step 17"):
         psr.checkify_filter_scan(P, q0, po_bad, pa)
+
+
+@pytest.mark.parametrize("n,m", [(5, 0), (12, 3), (20, 1)])
+def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m):
+    """linalg.spd_solve's own VJP against the derivative of jnp.linalg.solve, for g = C^T C + lam I."""
+    from rpsr_jax.psr import linalg
+
+    rng = np.random.default_rng(n)
+    c = jnp.asarray(np.eye(n) + 0.3 * rng.normal(size=(n, n)) / np.sqrt(n), jnp.float32)
+    b = jnp.asarray(rng.normal(size=(n,) if m == 0 else (n, m)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=b.shape), jnp.float32)
+
+    def loss(solve, c, b):
+        g = c.T @ c + 0.01 * jnp.eye(n, dtype=c.dtype)
+        return jnp.sum(w * solve(g, b))
+
+    mine = jax.jit(jax.value_and_grad(lambda c, b: loss(lambda g, r: linalg.spd_solve(g, r, 4), c, b),
+                                      argnums=(0, 1)))(c, b)
+    dense = jax.value_and_grad(lambda c, b: loss(jnp.linalg.solve, c, b), argnums=(0, 1))(c, b)
+    np.testing.assert_allclose(mine[0], dense[0], rtol=1e-4)
+    for got, want in zip(mine[1], dense[1]):
+        np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()))
+    # the VJP is used: the jaxpr of the gradient holds no derivative of the factorization loop
+    assert "custom_vjp_call" in str(jax.make_jaxpr(lambda c: linalg.spd_solve(c, b[..., None] if m == 0 else b))(
+        c.T @ c + jnp.eye(n)))
+
+
+def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
+    """BPTT through the filter: the custom VJP gives the gradient of autodiff through the loops."""
+    from rpsr_jax.psr import filter as filter_mod
+    from rpsr_jax.psr import linalg
+
+    params, q0 = random_params(7)
+    po, pa = random_feats(7, 40, 5, 4)
+
+    def loss(p):
+        return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa)))
+
+    def autodiff_solve(g, rhs, unroll=4):
+        return linalg._cho_solve(linalg._cholesky(g, 4), rhs[:, None], 4)[:, 0]
+
+    grads = {}
+    for name, solve in (("vjp", linalg.spd_solve), ("autodiff", autodiff_solve)):
+        saved = filter_mod.spd_solve
+        filter_mod.spd_solve = solve  # read at trace time
+        try:
+            grads[name] = jax.jit(jax.grad(loss))(params)
+        finally:
+            filter_mod.spd_solve = saved
+    for f in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
+        got, want = getattr(grads["vjp"], f), getattr(grads["autodiff"], f)
+        assert float(jnp.abs(want).max()) > 0, f
+        np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()), err_msg=f)
