@@ -131,7 +131,9 @@ def test_reset_keys_and_dtypes(name):
 
 # --------------------------------------------------------- brax wrappers ---
 
-@pytest.mark.parametrize("name", STEP_ENVS)
+# Reacher opt-in (-m slow) for test time (four MJX compiles); CartPole runs by default.
+@pytest.mark.parametrize("name", ["cartpole", pytest.param("reacher", marks=pytest.mark.slow),
+                                  pytest.param("swimmer", marks=pytest.mark.slow)])
 def test_brax_training_wrappers(name):
   keys = jax.random.split(jax.random.PRNGKey(0), 3)
   acts = lambda t: jnp.full((3,), t % 2, jnp.int32)

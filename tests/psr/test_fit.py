@@ -170,23 +170,31 @@ def test_refinement_lowers_heldout_horizon_loss(lg):
     assert np.isfinite(a_) and a_ < b
 
 
-def test_refinement_hoisted_and_stepwise_scans_agree(lg):
-    """RefineConfig.scan only changes how the filter is unrolled, not the result."""
+def test_refinement_scan_and_chunk_change_only_the_unroll(lg):
+    """RefineConfig.scan (stepwise/hoisted) and .chunk (skipping padding) give the same refinement."""
     d = lg
     sub = slice(0, 30)
     o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
     out = {}
-    for scan in ("stepwise", "hoisted"):
-        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, scan=scan)
-        out[scan] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
-    (m_s, h_s), (m_h, h_h) = out["stepwise"], out["hoisted"]
-    np.testing.assert_allclose(h_h.train_loss[:5], h_s.train_loss[:5], rtol=1e-4)
-    np.testing.assert_allclose(h_h.best_val, h_s.best_val, rtol=1e-4)
-    for f in ("W_s2ex", "W_s2oo"):
-        x, y = getattr(m_h.filter, f), getattr(m_s.filter, f)
-        assert np.abs(x - y).max() <= 1e-4 * np.abs(y).max(), f
-    assert np.abs(m_h.W_h - m_s.W_h).max() <= 1e-4 * np.abs(m_s.W_h).max()
-    assert not np.allclose(m_s.W_h, d["model"].W_h)  # refinement moved the parameters
+    for scan, chunk in (("stepwise", 0), ("hoisted", 0), ("stepwise", 10)):
+        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, scan=scan, chunk=chunk)
+        out[scan, chunk] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
+    m_0, h_0 = out["stepwise", 0]
+    # hoisted: other products, other rounding; chunked: the same steps, skipped padding
+    for key, rtol in ((("hoisted", 0), 1e-4), (("stepwise", 10), 1e-5)):
+        m, h = out[key]
+        np.testing.assert_allclose(h.train_loss[:5], h_0.train_loss[:5], rtol=rtol, err_msg=str(key))
+        np.testing.assert_allclose(h.val_init, h_0.val_init, rtol=rtol, err_msg=str(key))
+        np.testing.assert_allclose(h.best_val, h_0.best_val, rtol=rtol, err_msg=str(key))
+        for f in ("W_s2ex", "W_s2oo"):
+            x, y = getattr(m.filter, f), getattr(m_0.filter, f)
+            assert np.abs(x - y).max() <= rtol * np.abs(y).max(), (key, f)
+        assert np.abs(m.W_h - m_0.W_h).max() <= rtol * np.abs(m_0.W_h).max(), key
+        assert np.abs(m.q0 - m_0.q0).max() <= rtol * np.abs(m_0.q0).max(), key
+    assert not np.allclose(m_0.W_h, d["model"].W_h)  # refinement moved the parameters
+    # the data have episodes short enough for whole chunks of 10 to be skipped:
+    # valid states per trajectory (length - fut_len + 1) below the 51 of a full one
+    assert int(np.min(d["lengths"][sub])) - 9 <= 40
 
 
 @pytest.mark.parametrize("scan", ["stepwise", "hoisted"])
@@ -208,29 +216,6 @@ def test_states_upto_skips_only_states_past_n(scan):
         assert np.all(np.asarray(got[first_skipped:]) == 0), n
     # chunk 0 (or >= T) is the plain scan
     np.testing.assert_array_equal(states_upto(_SCANS[scan], params, q0, po, pa, 3, 0), full)
-
-
-def test_refinement_chunked_skip_agrees_with_one_scan(lg):
-    """RefineConfig.chunk skips padding work only: the same losses and parameters as chunk=0."""
-    d = lg
-    sub = slice(0, 30)
-    o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
-    out = {}
-    for chunk in (0, 10):
-        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, chunk=chunk)
-        out[chunk] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
-    (m_0, h_0), (m_c, h_c) = out[0], out[10]
-    np.testing.assert_allclose(h_c.train_loss[:5], h_0.train_loss[:5], rtol=1e-5)
-    np.testing.assert_allclose(h_c.val_init, h_0.val_init, rtol=1e-5)
-    np.testing.assert_allclose(h_c.best_val, h_0.best_val, rtol=1e-5)
-    for f in ("W_s2ex", "W_s2oo"):
-        x, y = getattr(m_c.filter, f), getattr(m_0.filter, f)
-        assert np.abs(x - y).max() <= 1e-5 * np.abs(y).max(), f
-    assert np.abs(m_c.W_h - m_0.W_h).max() <= 1e-5 * np.abs(m_0.W_h).max()
-    assert np.abs(m_c.q0 - m_0.q0).max() <= 1e-5 * np.abs(m_0.q0).max()
-    assert not np.allclose(m_0.W_h, d["model"].W_h)  # refinement moved the parameters
-    # the data have episodes short enough for whole chunks to be skipped
-    assert int(np.min(d["lengths"][sub])) - 9 <= 40
 
 
 def test_refine_config_rejects_bad_chunk():

@@ -111,7 +111,6 @@ _SCRIPT = textwrap.dedent("""
     for name, algo, seeds, episodes, devs in [
             ("kframes8", KFRAMES, 8, 40, [8, 1]),
             ("rpsr2", RPSR, 2, 25, [2, 1]),
-            ("kframes6", KFRAMES, 6, 20, [None, 1]),
     ]:
         for d in devs:
             run = f"{out}/{name}-{d}"
@@ -140,14 +139,13 @@ def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
                                           capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     res = json.loads((tmp_path / "res.json").read_text())
-    # Seeds split over every device (8), over 2 (RPSR-DQN: fit and filter inside shard_map), and
-    # 6 seeds over the 6 of 8 devices that divide them evenly (with a warning).
+    # Seeds split over every device (8) and over 2 (RPSR-DQN: fit and filter inside shard_map).
+    # Fewer seeds than devices, over the devices that divide them evenly (with a warning):
+    # the train.prepare_on=cpu run below (2 seeds over 2 of the 8 CPU devices).
     assert len(res["kframes8-8"]["devices"]) == 8
     assert len(res["rpsr2-2"]["devices"]) == 2
-    assert len(res["kframes6-None"]["devices"]) == 6
-    assert any("split over 6 of 8 devices" in w for w in res["kframes6-None"]["warnings"])
-    for name, n, episodes in (("kframes8", 8, 40), ("rpsr2", 2, 25), ("kframes6", 6, 20)):
-        sharded = _rows(tmp_path / f"{name}-{8 if name == 'kframes8' else 2 if name == 'rpsr2' else 'None'}")
+    for name, n, episodes in (("kframes8", 8, 40), ("rpsr2", 2, 25)):
+        sharded = _rows(tmp_path / f"{name}-{8 if name == 'kframes8' else 2}")
         single = _rows(tmp_path / f"{name}-1")
         assert len(single) == n * episodes
         assert sharded == single, name  # every seed's every episode, bit for bit
@@ -165,7 +163,8 @@ def _cli(args, env):
 
 
 _RESUME_ARGS = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=120",
-                                "seeds=4", "train.chunk_steps=100", "train.checkpoint_every=1", "train.progress=false"]
+                                "seeds=4", "train.chunk_steps=100", "train.checkpoint_every=1", "train.progress=false",
+                "algo.dqn.buffer_capacity=4000"]
 
 
 def test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run(tmp_path):

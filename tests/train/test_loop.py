@@ -89,10 +89,13 @@ def _args(run_dir, algo_args):
     ]
 
 
+# A small replay capacity keeps each chunk's checkpoint small (the test checkpoints every chunk).
 ALGOS = {
-    "dqn_kframes": ["algo=dqn_kframes", "algo.kframes=2", "train.episodes=150", "algo.dqn.learning_starts_episodes=5"],
+    "dqn_kframes": ["algo=dqn_kframes", "algo.kframes=2", "train.episodes=80", "algo.dqn.learning_starts_episodes=5",
+                    "algo.dqn.buffer_capacity=4000"],
     "rpsr_dqn": [
-        "train.episodes=150",
+        "train.episodes=80",
+        "algo.dqn.buffer_capacity=4000",
         "algo.psr.explore_episodes=80",
         "algo.psr.explore_max_len=60",
         "algo.psr.refine=false",  # the fitted model is checkpointed either way; refinement only costs time
@@ -101,7 +104,9 @@ ALGOS = {
 }
 
 
-@pytest.mark.parametrize("algo", sorted(ALGOS))
+# dqn_kframes is opt-in (-m slow) for test time: the default suite kills and resumes a
+# dqn_kframes run in test_distributed.py (resumed on another device mesh).
+@pytest.mark.parametrize("algo", ["rpsr_dqn", pytest.param("dqn_kframes", marks=pytest.mark.slow)])
 def test_sigkill_then_resume_equals_uninterrupted(tmp_path, algo):
     full, killed = tmp_path / "full", tmp_path / "killed"
     p = _cli(_args(full, ALGOS[algo]))
