@@ -46,7 +46,7 @@ class RefineConfig:
     # The filter is unrolled in chunks of `chunk` steps, and a chunk whose
     # states all lie past the trajectory's last valid t (mask 0: padding after
     # the episode ended) is skipped by a lax.cond: the same loss and gradient,
-    # without the work on padding (CartPole's random episodes last ~22 of their
+    # without the work on padding (CartPole's random episodes last ~26 of their
     # 200 padded steps). A real skip where seeds are lax.map-ped (the CPU,
     # train.loop.over_seeds); under vmap the cond becomes a select and both
     # branches run. 0: one scan over all steps.
