@@ -178,7 +178,11 @@ def _single_rollout(env, key, actions):
   return out
 
 
-@pytest.mark.parametrize("name", STEP_ENVS)
+# Reacher opt-in (-m slow) for test time (three MJX compiles, ~100 s cold); the default suite
+# auto-resets CartPole here; MJX Reacher episodes end at the time limit and reset inside the
+# training loop in test_cli.py::test_real_mjx_run_checkpoints_and_resumes.
+@pytest.mark.parametrize("name", ["cartpole", pytest.param("reacher", marks=pytest.mark.slow),
+                                  pytest.param("swimmer", marks=pytest.mark.slow)])
 def test_vector_env_auto_reset(name):
   # short time limit so every env resets; CartPole also terminates
   max_steps = 25 if name == "cartpole" else 3
