@@ -31,7 +31,7 @@ launch() {
     *) args="env.num_envs=$E algo.dqn.replay_ratio=$E" ;;
   esac
   args="$args ${own//,/ }"
-  name=$e-$a${NAME_SUFFIX:-}
+  name=$e-$a
   t0=$(date +%s)
   TQDM_MININTERVAL=15 XLA_PYTHON_CLIENT_PREALLOCATE=false timeout "$T" \
     python -m experiments.run env=$e algo=$a seeds=${SEEDS:-8} budget=paper \

@@ -66,21 +66,12 @@ def _cusolver_solve(g, rhs, unroll=None):
     return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(g, lower=True), rhs)
 
 
-def _autodiff_solve(g, rhs, unroll=4):
-    """linalg.spd_solve's forward without its custom VJP: reverse mode through every loop step."""
-    n = g.shape[0]
-    un = n if unroll is True else max(1, min(int(unroll), n))
-    b = rhs[:, None] if rhs.ndim == 1 else rhs
-    x = linalg._cho_solve(linalg._cholesky(g, un), b, un)
-    return x[:, 0] if rhs.ndim == 1 else x
-
-
 def _planes_solve(g, rhs, unroll=None):
     del unroll
     return filter_mod.batched_cholesky_solve(g[None], rhs[None])[0]
 
 
-SOLVES = {"u4": (linalg.spd_solve, 4), "u4ad": (_autodiff_solve, 4), "ufull": (linalg.spd_solve, True),
+SOLVES = {"u4": (linalg.spd_solve, 4), "u4ad": (linalg.spd_solve_autodiff, 4), "ufull": (linalg.spd_solve, True),
           "cusolver": (_cusolver_solve, 4), "planes": (_planes_solve, 4)}
 
 

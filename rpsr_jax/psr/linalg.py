@@ -34,10 +34,20 @@ def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.A
     Returns:
       x with rhs's shape.
     """
+    return _solve_with(_spd_solve, g, rhs, unroll)
+
+
+def spd_solve_autodiff(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
+    """`spd_solve` without its VJP: reverse mode through every loop step (the
+    library's derivative before 2026-12-16; kept for benchmarks and tests)."""
+    return _solve_with(lambda g, b, un: _cho_solve(_cholesky(g, un), b, un), g, rhs, unroll)
+
+
+def _solve_with(solve, g, rhs, unroll):
     n = g.shape[0]
     un = n if unroll is True else 1 if unroll is False else max(1, min(int(unroll), n))
     vec = rhs.ndim == 1
-    x = _spd_solve(g, rhs[:, None] if vec else rhs, un)
+    x = solve(g, rhs[:, None] if vec else rhs, un)
     return x[:, 0] if vec else x
 
 

@@ -200,11 +200,8 @@ def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
     def loss(p):
         return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa)))
 
-    def autodiff_solve(g, rhs, unroll=4):
-        return linalg._cho_solve(linalg._cholesky(g, 4), rhs[:, None], 4)[:, 0]
-
     grads = {}
-    for name, solve in (("vjp", linalg.spd_solve), ("autodiff", autodiff_solve)):
+    for name, solve in (("vjp", linalg.spd_solve), ("autodiff", linalg.spd_solve_autodiff)):
         saved = filter_mod.spd_solve
         filter_mod.spd_solve = solve  # read at trace time
         try:
