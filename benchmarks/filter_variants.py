@@ -14,7 +14,12 @@ rate measured in the same run.
 * v1-minor: every batched product contracts the minor axis of both operands
   (C_efo,fa and C_oo formed transposed); v0's Cholesky.
 * v2-planes: v1 with the Cholesky on scalar planes (every L[i, j] a [B]
-  vector) - the library's `psr.filter_update_batched` since this benchmark.
+  vector), each entry scaled by a multiply with 1 / L[j, j] - the library's
+  `psr.filter_update_batched` from 2026-12-16 morning to afternoon.
+* v5-divide: v2 with each entry divided by L[j, j] instead (XLA:CPU then
+  computes every entry once instead of recomputing the substitution chains in
+  each consumer's fusion: `psr.batched_cholesky_solve`'s docstring) - the
+  library's since.
 * v3-kron: v2 with C_oo's input c formed as kron(q, phi_a) @ W (one K = p K_a
   product instead of a product and a batched matrix-vector product).
 * v4-batch-minor: the streams on the minor axis of every intermediate, the
@@ -71,6 +76,37 @@ def chol_columns(g, rhs):
         for k in range(i + 1, n):
             acc = acc - cols[i][k - i] * x[k]
         x[i] = acc / diag[i]
+    return jnp.stack(x, axis=-1)
+
+
+def chol_planes_mul(g, rhs):
+    """v2's solve: scalar planes, scaled by multiplies with 1 / L[j, j]."""
+    n = g.shape[-1]
+    gt, r = jnp.moveaxis(g, 0, -1), jnp.moveaxis(rhs, 0, -1)
+    low, inv = [[None] * n for _ in range(n)], [None] * n
+    for j in range(n):
+        s = gt[j, j]
+        for k in range(j):
+            s = s - low[j][k] * low[j][k]
+        d = jnp.sqrt(s)
+        low[j][j], inv[j] = d, 1.0 / d
+        for i in range(j + 1, n):
+            s = gt[i, j]
+            for k in range(j):
+                s = s - low[i][k] * low[j][k]
+            low[i][j] = s * inv[j]
+    y = [None] * n
+    for i in range(n):
+        acc = r[i]
+        for k in range(i):
+            acc = acc - low[i][k] * y[k]
+        y[i] = acc * inv[i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc = acc - low[k][i] * x[k]
+        x[i] = acc * inv[i]
     return jnp.stack(x, axis=-1)
 
 
@@ -138,9 +174,10 @@ def update_batch_minor(P, q, o, a):
 VARIANTS = {
     "v0-columns": update_v0,
     "v1-minor": lambda P, q, o, a: update_minor(P, q, o, a, chol_columns),
-    "v2-planes": lambda P, q, o, a: update_minor(P, q, o, a, psr.batched_cholesky_solve),
-    "v3-kron": lambda P, q, o, a: update_minor(P, q, o, a, psr.batched_cholesky_solve, kron=True),
+    "v2-planes": lambda P, q, o, a: update_minor(P, q, o, a, chol_planes_mul),
+    "v3-kron": lambda P, q, o, a: update_minor(P, q, o, a, chol_planes_mul, kron=True),
     "v4-batch-minor": update_batch_minor,
+    "v5-divide": lambda P, q, o, a: update_minor(P, q, o, a, psr.batched_cholesky_solve),
     "library": psr.filter_update_batched,
 }
 
@@ -223,9 +260,11 @@ def record(meta, rows, path):
         f"date {meta['date']}. Generated from `{path}`. Measured float32 2048^2 matmul in the same run: "
         f"{meta['matmul_gflops']:.1f} GFLOP/s; {meta['flops_per_update']:.0f} flops per update (every feature "
         "size p). Variants (benchmarks/filter_variants.py's docstring): v0-columns is the first batched update, "
-        "v1-minor contracts minor axes only, v2-planes adds the scalar-plane Cholesky (the library's "
+        "v1-minor contracts minor axes only, v2-planes adds the scalar-plane Cholesky, "
+        "v3-kron forms C_oo's input as one kron product, v4-batch-minor keeps the streams on the minor axis of "
+        "every intermediate, v5-divide is v2 with divides instead of multiplies by reciprocals (the library's "
         "filter_update_batched, `library`, is the same code: the two rows differ by this machine's noise), "
-        "v3-kron forms C_oo's input as one kron product, v4-batch-minor keeps the streams on the minor axis of every intermediate, v2-blocked-n runs the streams in blocks of n. Every "
+        "v2-blocked-n runs v2's streams in blocks of n. Every "
         "variant is checked against filter_update before timing. Compare rows of this table with each other: "
         "this shared machine's matmul rate varies markedly from run to run, so fractions from different runs "
         "do not compare.", "", *_table(rows)])

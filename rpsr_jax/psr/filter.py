@@ -250,6 +250,14 @@ def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     concatenates; `python -m benchmarks.filter_variants` measures both
     (v1-minor against v2-planes, benchmarks/RESULTS.md "Filter variants").
 
+    Every L[i, j], y[i] and x[i] ends in a divide by L[j, j], not a multiply
+    by its reciprocal: XLA:CPU's fusion duplicates cheap elementwise
+    producers into each of their consumers, so with multiplies every x[i]'s
+    fusion recomputed the whole substitution chain below it (7,471
+    multiplies in the compiled step at n = 20 instead of about 1,900); a
+    divide counts as expensive and is not duplicated, so each entry is
+    computed once (v2-planes against v5-divide in filter_variants).
+
     Args:
       g: [B, n, n] SPD.
       rhs: [B, n].
@@ -260,30 +268,28 @@ def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     gt = jnp.moveaxis(g, 0, -1)  # [n, n, B]
     r = jnp.moveaxis(rhs, 0, -1)  # [n, B]
     low = [[None] * n for _ in range(n)]  # low[i][j]: L[i, j], i >= j, each [B]
-    inv = [None] * n  # 1 / L[j, j]
     for j in range(n):
         s = gt[j, j]
         for k in range(j):
             s = s - low[j][k] * low[j][k]
-        d = jnp.sqrt(s)
-        low[j][j], inv[j] = d, 1.0 / d
+        low[j][j] = d = jnp.sqrt(s)
         for i in range(j + 1, n):
             s = gt[i, j]
             for k in range(j):
                 s = s - low[i][k] * low[j][k]
-            low[i][j] = s * inv[j]
+            low[i][j] = s / d  # a divide, not * (1 / d): see the docstring
     y = [None] * n  # forward: L y = r
     for i in range(n):
         acc = r[i]
         for k in range(i):
             acc = acc - low[i][k] * y[k]
-        y[i] = acc * inv[i]
+        y[i] = acc / low[i][i]
     x = [None] * n  # backward: L^T x = y
     for i in reversed(range(n)):
         acc = y[i]
         for k in range(i + 1, n):
             acc = acc - low[k][i] * x[k]
-        x[i] = acc * inv[i]
+        x[i] = acc / low[i][i]
     return jnp.stack(x, axis=-1)  # [B, n]
 
 
