@@ -315,5 +315,14 @@ def test_random_episodes_mujoco(name):
   # Exploration lifts the time limit (SPEC sec. 6); the original env keeps it.
   free = env.without_time_limit()
   assert (free.max_steps, env.max_steps) == (0, 6)
+
+
+# The lifted limit's rollout is a second MJX compile: opt-in (-m slow) for test time. The
+# default suite rolls out CartPole without its limit (test_random_episodes_vmapped_over_seeds_and_truncation),
+# through the same POEnv.without_time_limit.
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["reacher", "swimmer"])
+def test_random_episodes_mujoco_without_time_limit(name):
+  free = envs.make(name, max_steps=6).without_time_limit()
   ep = jax.device_get(random_episodes(free, jax.random.PRNGKey(2), 3, 10))
   np.testing.assert_array_equal(ep.lengths, 10)

@@ -101,9 +101,19 @@ def test_reward_terms_match_gymnasium_info(case):
   assert rel_err(total, g_rew).max() < TOL
 
 
+def _padded(one_step, n, p, a):
+  """one_step on the first rows of a batch padded to the fixture's n states (so the jitted
+  step compiled for the parity test is reused instead of compiling for a new shape)."""
+  k = len(a)
+  pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], n - k, axis=0)])
+  out = one_step(pad(jnp.asarray(p, jnp.float32)), pad(jnp.asarray(a, jnp.int32)))
+  return jax.tree.map(lambda x: x[:k], out)
+
+
 def test_controls_outside_range_clipped_for_dynamics_not_cost(case):
   name = case[0]
-  _, env, phys, _, _, _, _, _, _, one_step = case
+  _, env, phys, _, _, _, _, _, _, jitted = case
+  one_step = lambda p, a: _padded(jitted, len(phys), p, a)
   if name == "cartpole":  # no control range: out-of-range INDICES are clipped instead
     np.testing.assert_array_equal(np.asarray(env.action_values), [[-10.0], [10.0]])
     p = np.repeat(phys[:4], 3, axis=0)
