@@ -253,10 +253,12 @@ def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     Every L[i, j], y[i] and x[i] ends in a divide by L[j, j], not a multiply
     by its reciprocal: XLA:CPU's fusion duplicates cheap elementwise
     producers into each of their consumers, so with multiplies every x[i]'s
-    fusion recomputed the whole substitution chain below it (7,471
-    multiplies in the compiled step at n = 20 instead of about 1,900); a
-    divide counts as expensive and is not duplicated, so each entry is
-    computed once (v2-planes against v5-divide in filter_variants).
+    fusion recomputed the whole substitution chain below it; a divide
+    counts as expensive and is not duplicated, so each entry is computed
+    once. Multiplies in the compiled scan step, n = 20, B = 4096: 7,471
+    with reciprocals against 1,922 with divides for the solve alone, 2,940
+    against 1,731 inside `filter_update_batched` (timings: v2-planes
+    against v5-divide in filter_variants).
 
     Args:
       g: [B, n, n] SPD.
