@@ -47,6 +47,7 @@ import numpy as np
 from benchmarks._results import write_section
 from benchmarks.filter_throughput import flops_core, params, timeit
 from rpsr_jax import psr
+from rpsr_jax.psr import filter as filter_mod
 from rpsr_jax.psr.filter import _sizes
 
 SECTION = "## Filter variants"
@@ -81,33 +82,7 @@ def chol_columns(g, rhs):
 
 def chol_planes_mul(g, rhs):
     """v2's solve: scalar planes, scaled by multiplies with 1 / L[j, j]."""
-    n = g.shape[-1]
-    gt, r = jnp.moveaxis(g, 0, -1), jnp.moveaxis(rhs, 0, -1)
-    low, inv = [[None] * n for _ in range(n)], [None] * n
-    for j in range(n):
-        s = gt[j, j]
-        for k in range(j):
-            s = s - low[j][k] * low[j][k]
-        d = jnp.sqrt(s)
-        low[j][j], inv[j] = d, 1.0 / d
-        for i in range(j + 1, n):
-            s = gt[i, j]
-            for k in range(j):
-                s = s - low[i][k] * low[j][k]
-            low[i][j] = s * inv[j]
-    y = [None] * n
-    for i in range(n):
-        acc = r[i]
-        for k in range(i):
-            acc = acc - low[i][k] * y[k]
-        y[i] = acc * inv[i]
-    x = [None] * n
-    for i in reversed(range(n)):
-        acc = y[i]
-        for k in range(i + 1, n):
-            acc = acc - low[k][i] * x[k]
-        x[i] = acc * inv[i]
-    return jnp.stack(x, axis=-1)
+    return filter_mod._planes_solve(g, rhs, divide=False)
 
 
 def _first_products(P, q, o, a):

@@ -266,32 +266,42 @@ def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     Returns:
       [B, n].
     """
+    return _planes_solve(g, rhs, divide=True)
+
+
+def _planes_solve(g: jax.Array, rhs: jax.Array, divide: bool) -> jax.Array:
+    """`batched_cholesky_solve`; divide=False scales by multiplies with 1 / L[j, j] instead
+    (the library's solve before 2026-12-16 afternoon, kept for benchmarks.filter_variants)."""
     n = g.shape[-1]
     gt = jnp.moveaxis(g, 0, -1)  # [n, n, B]
     r = jnp.moveaxis(rhs, 0, -1)  # [n, B]
     low = [[None] * n for _ in range(n)]  # low[i][j]: L[i, j], i >= j, each [B]
+    inv = [None] * n  # 1 / L[j, j], only with divide=False
+    scale = lambda v, j: v / low[j][j] if divide else v * inv[j]
     for j in range(n):
         s = gt[j, j]
         for k in range(j):
             s = s - low[j][k] * low[j][k]
-        low[j][j] = d = jnp.sqrt(s)
+        low[j][j] = jnp.sqrt(s)
+        if not divide:
+            inv[j] = 1.0 / low[j][j]
         for i in range(j + 1, n):
             s = gt[i, j]
             for k in range(j):
                 s = s - low[i][k] * low[j][k]
-            low[i][j] = s / d  # a divide, not * (1 / d): see the docstring
+            low[i][j] = scale(s, j)
     y = [None] * n  # forward: L y = r
     for i in range(n):
         acc = r[i]
         for k in range(i):
             acc = acc - low[i][k] * y[k]
-        y[i] = acc / low[i][i]
+        y[i] = scale(acc, i)
     x = [None] * n  # backward: L^T x = y
     for i in reversed(range(n)):
         acc = y[i]
         for k in range(i + 1, n):
             acc = acc - low[k][i] * x[k]
-        x[i] = acc / low[i][i]
+        x[i] = scale(acc, i)
     return jnp.stack(x, axis=-1)  # [B, n]
 
 
