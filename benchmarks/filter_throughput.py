@@ -45,14 +45,37 @@ def flops_feats(d_o, d_a, D, k_o, k_a):
     return 2 * (d_o * D + 2 * D * k_o + d_a * D + 2 * D * k_a)
 
 
-def params(p, seed=0):
+# Scale of the random W_s2ex and W_s2oo. At 1 the states collapse to exactly 0 within
+# about five steps (the update is quadratic in a small state: SPEC sec. 4's solve is
+# then lam-dominated), and until 2026-12-16 this benchmark timed the filter on zeros;
+# at 100 they keep norms of about 0.1 to 1 over the 200 steps for p = 10 and 20
+# (`state_norm`, checked on every batched run and written to the JSON).
+W_SCALE = 100.0
+
+
+def params(p, seed=0, w_scale=W_SCALE):
+    """Random filter parameters of sizes p. w_scale: see W_SCALE; at 100 the solve is also
+    ill-conditioned in float32 (one-step relative error ~2e-3 against float64, in every
+    implementation), so checks of the maths use w_scale=1 (~1e-6)."""
     rng = np.random.default_rng(seed)
     orth = lambda m, n: np.linalg.qr(rng.normal(size=(m, n)))[0]
     _, _, ex = lowertri_index(p)
-    P = psr.FilterParams(W_s2ex=rng.normal(size=(p, p * p)) / p, W_s2oo=rng.normal(size=(p, p * p)) / np.sqrt(p),
+    w = w_scale
+    P = psr.FilterParams(W_s2ex=w * rng.normal(size=(p, p * p)) / p, W_s2oo=w * rng.normal(size=(p, p * p)) / np.sqrt(p),
                          U_efa=orth(p * p, p), U_efo=orth(p * p, p), U_oo=orth(p * (p + 1) // 2, p)[ex],
                          U_st=orth(p * p, p), reg=0.01)
     return P._replace(**{f: jnp.asarray(getattr(P, f), jnp.float32) for f in P._fields[:6]})
+
+
+def state_norm(q, what):
+    """Median norm of the final states [B, p]; refuses non-finite or collapsed (< 1e-3) ones,
+    so that no figure is timed on zeros or NaNs."""
+    n = np.linalg.norm(np.asarray(q, np.float64), axis=-1)
+    med = float(np.median(n))
+    if not np.all(np.isfinite(n)) or not med > 1e-3:
+        raise AssertionError(f"{what}: final states not usable (finite: {np.isfinite(n).mean():.3f}, "
+                             f"median norm {med:.3g}); change W_SCALE")
+    return med
 
 
 def timeit(f, *a, reps=1):
@@ -141,6 +164,7 @@ def main():
             for solver in ("unrolled", "lapack"):
                 fb = jax.jit(lambda q, o, a, s=solver: psr.filter_scan_batched(P, q, o, a, solver=s))
                 res[f"jax_batched_{solver}"] = B * T / timeit(fb, q0, po, pa, reps=reps)
+                res[f"state_norm_{solver}"] = state_norm(fb(q0, po, pa), f"p={p} B={B} {solver}")
             # NumPy: one stream at a time (authors' way), few streams/steps, normalised per update
             ns, nt = min(B, 2), min(T, 20)
             t0 = time.perf_counter()
@@ -166,6 +190,7 @@ def main():
                         return psr.filter_update_batched(P, q, psr.apply_features(fo, xs[0]), psr.apply_features(fa, xs[1])), None
                     return jax.lax.scan(step, q, (o, a))[0]
                 res["jax_batched_with_features"] = B * T / timeit(jax.jit(with_feats), q0, ro, ra, reps=reps)
+                res["state_norm_with_features"] = state_norm(jax.jit(with_feats)(q0, ro, ra), f"p={p} B={B} features")
                 res["flops_per_update_with_features"] = fl + flops_feats(2, 1, D, p, p)
             for k, v in list(res.items()):
                 if k.startswith(("jax_", "numpy_")):

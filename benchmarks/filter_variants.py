@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks._results import write_section
-from benchmarks.filter_throughput import flops_core, params, timeit
+from benchmarks.filter_throughput import flops_core, params, state_norm, timeit
 from rpsr_jax import psr
 from rpsr_jax.psr import filter as filter_mod
 from rpsr_jax.psr.filter import _sizes
@@ -192,9 +192,10 @@ def main(argv=None):
     rng = np.random.default_rng(1)
     mk = lambda *s: jnp.asarray(rng.normal(size=s) / np.sqrt(p), jnp.float32)
     q, o, a = mk(64, p), mk(64, p), mk(64, p)
-    want = jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0))(P, q, o, a)
+    P1 = params(p, w_scale=1.0)  # well-conditioned, for the check (see params)
+    want = jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0))(P1, q, o, a)
     for name, upd in VARIANTS.items():  # every variant is the same maths
-        err = float(jnp.max(jnp.abs(jax.jit(upd)(P, q, o, a) - want)) / jnp.max(jnp.abs(want)))
+        err = float(jnp.max(jnp.abs(jax.jit(upd)(P1, q, o, a) - want)) / jnp.max(jnp.abs(want)))
         if not err < 1e-4:
             raise AssertionError(f"{name} differs from filter_update: relative error {err:.2e}")
     rows = []
@@ -205,8 +206,10 @@ def main(argv=None):
             if blk < B and B % blk == 0:
                 runs[f"v2-blocked-{blk}"] = blocked(scan_of(VARIANTS["v2-planes"], P), blk)
         for name, run in runs.items():
-            t = timeit(jax.jit(run), q0, po, pa, reps=args.reps)
-            r = dict(p=p, batch=B, steps=T, variant=name, updates_per_s=B * T / t)
+            f = jax.jit(run)
+            t = timeit(f, q0, po, pa, reps=args.reps)
+            r = dict(p=p, batch=B, steps=T, variant=name, updates_per_s=B * T / t,
+                     state_norm=state_norm(f(q0, po, pa), f"B={B} {name}"))
             r["frac_matmul"] = r["updates_per_s"] * fl / rate
             rows.append(r)
             print(f"p={p} B={B:5d} {name:18s} {r['updates_per_s']:.3g} updates/s ({r['frac_matmul']:.1%})", flush=True)

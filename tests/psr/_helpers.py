@@ -76,3 +76,35 @@ def ridge_r2(xtr, ytr, xte, yte, lam=1e-3):
     xte = np.c_[xte, np.ones(len(xte))]
     w = np.linalg.solve(xtr.T @ xtr + lam * np.eye(xtr.shape[1]), xtr.T @ ytr)
     return 1.0 - ((xte @ w - yte) ** 2).mean(0) / yte.var(0)
+
+
+# The sizes of the filter tests, all different, and a 2SR config that fits them.
+SIZES = dict(p=6, k_o=5, k_a=4, k_fo=7, k_fa=3, k_efo=8, k_efa=9, k_oo=10)
+SIZES_CONFIG = dict(p=6, K_o=5, K_a=4, K_fo=7, K_fa=3, K_efo=8, K_efa=9, K_oo=10)
+
+
+def fitted_filters(num_keys, t=200, num_streams=4):
+    """Filters fitted by 2SR (SPEC sec. 3) on the linear-Gaussian system, one per key
+    0..num_keys-1, at SIZES, with held-out feature streams of t steps from each model's q0.
+
+    Unlike random_params, whose states collapse to 0 within about ten steps, a fitted
+    filter keeps its state at norm ~1 over long streams: the regime the float32 and
+    float64 comparisons must cover. Returns a list of dicts: params (FilterParams,
+    float32), q0 [p], obs_feats [num_streams, t, K_o], act_feats [num_streams, t, K_a]
+    (step 0 conditions on a_0 = 0, as an episode starts).
+    """
+    import jax
+    from rpsr_jax import psr
+
+    cfg = psr.PSRConfig(**SIZES_CONFIG, max_bandwidth_rows=2000, max_windows=6000)
+    obs, act, lengths, _ = linear_gaussian(0, 120, 60)
+    o_te, a_te, _, _ = linear_gaussian(99, num_streams, t, min_len=t)
+    fit = jax.jit(psr.fit, static_argnames="config")
+    feats = jax.jit(lambda m, o, a: (jax.vmap(jax.vmap(lambda x: psr.obs_features(m, x)))(o),
+                                     jax.vmap(jax.vmap(lambda x: psr.act_features(m, x)))(a)))
+    out = []
+    for k in range(num_keys):
+        m = fit(jax.random.key(k), obs, act, lengths, cfg)
+        po, pa = feats(m, jnp.asarray(o_te), jnp.asarray(a_te))
+        out.append(dict(params=m.filter, q0=m.q0, obs_feats=po, act_feats=pa))
+    return out

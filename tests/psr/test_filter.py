@@ -9,16 +9,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 from jax.experimental import checkify
 
 from rpsr_jax import psr
 from rpsr_jax.psr import reference as ref
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _helpers import random_feats, random_params  # noqa: E402
-
-SIZES = dict(p=6, k_o=5, k_a=4, k_fo=7, k_fa=3, k_efo=8, k_efa=9, k_oo=10)  # all different
+from _helpers import SIZES, fitted_filters, random_feats, random_params  # noqa: E402
 
 
 class FilterUpdateTest(chex.TestCase):
@@ -45,17 +43,62 @@ class FilterUpdateTest(chex.TestCase):
                                        rtol=1e-4, atol=1e-5)
 
 
+@pytest.fixture(scope="module")
+def fitted():
+    """Ten 2SR-fitted filters at SIZES with four 200-step held-out feature streams each."""
+    return fitted_filters(10, t=200, num_streams=4)
+
+
+def _f64(x):
+    return np.asarray(x, np.float64)
+
+
+def _perturbation_growth(P, q0, po, pa, starts=(0, 50, 100, 150), rel=1e-6):
+    """How much a float64 perturbation of the state (|d| = rel |q_t0|) injected at step t0
+    has grown by the end of the stream, the worst over t0: below 1 the filter forgets
+    rounding errors on this stream, above 1 it amplifies them (then a float32 scan
+    parts from a float64 one however exact each step is)."""
+    want = ref.filter_scan_ref(P, _f64(q0), _f64(po), _f64(pa))
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for t0 in starts:
+        d = rng.normal(size=want.shape[1])
+        d *= rel * np.linalg.norm(want[t0]) / np.linalg.norm(d)
+        other = ref.filter_scan_ref(P, want[t0] + d, _f64(po[t0:]), _f64(pa[t0:]))
+        worst = max(worst, np.linalg.norm(other[-1] - want[-1]) / np.linalg.norm(d))
+    return want, worst
+
+
 @pytest.mark.parametrize("scan", [psr.filter_scan, psr.filter_scan_hoisted],
                          ids=["stepwise", "hoisted"])
 @settings(max_examples=8, deadline=None)
-@given(seed=st.integers(0, 2**16))
-def test_scan_float32_vs_float64_reference_200_steps(scan, seed):
-    P, q0 = random_params(seed, **SIZES)
-    po, pa = random_feats(seed, 200, SIZES["k_o"], SIZES["k_a"])
+@given(key=st.integers(0, 9), stream=st.integers(0, 3))
+def test_scan_float32_vs_float64_reference_200_steps(fitted, scan, key, stream):
+    """The float32 JAX scan against the float64 NumPy reference over 200 steps.
+
+    The parameters are 2SR fits (random feature maps drawn from the key) on the
+    linear-Gaussian system, and the inputs held-out feature streams, so the states
+    stay at norm ~1 for all 200 steps (checked) instead of collapsing to 0 as random
+    parameters' do. Every step, fed the reference's state, must agree to 1e-4; the
+    whole scan must too on streams where the filter forgets perturbations (growth
+    below 1, `_perturbation_growth`), the well-conditioned case: on the others float32
+    rounding grows by the filter's own dynamics, whatever the code does.
+    """
+    f = fitted[key]
+    P, q0 = f["params"], f["q0"]
+    po, pa = f["obs_feats"][stream], f["act_feats"][stream]
+    want, growth = _perturbation_growth(P, q0, po, pa)
+    norms = np.linalg.norm(want, axis=1)
+    assert norms.min() > 0.1 * norms[0], "trivial trajectory: the state collapsed"
+    upd = jax.jit(jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0)))
+    one = np.asarray(upd(P, jnp.asarray(want[:-1], jnp.float32), po, pa))
+    e1 = (np.abs(one - want[1:]).max(1) / np.abs(want[1:]).max(1)).max()
+    assert e1 < 1e-4, e1
+    assume(growth < 1.0)
     got = np.asarray(jax.jit(scan)(P, q0, po, pa))
-    want = ref.filter_scan_ref(P, q0, np.asarray(po, np.float64), np.asarray(pa, np.float64))
     assert got.shape == (201, SIZES["p"])
-    err = np.abs(got - want).max() / np.abs(want).max()
+    err = (np.abs(got - want).max(1) / np.abs(want).max(1)).max()
+    print(f"key {key} stream {stream}: one-step {e1:.1e}, 200-step {err:.1e} (growth {growth:.1e})")
     assert err < 1e-4, err
 
 
@@ -63,37 +106,56 @@ _X64_SCRIPT = r"""
 import jax, numpy as np, sys
 jax.config.update("jax_enable_x64", True)
 sys.path.insert(0, %r)
-from _helpers import random_params, random_feats
 from rpsr_jax import psr
 from rpsr_jax.psr import reference as ref
-worst = 0.0
-upd = jax.jit(psr.filter_update)
-for seed in range(3):
-    P, q0 = random_params(seed, dtype=np.float64)
-    po, pa = random_feats(seed, 200, 5, 4, dtype=np.float64)
-    got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
-    assert got.dtype == np.float64
-    want = ref.filter_scan_ref(P, q0, np.asarray(po), np.asarray(pa))
-    e = np.abs(got - want).max() / np.abs(want).max()
-    got_h = np.asarray(jax.jit(psr.filter_scan_hoisted)(P, q0, po, pa))
-    e = max(e, np.abs(got_h - want).max() / np.abs(want).max())
-    # one-step errors along a non-trivial (chaotic) trajectory of larger W_s2ex
-    P = P._replace(W_s2ex=P.W_s2ex * 10)
-    want = ref.filter_scan_ref(P, q0, np.asarray(po), np.asarray(pa))
-    e1 = max(np.abs(np.asarray(upd(P, jax.numpy.asarray(want[t]), po[t], pa[t]))
-                    - want[t + 1]).max() / np.abs(want[t + 1]).max() for t in range(200))
-    worst = max(worst, e, e1)
-print("X64ERR", worst)
+d = np.load(%r)
+worst, scans = 0.0, 0
+upd = jax.jit(jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0)))
+rel = lambda got, want: (np.abs(got - want).max(1) / np.abs(want).max(1)).max()
+for k in range(int(d["num_keys"])):
+    P = psr.FilterParams(*[d[f"{k}/{f}"] for f in psr.FilterParams._fields[:6]], reg=float(d[f"{k}/reg"]))
+    assert P.W_s2ex.dtype == np.float64
+    q0 = d[f"{k}/q0"]
+    for s in range(d[f"{k}/obs_feats"].shape[0]):
+        po, pa = d[f"{k}/obs_feats"][s], d[f"{k}/act_feats"][s]
+        want = ref.filter_scan_ref(P, q0, po, pa)
+        worst = max(worst, rel(np.asarray(upd(P, want[:-1], po, pa)), want[1:]))
+        if d[f"{k}/growth"][s] < 1.0:
+            scans += 1
+            for scan in (psr.filter_scan, psr.filter_scan_hoisted):
+                got = np.asarray(jax.jit(scan)(P, q0, po, pa))
+                assert got.dtype == np.float64
+                worst = max(worst, rel(got, want))
+print("X64ERR", worst, "SCANS", scans)
 """
 
 
-def test_float64_scan_vs_reference_subprocess():
-    """x64 only in a subprocess, so it never leaks into the rest of the suite."""
-    code = _X64_SCRIPT % os.path.dirname(os.path.abspath(__file__))
+def test_float64_scan_vs_reference_subprocess(fitted, tmp_path):
+    """float64 JAX against the float64 reference: every step along the reference's
+    trajectory of each fitted filter and stream, and the whole 200-step scans
+    (stepwise and hoisted) where the filter forgets perturbations. x64 only in a
+    subprocess, so it never leaks into the rest of the suite."""
+    arrays = {"num_keys": len(fitted)}
+    for k, f in enumerate(fitted):
+        for name in psr.FilterParams._fields[:6]:
+            arrays[f"{k}/{name}"] = _f64(getattr(f["params"], name))
+        arrays[f"{k}/reg"] = _f64(f["params"].reg)
+        arrays[f"{k}/q0"] = _f64(f["q0"])
+        arrays[f"{k}/obs_feats"] = _f64(f["obs_feats"])
+        arrays[f"{k}/act_feats"] = _f64(f["act_feats"])
+        arrays[f"{k}/growth"] = np.array([
+            _perturbation_growth(f["params"], f["q0"], po, pa)[1]
+            for po, pa in zip(f["obs_feats"], f["act_feats"])])
+    path = tmp_path / "fitted.npz"
+    np.savez(path, **arrays)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    code = _X64_SCRIPT % (root, str(path))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
-    err = float(out.stdout.split("X64ERR")[1])
-    print(f"float64 JAX vs float64 reference: max rel err {err:.2e}")
+    err = float(out.stdout.split("X64ERR")[1].split()[0])
+    scans = int(out.stdout.split("SCANS")[1])
+    print(f"float64 JAX vs float64 reference: max rel err {err:.2e} ({scans} whole scans)")
+    assert scans >= 20, scans
     assert err < 1e-10
 
 
