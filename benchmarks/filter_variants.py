@@ -243,7 +243,12 @@ def record(meta, rows, path):
         "every intermediate, v5-divide is v2 with divides instead of multiplies by reciprocals (the library's "
         "filter_update_batched, `library`, is the same code: the two rows differ by this machine's noise), "
         "v2-blocked-n runs v2's streams in blocks of n. Every "
-        "variant is checked against filter_update before timing. Compare rows of this table with each other: "
+        "variant is checked against filter_update before timing (at the well-conditioned parameter scale; "
+        "filter_throughput.params). The timed parameters keep the states non-trivial: the median final state "
+        "norm of every timed run lies in "
+        + ("[{:.2f}, {:.2f}]".format(min(r["state_norm"] for r in rows), max(r["state_norm"] for r in rows))
+           if all("state_norm" in r for r in rows) else "(not recorded: a run before 2026-12-16 evening, "
+           "whose states had collapsed to 0)") + ". Compare rows of this table with each other: "
         "this shared machine's matmul rate varies markedly from run to run, so fractions from different runs "
         "do not compare.", "", *_table(rows)])
 
