@@ -9,7 +9,12 @@ from rpsr_jax.psr.features import lowertri_index
 
 def random_params(seed, p=6, k_o=5, k_a=4, k_fo=7, k_fa=3, k_efo=8, k_efa=9, k_oo=10,
                   dtype=np.float32):
-    """Well-conditioned random filter parameters (orthonormal bases, small W's)."""
+    """Well-conditioned random filter parameters (orthonormal bases, small W's).
+
+    For single steps only: scanned, their states collapse to exactly 0 within about ten
+    steps (the update is quadratic in a small state). Scans use fitted_filters, or scale
+    W_s2ex up (x 10 keeps the state at norm ~1, chaotically) and check the states.
+    """
     rng = np.random.default_rng(seed)
 
     def orth(m, n):

@@ -204,8 +204,12 @@ def test_states_upto_skips_only_states_past_n(scan):
     from rpsr_jax.psr.refine import _SCANS, states_upto
 
     params, q0 = random_params(3)
+    # W_s2ex x 10: random_params' states collapse to exactly 0 within ~10 steps, which
+    # would make "the skipped states are zeros" below hold whether or not they were skipped
+    params = params._replace(W_s2ex=params.W_s2ex * 10)
     po, pa = random_feats(3, 23, 5, 4)
     full = _SCANS[scan](params, q0, po, pa)  # [24, p]
+    assert np.linalg.norm(np.asarray(full), axis=1).min() > 0.1
     f = jax.jit(lambda n: states_upto(_SCANS[scan], params, q0, po, pa, n, 5))
     for n in (0, 1, 2, 5, 6, 7, 11, 20, 21, 22, 24):
         got = f(jnp.int32(n))
