@@ -180,8 +180,11 @@ def main():
             # with feature maps (raw obs/act in): d_o = 2, d_a = 1, D = 1000
             if p == 20 and B in (64, 4096):
                 D = 1000
-                V_o = jnp.asarray(rng.normal(size=(2, D)), jnp.float32); U_o = jnp.asarray(np.linalg.qr(rng.normal(size=(2 * D, p)))[0], jnp.float32)
-                V_a = jnp.asarray(rng.normal(size=(1, D)), jnp.float32); U_a = jnp.asarray(np.linalg.qr(rng.normal(size=(2 * D, p)))[0], jnp.float32)
+                # orthonormal U scaled so that the features have norm ~1, as the core's inputs (and a fitted
+                # map's features) do; unscaled (norm ~0.1) the states collapse to 0 (see W_SCALE)
+                sc = np.sqrt(2 * D / p)
+                V_o = jnp.asarray(rng.normal(size=(2, D)), jnp.float32); U_o = jnp.asarray(sc * np.linalg.qr(rng.normal(size=(2 * D, p)))[0], jnp.float32)
+                V_a = jnp.asarray(rng.normal(size=(1, D)), jnp.float32); U_a = jnp.asarray(sc * np.linalg.qr(rng.normal(size=(2 * D, p)))[0], jnp.float32)
                 fo, fa = psr.FeatureMap(V_o, U_o, jnp.float32(1)), psr.FeatureMap(V_a, U_a, jnp.float32(1))
                 ro = jnp.asarray(rng.normal(size=(T, B, 2)), jnp.float32); ra = jnp.asarray(rng.normal(size=(T, B, 1)), jnp.float32)
 
@@ -212,12 +215,16 @@ def main():
             raise RuntimeError(f"fit child failed: {r.stderr[-2000:]}")
         fit = json.loads(line[0][len("FITJSON "):])
         print("fit/refine:", json.dumps(fit), flush=True)
+    norms = [v for r in rows for k, v in r.items() if k.startswith("state_norm")]
+    norms = (min(norms), max(norms))
     out = dict(command="python -m benchmarks.filter_throughput " + " ".join(sys.argv[1:]), date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
                cpus=os.cpu_count(), jax=jax.__version__, matmul_gflops=rate / 1e9, rows=rows, reps=reps, fit_cartpole=fit,
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                notes="numpy_one_stream: 2 streams x 20 steps float64 (reference); numpy_batched: 20 steps float32; "
                      f"JAX: full scan of `steps`, best of {reps} timed run(s) after a warm-up call. Rates are filter updates per second. "
-                     "peak_rss_mib: this (parent) process.")
+                     "peak_rss_mib: this (parent) process. Filter parameters: random, with W_s2ex and W_s2oo at "
+                     f"{W_SCALE:g} times the first scale, so that the timed states stay non-trivial (median final state norm "
+                     "over the JAX batched runs from {:.2f} to {:.2f}".format(*norms) + "; before 2026-12-16 evening they collapsed to exactly 0 within about five steps).")
     os.makedirs("benchmarks/results", exist_ok=True)
     with open("benchmarks/results/filter_throughput_cpu.json", "w") as f:
         json.dump(out, f, indent=1)
