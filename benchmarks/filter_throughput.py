@@ -53,6 +53,11 @@ def flops_feats(d_o, d_a, D, k_o, k_a):
 W_SCALE = 100.0
 
 
+# Streams a block for the blocked path (`psr.filter_scan_batched(..., block=BLOCK)`): the
+# best of 8, 16, 32 and 64 in a trial at p = 20, B = 4096 on the 2-core CPU (2026-12-16).
+BLOCK = 16
+
+
 def params(p, seed=0, w_scale=W_SCALE):
     """Random filter parameters of sizes p. w_scale: see W_SCALE; at 100 the solve is also
     ill-conditioned in float32 (one-step relative error ~2e-3 against float64, in every
@@ -165,6 +170,10 @@ def main():
                 fb = jax.jit(lambda q, o, a, s=solver: psr.filter_scan_batched(P, q, o, a, solver=s))
                 res[f"jax_batched_{solver}"] = B * T / timeit(fb, q0, po, pa, reps=reps)
                 res[f"state_norm_{solver}"] = state_norm(fb(q0, po, pa), f"p={p} B={B} {solver}")
+            if B > BLOCK:  # the streams in blocks of BLOCK, LAPACK solve (filter_scan_batched's block)
+                fb = jax.jit(lambda q, o, a: psr.filter_scan_batched(P, q, o, a, solver="lapack", block=BLOCK))
+                res["jax_blocked_lapack"] = B * T / timeit(fb, q0, po, pa, reps=reps)
+                res["state_norm_blocked_lapack"] = state_norm(fb(q0, po, pa), f"p={p} B={B} blocked")
             # NumPy: one stream at a time (authors' way), few streams/steps, normalised per update
             ns, nt = min(B, 2), min(T, 20)
             t0 = time.perf_counter()
@@ -202,7 +211,7 @@ def main():
             rows.append(res)
             print(f"p={p:2d} B={B:5d} vmap {res['jax_vmap_scan']:.3g}/s ({res['jax_vmap_scan_frac_matmul']:.1%})  "
                   f"batched-unrolled {res['jax_batched_unrolled']:.3g}/s ({res['jax_batched_unrolled_frac_matmul']:.1%})  "
-                  f"batched-lapack {res['jax_batched_lapack']:.3g}/s  np-1 {res['numpy_one_stream']:.3g}/s  "
+                  f"batched-lapack {res['jax_batched_lapack']:.3g}/s  blocked-lapack {res.get('jax_blocked_lapack', float('nan')):.3g}/s  np-1 {res['numpy_one_stream']:.3g}/s  "
                   f"np-batched {res['numpy_batched_f32']:.3g}/s", flush=True)
     fit = None
     if not args.skip_fit:
@@ -244,22 +253,24 @@ def record(out, path):
              f"date {out['date']}. Generated from {path}.",
              f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s. Peak RSS of the parent (getrusage): "
              f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `psr.filter_scan_batched` (scalar-plane "
-             "Cholesky since 2026-12-16; the variants tried: section 'Filter variants').", "",
+             "Cholesky since 2026-12-16; the variants tried: section 'Filter variants'); blocked: the same with "
+             f"block={BLOCK}, solver='lapack' (its streams scanned {BLOCK} at a time, one block after another).", "",
              "| p | B | JAX vmap scan /s (frac) | JAX batched unrolled-Cholesky /s (frac) | JAX batched LAPACK /s (frac) "
-             "| NumPy one-stream /s | NumPy batched /s | with features /s (frac) |",
-             "|---|---|---|---|---|---|---|---|"]
+             f"| JAX blocks of {BLOCK}, LAPACK /s (frac) | NumPy one-stream /s | NumPy batched /s | with features /s (frac) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in out["rows"]:
         lines.append(f"| {r['p']} | {r['batch']} | {fr(r, 'jax_vmap_scan')} | {fr(r, 'jax_batched_unrolled')} | "
-                     f"{fr(r, 'jax_batched_lapack')} | {r['numpy_one_stream']:.3g} | {r['numpy_batched_f32']:.3g} | "
-                     f"{fr(r, 'jax_batched_with_features')} |")
+                     f"{fr(r, 'jax_batched_lapack')} | {fr(r, 'jax_blocked_lapack')} | {r['numpy_one_stream']:.3g} | "
+                     f"{r['numpy_batched_f32']:.3g} | {fr(r, 'jax_batched_with_features')} |")
     goal = [r for r in out["rows"] if r["p"] == 20 and r["batch"] == 4096]
     if goal:
         r = goal[0]
-        best = max(r["jax_vmap_scan"], r["jax_batched_unrolled"], r["jax_batched_lapack"])
+        paths = ("jax_vmap_scan", "jax_batched_unrolled", "jax_batched_lapack", "jax_blocked_lapack")
+        name, best = max(((k, r[k]) for k in paths if k in r), key=lambda kv: kv[1])
         frac, x_np, x_one = best * r["flops_per_update"] / rate, best / r["numpy_batched_f32"], best / r["numpy_one_stream"]
         ok = frac >= 0.25 and x_np >= 5 and x_one >= 50
         lines += ["", f"Goals at p=20, B=4096 (>= 25 % of matmul, >= 5x batched NumPy, >= 50x one-stream NumPy): best "
-                      f"JAX path {frac:.1%} of matmul, {x_np:.2f}x batched NumPy, {x_one:.0f}x one-stream NumPy: "
+                      f"JAX path ({name}) {frac:.1%} of matmul, {x_np:.2f}x batched NumPy, {x_one:.0f}x one-stream NumPy: "
                       f"{'met' if ok else 'NOT met'}."]
     fit = out.get("fit_cartpole")
     if fit:

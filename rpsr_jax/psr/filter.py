@@ -350,14 +350,44 @@ def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
 
 
 def filter_scan_batched(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
-                        act_feats: jax.Array, **kw) -> jax.Array:
-    """Batched scan. q0 [B, p]; obs_feats [T, B, K_o]; act_feats [T, B, K_a] -> final [B, p]."""
+                        act_feats: jax.Array, *, solver: str = "unrolled",
+                        block: int | None = None) -> jax.Array:
+    """Batched scan. q0 [B, p]; obs_feats [T, B, K_o]; act_feats [T, B, K_a] -> final [B, p].
 
-    def step(q, x):
-        return filter_update_batched(params, q, x[0], x[1], **kw), None
+    solver: as in `filter_update_batched`.
+    block: None scans all B streams at once. An int runs them in blocks of `block`
+      streams, one block's whole scan after another (`lax.map`; the last block is
+      padded with zero streams, whose results are dropped). Same maths, per stream;
+      a small block keeps each step's intermediates in cache. On the 2-core CPU
+      of benchmarks/RESULTS.md ("Filter throughput"), p = 20, B = 4096: blocks of 16
+      with solver="lapack" ran about 1.4 times as fast as one block with the
+      default solver, and blocks of 16 with solver="unrolled" about 2.5 times slower
+      (its straight-line solve has a fixed cost per op that a block of 16 does not
+      amortise).
+    """
+    chex.assert_rank([q0, obs_feats, act_feats], [2, 3, 3])
 
-    q, _ = jax.lax.scan(step, q0, (obs_feats, act_feats))
-    return q
+    def scan(q, o, a):
+        def step(q, x):
+            return filter_update_batched(params, q, x[0], x[1], solver=solver), None
+
+        return jax.lax.scan(step, q, (o, a))[0]
+
+    if block is None:
+        return scan(q0, obs_feats, act_feats)
+    if isinstance(block, bool) or not isinstance(block, int) or block < 1:
+        raise ValueError(f"block must be None or an int >= 1, got {block!r}")
+    bsz = q0.shape[0]
+    nb = -(-bsz // block)
+    pad = nb * block - bsz
+    if pad:
+        q0 = jnp.pad(q0, ((0, pad), (0, 0)))
+        obs_feats = jnp.pad(obs_feats, ((0, 0), (0, pad), (0, 0)))
+        act_feats = jnp.pad(act_feats, ((0, 0), (0, pad), (0, 0)))
+    split = lambda x: x.reshape(x.shape[0], nb, block, x.shape[-1]).swapaxes(0, 1)
+    out = jax.lax.map(lambda xs: scan(*xs), (q0.reshape(nb, block, -1), split(obs_feats),
+                                             split(act_feats)))
+    return out.reshape(nb * block, -1)[:bsz]
 
 
 # ----------------------------------------------------------------------------

@@ -206,12 +206,38 @@ def test_batched_fast_path_matches_filter_update(solver):
     want = jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0))(P, q, po, pa)
     got = jax.jit(psr.filter_update_batched, static_argnames="solver")(P, q, po, pa, solver=solver)
     np.testing.assert_allclose(got, want, rtol=2e-4, atol=2e-5)
-    # batched scan == vmapped scan
-    po_t, pa_t = random_feats(5, 20 * 33, SIZES["k_o"], SIZES["k_a"])
-    po_t, pa_t = po_t.reshape(20, 33, -1), pa_t.reshape(20, 33, -1)
-    fin = psr.filter_scan_batched(P, q, po_t, pa_t, solver=solver)
-    fin_ref = jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, po_t, pa_t)[:, -1]
-    np.testing.assert_allclose(fin, fin_ref, rtol=1e-3, atol=1e-4)
+
+
+@pytest.mark.parametrize("block", [None, 1, 8, 33, 64], ids=lambda b: f"block={b}")
+@pytest.mark.parametrize("solver", ["unrolled", "lapack"])
+def test_batched_scan_matches_vmapped_scan(fitted, solver, block):
+    """filter_scan_batched (all streams at once, or in blocks, the last one padded)
+    against the vmapped one-stream scan, over 20 steps of 33 streams of a fitted
+    filter: each stream starts from a state along a held-out trajectory (norm ~1; a
+    random state's would collapse to 0 and make the comparison empty)."""
+    f = fitted[0]
+    P = f["params"]
+    starts = [(s, t0) for t0 in range(0, 180, 20) for s in range(4)][:33]
+    traj = [ref.filter_scan_ref(P, _f64(f["q0"]), _f64(f["obs_feats"][s]), _f64(f["act_feats"][s]))
+            for s in range(4)]
+    q = jnp.asarray(np.stack([traj[s][t0] for s, t0 in starts]), jnp.float32)
+    po = jnp.stack([f["obs_feats"][s, t0:t0 + 20] for s, t0 in starts], axis=1)  # [20, 33, K_o]
+    pa = jnp.stack([f["act_feats"][s, t0:t0 + 20] for s, t0 in starts], axis=1)
+    fin_ref = jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, po, pa)[:, -1]
+    assert np.linalg.norm(np.asarray(fin_ref), axis=1).min() > 0.1
+    fin = jax.jit(psr.filter_scan_batched, static_argnames=("solver", "block"))(
+        P, q, po, pa, solver=solver, block=block)
+    assert fin.shape == (33, SIZES["p"])
+    np.testing.assert_allclose(fin, fin_ref, rtol=1e-4, atol=1e-5)
+
+
+def test_batched_scan_rejects_bad_block():
+    P, q0 = random_params(0, **SIZES)
+    po, pa = random_feats(0, 6, SIZES["k_o"], SIZES["k_a"])
+    for bad in (0, -2, 2.5, True):
+        with pytest.raises(ValueError, match="block must be"):
+            psr.filter_scan_batched(P, q0[None].repeat(2, 0), po.reshape(3, 2, -1),
+                                    pa.reshape(3, 2, -1), block=bad)
 
 
 def test_nonfinite_state_is_reported_with_its_step():
