@@ -131,6 +131,26 @@ def fit_child(n_episodes, refine_epochs):
     print("FITJSON " + json.dumps(out), flush=True)
 
 
+def sharded_child(batches, steps, reps):
+    """Runs under XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (set by the parent):
+    psr.filter_scan_sharded (blocks of BLOCK, LAPACK solve) across the host devices; prints one
+    JSON line of rows. Inputs are fresh draws of the parent's distribution."""
+    rows = []
+    for p in (10, 20):
+        P = params(p)
+        rng = np.random.default_rng(2)
+        for B in batches:
+            if B < len(jax.devices()) * BLOCK:
+                continue
+            po = jnp.asarray(rng.normal(size=(steps, B, p)) / np.sqrt(p), jnp.float32)
+            pa = jnp.asarray(rng.normal(size=(steps, B, p)) / np.sqrt(p), jnp.float32)
+            q0 = jnp.asarray(rng.normal(size=(B, p)) / np.sqrt(p), jnp.float32)
+            f = jax.jit(lambda q, o, a: psr.filter_scan_sharded(P, q, o, a, solver="lapack", block=BLOCK))
+            rows.append(dict(p=p, batch=B, updates_per_s=B * steps / timeit(f, q0, po, pa, reps=reps),
+                             state_norm=state_norm(f(q0, po, pa), f"p={p} B={B} sharded")))
+    print("SHARDJSON " + json.dumps(dict(devices=len(jax.devices()), rows=rows)), flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -139,11 +159,15 @@ def main():
     ap.add_argument("--fit-episodes", type=int, default=1000)
     ap.add_argument("--refine-epochs", type=int, default=1)
     ap.add_argument("--fit-child", action="store_true")
+    ap.add_argument("--sharded-child", action="store_true")
+    ap.add_argument("--batches", default=None, help="comma-separated batch sizes (default 1,64,1024,4096,8192)")
     ap.add_argument("--skip-fit", action="store_true")
     ap.add_argument("--record", action="store_true", help="also write the RESULTS.md section")
     args = ap.parse_args()
     if args.fit_child:
         return fit_child(args.fit_episodes, args.refine_epochs)
+    if args.sharded_child:
+        return sharded_child([int(b) for b in args.batches.split(",")], args.steps, args.reps)
     T = args.steps
     reps = args.reps
     n = 2048
@@ -153,6 +177,8 @@ def main():
     print(f"float32 matmul {n}^2: {rate / 1e9:.1f} GFLOP/s")
     rows = []
     batches = [1, 64, 1024, 4096, 8192] if not args.quick else [1, 64, 4096]
+    if args.batches:
+        batches = [int(b) for b in args.batches.split(",")]
     for p in (10, 20):
         P = params(p)
         Pn = {f: np.asarray(getattr(P, f), np.float64) for f in P._fields[:6]}; Pn["reg"] = 0.01
@@ -213,6 +239,26 @@ def main():
                   f"batched-unrolled {res['jax_batched_unrolled']:.3g}/s ({res['jax_batched_unrolled_frac_matmul']:.1%})  "
                   f"batched-lapack {res['jax_batched_lapack']:.3g}/s  blocked-lapack {res.get('jax_blocked_lapack', float('nan')):.3g}/s  np-1 {res['numpy_one_stream']:.3g}/s  "
                   f"np-batched {res['numpy_batched_f32']:.3g}/s", flush=True)
+    # the blocked scan sharded across one host device per core, in a child started with the flag
+    import subprocess
+    ncpu = os.cpu_count() or 1
+    env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") +
+                                      f" --xla_force_host_platform_device_count={ncpu}").strip())
+    r = subprocess.run([sys.executable, "-m", "benchmarks.filter_throughput", "--sharded-child", "--steps", str(T),
+                        "--reps", str(reps), "--batches", ",".join(map(str, batches))],
+                       capture_output=True, text=True, env=env)
+    line = [x for x in r.stdout.splitlines() if x.startswith("SHARDJSON ")]
+    if r.returncode or not line:
+        raise RuntimeError(f"sharded child failed: {r.stderr[-2000:]}")
+    sharded = json.loads(line[0][len("SHARDJSON "):])
+    for sr in sharded["rows"]:
+        for res in rows:
+            if (res["p"], res["batch"]) == (sr["p"], sr["batch"]):
+                res["jax_sharded_blocked_lapack"] = sr["updates_per_s"]
+                res["jax_sharded_blocked_lapack_frac_matmul"] = sr["updates_per_s"] * res["flops_per_update"] / rate
+                res["state_norm_sharded"] = sr["state_norm"]
+                print(f"p={res['p']:2d} B={res['batch']:5d} sharded-blocked-lapack ({sharded['devices']} host devices) "
+                      f"{sr['updates_per_s']:.3g}/s ({res['jax_sharded_blocked_lapack_frac_matmul']:.1%})", flush=True)
     fit = None
     if not args.skip_fit:
         import subprocess
@@ -226,7 +272,7 @@ def main():
         print("fit/refine:", json.dumps(fit), flush=True)
     norms = [v for r in rows for k, v in r.items() if k.startswith("state_norm")]
     norms = (min(norms), max(norms))
-    out = dict(command="python -m benchmarks.filter_throughput " + " ".join(sys.argv[1:]), date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
+    out = dict(sharded_devices=sharded["devices"], command="python -m benchmarks.filter_throughput " + " ".join(sys.argv[1:]), date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
                cpus=os.cpu_count(), jax=jax.__version__, matmul_gflops=rate / 1e9, rows=rows, reps=reps, fit_cartpole=fit,
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                notes="numpy_one_stream: 2 streams x 20 steps float64 (reference); numpy_batched: 20 steps float32; "
@@ -254,18 +300,25 @@ def record(out, path):
              f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s. Peak RSS of the parent (getrusage): "
              f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `psr.filter_scan_batched` (scalar-plane "
              "Cholesky since 2026-12-16; the variants tried: section 'Filter variants'); blocked: the same with "
-             f"block={BLOCK}, solver='lapack' (its streams scanned {BLOCK} at a time, one block after another).", "",
+             f"block={BLOCK}, solver='lapack' (its streams scanned {BLOCK} at a time, one block after another); "
+             "sharded: `psr.filter_scan_sharded` of the blocked scan across one host device per core, in a child "
+             "process started with XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (a CPU is one JAX "
+             "device otherwise, and the blocked scan runs on one core); its inputs are fresh draws of the same "
+             "distribution.", "",
              "| p | B | JAX vmap scan /s (frac) | JAX batched unrolled-Cholesky /s (frac) | JAX batched LAPACK /s (frac) "
-             f"| JAX blocks of {BLOCK}, LAPACK /s (frac) | NumPy one-stream /s | NumPy batched /s | with features /s (frac) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             f"| JAX blocks of {BLOCK}, LAPACK /s (frac) | the same sharded over {out.get('sharded_devices', '-')} host "
+             "devices /s (frac) | NumPy one-stream /s | NumPy batched /s | with features /s (frac) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in out["rows"]:
         lines.append(f"| {r['p']} | {r['batch']} | {fr(r, 'jax_vmap_scan')} | {fr(r, 'jax_batched_unrolled')} | "
-                     f"{fr(r, 'jax_batched_lapack')} | {fr(r, 'jax_blocked_lapack')} | {r['numpy_one_stream']:.3g} | "
+                     f"{fr(r, 'jax_batched_lapack')} | {fr(r, 'jax_blocked_lapack')} | {fr(r, 'jax_sharded_blocked_lapack')} | "
+                     f"{r['numpy_one_stream']:.3g} | "
                      f"{r['numpy_batched_f32']:.3g} | {fr(r, 'jax_batched_with_features')} |")
     goal = [r for r in out["rows"] if r["p"] == 20 and r["batch"] == 4096]
     if goal:
         r = goal[0]
-        paths = ("jax_vmap_scan", "jax_batched_unrolled", "jax_batched_lapack", "jax_blocked_lapack")
+        paths = ("jax_vmap_scan", "jax_batched_unrolled", "jax_batched_lapack", "jax_blocked_lapack",
+                 "jax_sharded_blocked_lapack")
         name, best = max(((k, r[k]) for k in paths if k in r), key=lambda kv: kv[1])
         frac, x_np, x_one = best * r["flops_per_update"] / rate, best / r["numpy_batched_f32"], best / r["numpy_one_stream"]
         ok = frac >= 0.25 and x_np >= 5 and x_one >= 50

@@ -7,7 +7,8 @@ from rpsr_jax.psr.features import (FeatureMap, Windows, apply_features, extract_
                                    fit_feature_map, percentile_bandwidth, randomized_basis, rff)
 from rpsr_jax.psr.filter import (FilterParams, act_features, batched_cholesky_solve,
                                  checked_filter_scan, checkify_filter_scan, filter_scan,
-                                 filter_scan_batched, filter_scan_hoisted, filter_update,
+                                 filter_scan_batched, filter_scan_hoisted, filter_scan_sharded,
+                                 filter_update,
                                  filter_update_batched, hoisted_inputs,
                                  initial_state, model_update, model_update_checked, obs_features,
                                  predict_horizon, predict_one_step)
@@ -18,7 +19,8 @@ __all__ = [
     "FeatureMap", "Windows", "apply_features", "extract_windows", "fit_feature_map",
     "percentile_bandwidth", "randomized_basis", "rff",
     "FilterParams", "act_features", "batched_cholesky_solve", "checked_filter_scan",
-    "checkify_filter_scan", "filter_scan", "filter_scan_batched", "filter_scan_hoisted", "filter_update",
+    "checkify_filter_scan", "filter_scan", "filter_scan_batched", "filter_scan_hoisted", "filter_scan_sharded",
+    "filter_update",
     "filter_update_batched", "hoisted_inputs", "initial_state", "model_update", "model_update_checked",
     "obs_features", "predict_horizon", "predict_one_step",
     "RefineConfig", "RefineHistory", "horizon_losses", "refine", "refine_jit",

@@ -19,6 +19,7 @@ from typing import NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.experimental import checkify
 
 from rpsr_jax.psr.features import apply_features, kron_rows
@@ -388,6 +389,43 @@ def filter_scan_batched(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     out = jax.lax.map(lambda xs: scan(*xs), (q0.reshape(nb, block, -1), split(obs_feats),
                                              split(act_feats)))
     return out.reshape(nb * block, -1)[:bsz]
+
+
+def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
+                        act_feats: jax.Array, *, devices=None, **kw) -> jax.Array:
+    """`filter_scan_batched` with the streams split evenly across devices.
+
+    One `jax.shard_map` program over a 1-D mesh of `devices` (default: all of
+    `jax.devices()`): each device scans its share of the streams with
+    `filter_scan_batched(..., **kw)` (solver, block); the parameters are replicated.
+    B is padded with zero streams to a multiple of the device count and the padding
+    dropped. Per stream the result is `filter_scan_batched`'s.
+
+    A CPU is one JAX device, and XLA:CPU runs a scan of small blocks on one core;
+    `XLA_FLAGS=--xla_force_host_platform_device_count=N`, set before JAX starts,
+    makes N host devices, and with N = the cores each core scans a share
+    (benchmarks/filter_throughput.py measures it in a child process so started).
+
+    Args: as `filter_scan_batched`; devices: a sequence of devices, or None.
+    Returns: [B, p].
+    """
+    from jax.sharding import Mesh, PartitionSpec as P
+
+    devs = list(jax.devices() if devices is None else devices)
+    if not devs:
+        raise ValueError("devices is empty")
+    n = len(devs)
+    bsz = q0.shape[0]
+    pad = (-bsz) % n
+    if pad:
+        q0 = jnp.pad(q0, ((0, pad), (0, 0)))
+        obs_feats = jnp.pad(obs_feats, ((0, 0), (0, pad), (0, 0)))
+        act_feats = jnp.pad(act_feats, ((0, 0), (0, pad), (0, 0)))
+    mesh = Mesh(np.array(devs), ("stream",))
+    run = jax.shard_map(lambda q, o, a: filter_scan_batched(params, q, o, a, **kw), mesh=mesh,
+                        in_specs=(P("stream"), P(None, "stream"), P(None, "stream")),
+                        out_specs=P("stream"), check_vma=False)
+    return run(q0, obs_feats, act_feats)[:bsz]
 
 
 # ----------------------------------------------------------------------------

@@ -300,3 +300,43 @@ def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
         got, want = getattr(grads["vjp"], f), getattr(grads["autodiff"], f)
         assert float(jnp.abs(want).max()) > 0, f
         np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()), err_msg=f)
+
+
+_SHARDED_SCRIPT = r"""
+import jax, numpy as np, sys
+sys.path.insert(0, %r)
+from rpsr_jax import psr
+d = np.load(%r)
+P = psr.FilterParams(*[d[f] for f in psr.FilterParams._fields[:6]], reg=float(d["reg"]))
+q, po, pa = d["q"], d["po"], d["pa"]
+assert len(jax.devices()) == 4, jax.devices()
+want = np.asarray(psr.filter_scan_batched(P, q, po, pa))
+for devices, kw in ((None, {}), (None, dict(solver="lapack", block=4)), (jax.devices()[:1], {})):
+    got = np.asarray(jax.jit(lambda q, o, a: psr.filter_scan_sharded(P, q, o, a, devices=devices, **kw))(q, po, pa))
+    assert got.shape == want.shape, got.shape
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+print("SHARDED_OK", np.linalg.norm(want, axis=1).min())
+"""
+
+
+def test_sharded_scan_matches_batched_on_4_host_devices(fitted, tmp_path):
+    """filter_scan_sharded over 4 host devices (33 streams: one padded), with and
+    without blocks, and over 1 device, against filter_scan_batched, in a subprocess
+    started with XLA_FLAGS=--xla_force_host_platform_device_count=4."""
+    f = fitted[0]
+    starts = [(s, t0) for t0 in range(0, 180, 20) for s in range(4)][:33]
+    traj = [ref.filter_scan_ref(f["params"], _f64(f["q0"]), _f64(f["obs_feats"][s]), _f64(f["act_feats"][s]))
+            for s in range(4)]
+    arrays = {name: np.asarray(getattr(f["params"], name)) for name in psr.FilterParams._fields[:6]}
+    arrays.update(reg=np.asarray(f["params"].reg),
+                  q=np.stack([traj[s][t0] for s, t0 in starts]).astype(np.float32),
+                  po=np.stack([f["obs_feats"][s, t0:t0 + 20] for s, t0 in starts], axis=1),
+                  pa=np.stack([f["act_feats"][s, t0:t0 + 20] for s, t0 in starts], axis=1))
+    path = tmp_path / "streams.npz"
+    np.savez(path, **arrays)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", _SHARDED_SCRIPT % (root, str(path))], capture_output=True,
+                         text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert float(out.stdout.split("SHARDED_OK")[1]) > 0.1
