@@ -208,21 +208,29 @@ def test_batched_fast_path_matches_filter_update(solver):
     np.testing.assert_allclose(got, want, rtol=2e-4, atol=2e-5)
 
 
+def _streams_along_trajectories(f, n=33, t=20):
+    """n streams of t steps of a fitted filter `f` (fitted_filters' dict), each starting
+    from a state along one of its held-out reference trajectories (norm ~1; a random
+    state's would collapse to 0). Returns q [n, p] float32, obs [t, n, K_o], act [t, n, K_a]."""
+    num = f["obs_feats"].shape[0]
+    starts = [(s, t0) for t0 in range(0, f["obs_feats"].shape[1] - t, t) for s in range(num)][:n]
+    traj = [ref.filter_scan_ref(f["params"], _f64(f["q0"]), _f64(f["obs_feats"][s]), _f64(f["act_feats"][s]))
+            for s in range(num)]
+    q = np.stack([traj[s][t0] for s, t0 in starts]).astype(np.float32)
+    po = np.stack([np.asarray(f["obs_feats"][s, t0:t0 + t]) for s, t0 in starts], axis=1)
+    pa = np.stack([np.asarray(f["act_feats"][s, t0:t0 + t]) for s, t0 in starts], axis=1)
+    return q, po, pa
+
+
 @pytest.mark.parametrize("block", [None, 1, 8, 33, 64], ids=lambda b: f"block={b}")
 @pytest.mark.parametrize("solver", ["unrolled", "lapack"])
 def test_batched_scan_matches_vmapped_scan(fitted, solver, block):
     """filter_scan_batched (all streams at once, or in blocks, the last one padded)
     against the vmapped one-stream scan, over 20 steps of 33 streams of a fitted
-    filter: each stream starts from a state along a held-out trajectory (norm ~1; a
-    random state's would collapse to 0 and make the comparison empty)."""
+    filter (`_streams_along_trajectories`)."""
     f = fitted[0]
     P = f["params"]
-    starts = [(s, t0) for t0 in range(0, 180, 20) for s in range(4)][:33]
-    traj = [ref.filter_scan_ref(P, _f64(f["q0"]), _f64(f["obs_feats"][s]), _f64(f["act_feats"][s]))
-            for s in range(4)]
-    q = jnp.asarray(np.stack([traj[s][t0] for s, t0 in starts]), jnp.float32)
-    po = jnp.stack([f["obs_feats"][s, t0:t0 + 20] for s, t0 in starts], axis=1)  # [20, 33, K_o]
-    pa = jnp.stack([f["act_feats"][s, t0:t0 + 20] for s, t0 in starts], axis=1)
+    q, po, pa = (jnp.asarray(x) for x in _streams_along_trajectories(f))
     fin_ref = jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, po, pa)[:, -1]
     assert np.linalg.norm(np.asarray(fin_ref), axis=1).min() > 0.1
     fin = jax.jit(psr.filter_scan_batched, static_argnames=("solver", "block"))(
@@ -324,14 +332,9 @@ def test_sharded_scan_matches_batched_on_4_host_devices(fitted, tmp_path):
     without blocks, and over 1 device, against filter_scan_batched, in a subprocess
     started with XLA_FLAGS=--xla_force_host_platform_device_count=4."""
     f = fitted[0]
-    starts = [(s, t0) for t0 in range(0, 180, 20) for s in range(4)][:33]
-    traj = [ref.filter_scan_ref(f["params"], _f64(f["q0"]), _f64(f["obs_feats"][s]), _f64(f["act_feats"][s]))
-            for s in range(4)]
     arrays = {name: np.asarray(getattr(f["params"], name)) for name in psr.FilterParams._fields[:6]}
-    arrays.update(reg=np.asarray(f["params"].reg),
-                  q=np.stack([traj[s][t0] for s, t0 in starts]).astype(np.float32),
-                  po=np.stack([f["obs_feats"][s, t0:t0 + 20] for s, t0 in starts], axis=1),
-                  pa=np.stack([f["act_feats"][s, t0:t0 + 20] for s, t0 in starts], axis=1))
+    arrays["q"], arrays["po"], arrays["pa"] = _streams_along_trajectories(f)
+    arrays["reg"] = np.asarray(f["params"].reg)
     path = tmp_path / "streams.npz"
     np.savez(path, **arrays)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
