@@ -360,10 +360,11 @@ def filter_scan_batched(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
       streams, one block's whole scan after another (`lax.map`; the last block is
       padded with zero streams, whose results are dropped). Same maths, per stream;
       a small block keeps each step's intermediates in cache. On the 2-core CPU
-      of benchmarks/RESULTS.md ("Filter throughput"), p = 20, B = 4096: blocks of 16
-      with solver="lapack" ran about 1.4 times as fast as one block with the
-      default solver, and blocks of 16 with solver="unrolled" about 2.5 times slower
-      (its straight-line solve has a fixed cost per op that a block of 16 does not
+      of benchmarks/RESULTS.md ("Filter blocks", "Filter throughput"), p = 20,
+      B = 4096, 2026-12-16: blocks of 16 with solver="lapack" ran 1.06 to 1.6 times
+      as fast as one block with the default solver (the spread is the machine's
+      noise), and blocks of 16 with solver="unrolled" 2.5 to 3 times slower (its
+      straight-line solve has a fixed cost per op that a small block does not
       amortise).
     """
     chex.assert_rank([q0, obs_feats, act_feats], [2, 3, 3])
@@ -379,16 +380,21 @@ def filter_scan_batched(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     if isinstance(block, bool) or not isinstance(block, int) or block < 1:
         raise ValueError(f"block must be None or an int >= 1, got {block!r}")
     bsz = q0.shape[0]
-    nb = -(-bsz // block)
-    pad = nb * block - bsz
-    if pad:
-        q0 = jnp.pad(q0, ((0, pad), (0, 0)))
-        obs_feats = jnp.pad(obs_feats, ((0, 0), (0, pad), (0, 0)))
-        act_feats = jnp.pad(act_feats, ((0, 0), (0, pad), (0, 0)))
+    q0, obs_feats, act_feats = _pad_streams(q0, obs_feats, act_feats, block)
+    nb = q0.shape[0] // block
     split = lambda x: x.reshape(x.shape[0], nb, block, x.shape[-1]).swapaxes(0, 1)
     out = jax.lax.map(lambda xs: scan(*xs), (q0.reshape(nb, block, -1), split(obs_feats),
                                              split(act_feats)))
     return out.reshape(nb * block, -1)[:bsz]
+
+
+def _pad_streams(q0, obs_feats, act_feats, multiple: int):
+    """Pads the stream axis (q0's 0, the features' 1) with zero streams to a multiple of `multiple`."""
+    pad = (-q0.shape[0]) % multiple
+    if not pad:
+        return q0, obs_feats, act_feats
+    return (jnp.pad(q0, ((0, pad), (0, 0))), jnp.pad(obs_feats, ((0, 0), (0, pad), (0, 0))),
+            jnp.pad(act_feats, ((0, 0), (0, pad), (0, 0))))
 
 
 def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
@@ -403,8 +409,10 @@ def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
 
     A CPU is one JAX device, and XLA:CPU runs a scan of small blocks on one core;
     `XLA_FLAGS=--xla_force_host_platform_device_count=N`, set before JAX starts,
-    makes N host devices, and with N = the cores each core scans a share
-    (benchmarks/filter_throughput.py measures it in a child process so started).
+    makes N host devices, and with N = the cores each core scans a share.
+    benchmarks/filter_throughput.py measures it in a child process so started; on
+    the 2-core CPU, 2026-12-16, it ran the blocked scan 1.2 to 1.9 times as fast as
+    one device in trials in one process, but not faster in the recorded run's child.
 
     Args: as `filter_scan_batched`; devices: a sequence of devices, or None.
     Returns: [B, p].
@@ -414,13 +422,8 @@ def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     devs = list(jax.devices() if devices is None else devices)
     if not devs:
         raise ValueError("devices is empty")
-    n = len(devs)
     bsz = q0.shape[0]
-    pad = (-bsz) % n
-    if pad:
-        q0 = jnp.pad(q0, ((0, pad), (0, 0)))
-        obs_feats = jnp.pad(obs_feats, ((0, 0), (0, pad), (0, 0)))
-        act_feats = jnp.pad(act_feats, ((0, 0), (0, pad), (0, 0)))
+    q0, obs_feats, act_feats = _pad_streams(q0, obs_feats, act_feats, len(devs))
     mesh = Mesh(np.array(devs), ("stream",))
     run = jax.shard_map(lambda q, o, a: filter_scan_batched(params, q, o, a, **kw), mesh=mesh,
                         in_specs=(P("stream"), P(None, "stream"), P(None, "stream")),
