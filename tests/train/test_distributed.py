@@ -103,7 +103,7 @@ _SCRIPT = textwrap.dedent("""
     from rpsr_jax.train import loop
     from rpsr_jax.train.config import from_dict
     assert jax.device_count() == 8, jax.devices()
-    out = sys.argv[1]
+    out, parts = sys.argv[1], sys.argv[2].split(",")
     KFRAMES = {"name": "dqn_kframes", "kframes": 2, "dqn": {"learning_starts_episodes": 5}}
     RPSR = {"name": "rpsr_dqn", "psr": {"explore_episodes": 40, "explore_max_len": 50, "refine": False},
                     "dqn": {"learning_starts_episodes": 5}}
@@ -112,6 +112,8 @@ _SCRIPT = textwrap.dedent("""
             ("kframes8", KFRAMES, 8, 40, [8, 1]),
             ("rpsr2", RPSR, 2, 25, [2, 1]),
     ]:
+        if name not in parts:
+            continue
         for d in devs:
             run = f"{out}/{name}-{d}"
             cfg = from_dict({"algo": algo, "seeds": seeds, "run_dir": run,
@@ -121,6 +123,8 @@ _SCRIPT = textwrap.dedent("""
                 s = loop.train(cfg, run)
             res[f"{name}-{d}"] = {"devices": s["devices"], "warnings": [str(x.message) for x in w]}
     # Preparation on the CPU devices (2 of the 8 take the 2 seeds), training on one device.
+    if "rpsr2" not in parts:
+        json.dump(res, open(f"{out}/res.json", "w")); sys.exit(0)
     run = f"{out}/rpsr2-cpuprep"
     cfg = from_dict({"algo": RPSR, "seeds": 2, "run_dir": run, "train": {
         "episodes": 25, "chunk_steps": 100, "progress": False, "devices": 1, "prepare_on": "cpu"}})
@@ -132,29 +136,43 @@ _SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
+def _sharded_runs(tmp_path, parts):
     script = tmp_path / "s.py"
     script.write_text(_SCRIPT)
-    p = subprocess.run([sys.executable, str(script), str(tmp_path)], cwd=ROOT, env=_env(),
+    p = subprocess.run([sys.executable, str(script), str(tmp_path), ",".join(parts)], cwd=ROOT, env=_env(),
                                           capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     res = json.loads((tmp_path / "res.json").read_text())
-    # Seeds split over every device (8) and over 2 (RPSR-DQN: fit and filter inside shard_map).
-    # Fewer seeds than devices, over the devices that divide them evenly (with a warning):
-    # the train.prepare_on=cpu run below (2 seeds over 2 of the 8 CPU devices).
-    assert len(res["kframes8-8"]["devices"]) == 8
-    assert len(res["rpsr2-2"]["devices"]) == 2
-    for name, n, episodes in (("kframes8", 8, 40), ("rpsr2", 2, 25)):
-        sharded = _rows(tmp_path / f"{name}-{8 if name == 'kframes8' else 2}")
+    for name, n, episodes, d in (("kframes8", 8, 40, 8), ("rpsr2", 2, 25, 2)):
+        if name not in parts:
+            continue
+        assert len(res[f"{name}-{d}"]["devices"]) == d
+        sharded = _rows(tmp_path / f"{name}-{d}")
         single = _rows(tmp_path / f"{name}-1")
         assert len(single) == n * episodes
         assert sharded == single, name  # every seed's every episode, bit for bit
         per_seed = {s: [r[2] for r in single if r[0] == s] for s in range(n)}
         assert len({tuple(v) for v in per_seed.values()}) == n  # and the seeds differ
-    # train.prepare_on=cpu: prepared over 2 CPU devices, trained on 1: the same episodes.
+    return res
+
+
+def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
+    """RPSR-DQN's seeds over 2 devices (fit and filter inside shard_map) against 1 device;
+    fewer seeds than devices, over the devices that divide them evenly (with a warning):
+    the train.prepare_on=cpu run (2 seeds prepared over 2 of the 8 CPU devices, trained
+    on 1) gives the same episodes. DQN-kframes over 4 and 2 devices is also in the
+    default suite (test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run);
+    over 8: the opt-in test below."""
+    res = _sharded_runs(tmp_path, ["rpsr2"])
     assert len(res["rpsr2-cpuprep"]["devices"]) == 1
     assert any("split over 2 of 8 devices" in w for w in res["rpsr2-cpuprep"]["warnings"])
     assert _rows(tmp_path / "rpsr2-cpuprep") == _rows(tmp_path / "rpsr2-1")
+
+
+@pytest.mark.slow
+def test_sharded_kframes_over_8_devices_equals_unsharded(tmp_path):
+    """DQN-kframes, 8 seeds over 8 devices against 1 (opt-in since 2026-12-16: CI time)."""
+    _sharded_runs(tmp_path, ["kframes8"])
 
 
 def _cli(args, env):
