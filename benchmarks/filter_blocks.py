@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks._results import write_section
-from benchmarks.filter_throughput import flops_core, params, state_norm
+from benchmarks.filter_throughput import flops_core, params, state_norm, timeit
 from rpsr_jax import psr
 
 SECTION = "## Filter blocks"
@@ -60,8 +60,7 @@ def main(argv=None):
             t0 = time.perf_counter(); jax.block_until_ready(f(q0, po, pa))
             best[k] = min(best[k], time.perf_counter() - t0)
     n = 2048
-    mm = jax.jit(lambda x: x @ x); x = jnp.ones((n, n), jnp.float32); jax.block_until_ready(mm(x))
-    t0 = time.perf_counter(); jax.block_until_ready(mm(x)); rate = 2 * n ** 3 / (time.perf_counter() - t0)
+    rate = 2 * n ** 3 / timeit(jax.jit(lambda x: x @ x), jnp.ones((n, n), jnp.float32))
     fl = flops_core(p, *([p] * 7))
     rows = [dict(block=blk, solver=s, updates_per_s=B * T / best[(blk, s)],
                  frac_matmul=B * T / best[(blk, s)] * fl / rate, state_norm=runs[(blk, s)][1])

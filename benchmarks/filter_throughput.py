@@ -54,7 +54,8 @@ W_SCALE = 100.0
 
 
 # Streams a block for the blocked path (`psr.filter_scan_batched(..., block=BLOCK)`): the
-# best of 8, 16, 32 and 64 in a trial at p = 20, B = 4096 on the 2-core CPU (2026-12-16).
+# best block size at p = 20, B = 4096 on the 2-core CPU (2026-12-16; `python -m
+# benchmarks.filter_blocks`, RESULTS.md "Filter blocks").
 BLOCK = 16
 
 
@@ -227,8 +228,9 @@ def main():
                     def step(q, xs):
                         return psr.filter_update_batched(P, q, psr.apply_features(fo, xs[0]), psr.apply_features(fa, xs[1])), None
                     return jax.lax.scan(step, q, (o, a))[0]
-                res["jax_batched_with_features"] = B * T / timeit(jax.jit(with_feats), q0, ro, ra, reps=reps)
-                res["state_norm_with_features"] = state_norm(jax.jit(with_feats)(q0, ro, ra), f"p={p} B={B} features")
+                wf = jax.jit(with_feats)
+                res["jax_batched_with_features"] = B * T / timeit(wf, q0, ro, ra, reps=reps)
+                res["state_norm_with_features"] = state_norm(wf(q0, ro, ra), f"p={p} B={B} features")
                 res["flops_per_update_with_features"] = fl + flops_feats(2, 1, D, p, p)
             for k, v in list(res.items()):
                 if k.startswith(("jax_", "numpy_")):
