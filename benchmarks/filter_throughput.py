@@ -134,8 +134,14 @@ def fit_child(n_episodes, refine_epochs):
 
 def sharded_child(batches, steps, reps):
     """Runs under XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (set by the parent):
-    psr.filter_scan_sharded (blocks of BLOCK, LAPACK solve) across the host devices; prints one
-    JSON line of rows. Inputs are fresh draws of the parent's distribution."""
+    psr.filter_scan_sharded across the host devices, with the default solve unblocked and with
+    blocks of BLOCK and the LAPACK solve; also this process's float32 matmul rate, timed before
+    and after (best kept). Prints one JSON line of rows. Inputs are fresh draws of the parent's
+    distribution."""
+    n = 2048
+    x = jnp.ones((n, n), jnp.float32)
+    mm = jax.jit(lambda a: a @ a)
+    mm_s = timeit(mm, x)
     rows = []
     for p in (10, 20):
         P = params(p)
@@ -146,10 +152,15 @@ def sharded_child(batches, steps, reps):
             po = jnp.asarray(rng.normal(size=(steps, B, p)) / np.sqrt(p), jnp.float32)
             pa = jnp.asarray(rng.normal(size=(steps, B, p)) / np.sqrt(p), jnp.float32)
             q0 = jnp.asarray(rng.normal(size=(B, p)) / np.sqrt(p), jnp.float32)
-            f = jax.jit(lambda q, o, a: psr.filter_scan_sharded(P, q, o, a, solver="lapack", block=BLOCK))
-            rows.append(dict(p=p, batch=B, updates_per_s=B * steps / timeit(f, q0, po, pa, reps=reps),
-                             state_norm=state_norm(f(q0, po, pa), f"p={p} B={B} sharded")))
-    print("SHARDJSON " + json.dumps(dict(devices=len(jax.devices()), rows=rows)), flush=True)
+            row = dict(p=p, batch=B)
+            for name, kw in (("unrolled", {}), ("blocked_lapack", dict(solver="lapack", block=BLOCK))):
+                f = jax.jit(lambda q, o, a, kw=kw: psr.filter_scan_sharded(P, q, o, a, **kw))
+                row[name] = B * steps / timeit(f, q0, po, pa, reps=reps)
+                row["state_norm_" + name] = state_norm(f(q0, po, pa), f"p={p} B={B} sharded {name}")
+            rows.append(row)
+    mm_s = min(mm_s, timeit(mm, x))
+    print("SHARDJSON " + json.dumps(dict(devices=len(jax.devices()), matmul_gflops=2 * n ** 3 / mm_s / 1e9,
+                                         rows=rows)), flush=True)
 
 
 def main():
@@ -253,14 +264,20 @@ def main():
     if r.returncode or not line:
         raise RuntimeError(f"sharded child failed: {r.stderr[-2000:]}")
     sharded = json.loads(line[0][len("SHARDJSON "):])
+    # each sharded figure is a fraction of the higher of the two processes' matmul rates
+    rate_sh = max(rate, sharded["matmul_gflops"] * 1e9)
     for sr in sharded["rows"]:
         for res in rows:
             if (res["p"], res["batch"]) == (sr["p"], sr["batch"]):
-                res["jax_sharded_blocked_lapack"] = sr["updates_per_s"]
-                res["jax_sharded_blocked_lapack_frac_matmul"] = sr["updates_per_s"] * res["flops_per_update"] / rate
-                res["state_norm_sharded"] = sr["state_norm"]
-                print(f"p={res['p']:2d} B={res['batch']:5d} sharded-blocked-lapack ({sharded['devices']} host devices) "
-                      f"{sr['updates_per_s']:.3g}/s ({res['jax_sharded_blocked_lapack_frac_matmul']:.1%})", flush=True)
+                for name in ("unrolled", "blocked_lapack"):
+                    k = f"jax_sharded_{name}"
+                    res[k] = sr[name]
+                    res[k + "_frac_matmul"] = sr[name] * res["flops_per_update"] / rate_sh
+                    res["state_norm_sharded_" + name] = sr["state_norm_" + name]
+                print(f"p={res['p']:2d} B={res['batch']:5d} sharded over {sharded['devices']} host devices: "
+                      f"unrolled {sr['unrolled']:.3g}/s ({res['jax_sharded_unrolled_frac_matmul']:.1%})  "
+                      f"blocked-lapack {sr['blocked_lapack']:.3g}/s "
+                      f"({res['jax_sharded_blocked_lapack_frac_matmul']:.1%})", flush=True)
     fit = None
     if not args.skip_fit:
         import subprocess
@@ -274,7 +291,7 @@ def main():
         print("fit/refine:", json.dumps(fit), flush=True)
     norms = [v for r in rows for k, v in r.items() if k.startswith("state_norm")]
     norms = (min(norms), max(norms))
-    out = dict(sharded_devices=sharded["devices"], command="python -m benchmarks.filter_throughput " + " ".join(sys.argv[1:]), date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
+    out = dict(sharded_devices=sharded["devices"], sharded_matmul_gflops=sharded["matmul_gflops"], command="python -m benchmarks.filter_throughput " + " ".join(sys.argv[1:]), date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
                cpus=os.cpu_count(), jax=jax.__version__, matmul_gflops=rate / 1e9, rows=rows, reps=reps, fit_cartpole=fit,
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                notes="numpy_one_stream: 2 streams x 20 steps float64 (reference); numpy_batched: 20 steps float32; "
@@ -303,26 +320,30 @@ def record(out, path):
              f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `psr.filter_scan_batched` (scalar-plane "
              "Cholesky since 2026-12-16; the variants tried: section 'Filter variants'); blocked: the same with "
              f"block={BLOCK}, solver='lapack' (its streams scanned {BLOCK} at a time, one block after another); "
-             "sharded: `psr.filter_scan_sharded` of the blocked scan across one host device per core, in a child "
-             "process started with XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (a CPU is one JAX "
-             "device otherwise, and the blocked scan runs on one core); its inputs are fresh draws of the same "
-             "distribution.", "",
+             "sharded: `psr.filter_scan_sharded` across one host device per core, unblocked with the default "
+             f"(unrolled) solve and in blocks of {BLOCK} with the LAPACK solve, in a child process started with "
+             "XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (a CPU is one JAX device otherwise, and "
+             "the scan runs mostly on one core); its inputs are fresh draws of the same distribution, and its "
+             "fractions are of the higher of the two processes' matmul rates (the child's: "
+             f"{out.get('sharded_matmul_gflops', float('nan')):.1f} GFLOP/s).", "",
              "| p | B | JAX vmap scan /s (frac) | JAX batched unrolled-Cholesky /s (frac) | JAX batched LAPACK /s (frac) "
-             f"| JAX blocks of {BLOCK}, LAPACK /s (frac) | the same sharded over {out.get('sharded_devices', '-')} host "
-             "devices /s (frac) | NumPy one-stream /s | NumPy batched /s | with features /s (frac) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"| JAX blocks of {BLOCK}, LAPACK /s (frac) | sharded over {out.get('sharded_devices', '-')} host "
+             "devices, unrolled /s (frac) | the same, blocked LAPACK /s (frac) | NumPy one-stream /s "
+             "| NumPy batched /s | with features /s (frac) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in out["rows"]:
         lines.append(f"| {r['p']} | {r['batch']} | {fr(r, 'jax_vmap_scan')} | {fr(r, 'jax_batched_unrolled')} | "
-                     f"{fr(r, 'jax_batched_lapack')} | {fr(r, 'jax_blocked_lapack')} | {fr(r, 'jax_sharded_blocked_lapack')} | "
+                     f"{fr(r, 'jax_batched_lapack')} | {fr(r, 'jax_blocked_lapack')} | {fr(r, 'jax_sharded_unrolled')} | "
+                     f"{fr(r, 'jax_sharded_blocked_lapack')} | "
                      f"{r['numpy_one_stream']:.3g} | "
                      f"{r['numpy_batched_f32']:.3g} | {fr(r, 'jax_batched_with_features')} |")
     goal = [r for r in out["rows"] if r["p"] == 20 and r["batch"] == 4096]
     if goal:
         r = goal[0]
         paths = ("jax_vmap_scan", "jax_batched_unrolled", "jax_batched_lapack", "jax_blocked_lapack",
-                 "jax_sharded_blocked_lapack")
+                 "jax_sharded_unrolled", "jax_sharded_blocked_lapack")
         name, best = max(((k, r[k]) for k in paths if k in r), key=lambda kv: kv[1])
-        frac, x_np, x_one = best * r["flops_per_update"] / rate, best / r["numpy_batched_f32"], best / r["numpy_one_stream"]
+        frac, x_np, x_one = r[name + "_frac_matmul"], best / r["numpy_batched_f32"], best / r["numpy_one_stream"]
         ok = frac >= 0.25 and x_np >= 5 and x_one >= 50
         lines += ["", f"Goals at p=20, B=4096 (>= 25 % of matmul, >= 5x batched NumPy, >= 50x one-stream NumPy): best "
                       f"JAX path ({name}) {frac:.1%} of matmul, {x_np:.2f}x batched NumPy, {x_one:.0f}x one-stream NumPy: "

@@ -397,6 +397,11 @@ def _pad_streams(q0, obs_feats, act_feats, multiple: int):
             jnp.pad(act_feats, ((0, 0), (0, pad), (0, 0))))
 
 
+# Largest block of streams for solver="lapack" sharded over several CPU devices (see
+# filter_scan_sharded); blocks of 4 and 16 ran in tests and benchmarks.
+_LAPACK_SHARDED_MAX_BLOCK = 64
+
+
 def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
                         act_feats: jax.Array, *, devices=None, **kw) -> jax.Array:
     """`filter_scan_batched` with the streams split evenly across devices.
@@ -407,12 +412,18 @@ def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     B is padded with zero streams to a multiple of the device count and the padding
     dropped. Per stream the result is `filter_scan_batched`'s.
 
-    A CPU is one JAX device, and XLA:CPU runs a scan of small blocks on one core;
+    A CPU is one JAX device, and XLA:CPU runs most of this scan on one core;
     `XLA_FLAGS=--xla_force_host_platform_device_count=N`, set before JAX starts,
     makes N host devices, and with N = the cores each core scans a share.
-    benchmarks/filter_throughput.py measures it in a child process so started; on
-    the 2-core CPU, 2026-12-16, it ran the blocked scan 1.2 to 1.9 times as fast as
-    one device in trials in one process, but not faster in the recorded run's child.
+    benchmarks/filter_throughput.py measures it in a child process so started. On
+    the 2-core CPU, 2026-12-16, p = 20, B = 4096, over 2 host devices: the default
+    (unblocked, unrolled solve) ran 2.2 times as fast as on one device, 28 % of the
+    same process's float32 matmul rate, the fastest form measured; blocks of 16 with
+    the LAPACK solve 1.6 times (RESULTS.md "Filter throughput").
+
+    Several CPU devices and solver="lapack" need `block` <= 64: with jaxlib 0.10.2 the
+    LAPACK Cholesky batched over 512 or more streams per device inside the scan
+    deadlocked there (no CPU use, no end), so that case is refused.
 
     Args: as `filter_scan_batched`; devices: a sequence of devices, or None.
     Returns: [B, p].
@@ -422,6 +433,14 @@ def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     devs = list(jax.devices() if devices is None else devices)
     if not devs:
         raise ValueError("devices is empty")
+    block = kw.get("block")
+    if (kw.get("solver") == "lapack" and len(devs) > 1 and any(d.platform == "cpu" for d in devs)
+            and (block is None or block > _LAPACK_SHARDED_MAX_BLOCK)):
+        raise ValueError(
+            f"filter_scan_sharded: solver='lapack' across {len(devs)} CPU devices needs block <= "
+            f"{_LAPACK_SHARDED_MAX_BLOCK}, got block={block!r} (a batched LAPACK Cholesky of 512+ "
+            "streams a device deadlocked under jaxlib 0.10.2); use the default solver='unrolled', "
+            "the faster one sharded, or a small block")
     bsz = q0.shape[0]
     q0, obs_feats, act_feats = _pad_streams(q0, obs_feats, act_feats, len(devs))
     mesh = Mesh(np.array(devs), ("stream",))

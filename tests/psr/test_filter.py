@@ -323,6 +323,13 @@ for devices, kw in ((None, {}), (None, dict(solver="lapack", block=4)), (jax.dev
     got = np.asarray(jax.jit(lambda q, o, a: psr.filter_scan_sharded(P, q, o, a, devices=devices, **kw))(q, po, pa))
     assert got.shape == want.shape, got.shape
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+for kw in (dict(solver="lapack"), dict(solver="lapack", block=65)):  # refused: the LAPACK deadlock
+    try:
+        psr.filter_scan_sharded(P, q, po, pa, **kw)
+    except ValueError as e:
+        assert "block <= 64" in str(e), e
+    else:
+        raise AssertionError(f"{kw} across 4 CPU devices was not refused")
 print("SHARDED_OK", np.linalg.norm(want, axis=1).min())
 """
 
@@ -330,7 +337,8 @@ print("SHARDED_OK", np.linalg.norm(want, axis=1).min())
 def test_sharded_scan_matches_batched_on_4_host_devices(fitted, tmp_path):
     """filter_scan_sharded over 4 host devices (33 streams: one padded), with and
     without blocks, and over 1 device, against filter_scan_batched, in a subprocess
-    started with XLA_FLAGS=--xla_force_host_platform_device_count=4."""
+    started with XLA_FLAGS=--xla_force_host_platform_device_count=4; the LAPACK solve
+    unblocked or in blocks over 64 is refused there."""
     f = fitted[0]
     arrays = {name: np.asarray(getattr(f["params"], name)) for name in psr.FilterParams._fields[:6]}
     arrays["q"], arrays["po"], arrays["pa"] = _streams_along_trajectories(f)
