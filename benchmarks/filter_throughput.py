@@ -132,17 +132,17 @@ def fit_child(n_episodes, refine_epochs):
     print("FITJSON " + json.dumps(out), flush=True)
 
 
-def sharded_child(batches, steps, reps):
+def sharded_child(batches, steps, rounds):
     """Runs under XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (set by the parent):
     psr.filter_scan_sharded across the host devices, with the default solve unblocked and with
-    blocks of BLOCK and the LAPACK solve; also this process's float32 matmul rate, timed before
-    and after (best kept). Prints one JSON line of rows. Inputs are fresh draws of the parent's
+    blocks of BLOCK and the LAPACK solve, and this process's float32 matmul rate, all timed
+    `rounds` times interleaved (best kept), so that each figure is a ratio to the matmul rate
+    of the same minutes. Prints one JSON line of rows. Inputs are fresh draws of the parent's
     distribution."""
     n = 2048
     x = jnp.ones((n, n), jnp.float32)
     mm = jax.jit(lambda a: a @ a)
-    mm_s = timeit(mm, x)
-    rows = []
+    runs, rows = [], []
     for p in (10, 20):
         P = params(p)
         rng = np.random.default_rng(2)
@@ -154,13 +154,19 @@ def sharded_child(batches, steps, reps):
             q0 = jnp.asarray(rng.normal(size=(B, p)) / np.sqrt(p), jnp.float32)
             row = dict(p=p, batch=B)
             for name, kw in (("unrolled", {}), ("blocked_lapack", dict(solver="lapack", block=BLOCK))):
-                f = jax.jit(lambda q, o, a, kw=kw: psr.filter_scan_sharded(P, q, o, a, **kw))
-                row[name] = B * steps / timeit(f, q0, po, pa, reps=reps)
-                row["state_norm_" + name] = state_norm(f(q0, po, pa), f"p={p} B={B} sharded {name}")
+                f = jax.jit(lambda q, o, a, P=P, kw=kw: psr.filter_scan_sharded(P, q, o, a, **kw))
+                row["state_norm_" + name] = state_norm(f(q0, po, pa), f"p={p} B={B} sharded {name}")  # compiles
+                row[name] = 0.0
+                runs.append((row, name, f, (q0, po, pa)))
             rows.append(row)
-    mm_s = min(mm_s, timeit(mm, x))
+    mm_s = np.inf
+    for _ in range(rounds):
+        mm_s = min(mm_s, timeit(mm, x))
+        for row, name, f, a in runs:
+            t0 = time.perf_counter(); jax.block_until_ready(f(*a))
+            row[name] = max(row[name], row["batch"] * steps / (time.perf_counter() - t0))
     print("SHARDJSON " + json.dumps(dict(devices=len(jax.devices()), matmul_gflops=2 * n ** 3 / mm_s / 1e9,
-                                         rows=rows)), flush=True)
+                                         rounds=rounds, rows=rows)), flush=True)
 
 
 def main():
@@ -172,6 +178,8 @@ def main():
     ap.add_argument("--refine-epochs", type=int, default=1)
     ap.add_argument("--fit-child", action="store_true")
     ap.add_argument("--sharded-child", action="store_true")
+    ap.add_argument("--sharded-rounds", type=int, default=3,
+                    help="the sharded child's interleaved timing rounds (matmul and every sharded run)")
     ap.add_argument("--batches", default=None, help="comma-separated batch sizes (default 1,64,1024,4096,8192)")
     ap.add_argument("--skip-fit", action="store_true")
     ap.add_argument("--record", action="store_true", help="also write the RESULTS.md section")
@@ -179,7 +187,7 @@ def main():
     if args.fit_child:
         return fit_child(args.fit_episodes, args.refine_epochs)
     if args.sharded_child:
-        return sharded_child([int(b) for b in args.batches.split(",")], args.steps, args.reps)
+        return sharded_child([int(b) for b in args.batches.split(",")], args.steps, args.sharded_rounds)
     T = args.steps
     reps = args.reps
     n = 2048
@@ -258,14 +266,14 @@ def main():
     env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") +
                                       f" --xla_force_host_platform_device_count={ncpu}").strip())
     r = subprocess.run([sys.executable, "-m", "benchmarks.filter_throughput", "--sharded-child", "--steps", str(T),
-                        "--reps", str(reps), "--batches", ",".join(map(str, batches))],
+                        "--sharded-rounds", str(args.sharded_rounds), "--batches", ",".join(map(str, batches))],
                        capture_output=True, text=True, env=env)
     line = [x for x in r.stdout.splitlines() if x.startswith("SHARDJSON ")]
     if r.returncode or not line:
         raise RuntimeError(f"sharded child failed: {r.stderr[-2000:]}")
     sharded = json.loads(line[0][len("SHARDJSON "):])
-    # each sharded figure is a fraction of the higher of the two processes' matmul rates
-    rate_sh = max(rate, sharded["matmul_gflops"] * 1e9)
+    # each sharded figure is a fraction of the matmul rate timed beside it in the child
+    rate_sh = sharded["matmul_gflops"] * 1e9
     for sr in sharded["rows"]:
         for res in rows:
             if (res["p"], res["batch"]) == (sr["p"], sr["batch"]):
@@ -291,7 +299,7 @@ def main():
         print("fit/refine:", json.dumps(fit), flush=True)
     norms = [v for r in rows for k, v in r.items() if k.startswith("state_norm")]
     norms = (min(norms), max(norms))
-    out = dict(sharded_devices=sharded["devices"], sharded_matmul_gflops=sharded["matmul_gflops"], command="python -m benchmarks.filter_throughput " + " ".join(sys.argv[1:]), date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
+    out = dict(sharded_devices=sharded["devices"], sharded_matmul_gflops=sharded["matmul_gflops"], sharded_rounds=sharded["rounds"], command="python -m benchmarks.filter_throughput " + " ".join(sys.argv[1:]), date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.processor() or platform.machine(),
                cpus=os.cpu_count(), jax=jax.__version__, matmul_gflops=rate / 1e9, rows=rows, reps=reps, fit_cartpole=fit,
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                notes="numpy_one_stream: 2 streams x 20 steps float64 (reference); numpy_batched: 20 steps float32; "
@@ -324,8 +332,9 @@ def record(out, path):
              f"(unrolled) solve and in blocks of {BLOCK} with the LAPACK solve, in a child process started with "
              "XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (a CPU is one JAX device otherwise, and "
              "the scan runs mostly on one core); its inputs are fresh draws of the same distribution, and its "
-             "fractions are of the higher of the two processes' matmul rates (the child's: "
-             f"{out.get('sharded_matmul_gflops', float('nan')):.1f} GFLOP/s).", "",
+             f"runs and the matmul are timed {out.get('sharded_rounds', '-')} times interleaved, best kept, its "
+             "fractions being of the child's own matmul rate: "
+             f"{out.get('sharded_matmul_gflops', float('nan')):.1f} GFLOP/s.", "",
              "| p | B | JAX vmap scan /s (frac) | JAX batched unrolled-Cholesky /s (frac) | JAX batched LAPACK /s (frac) "
              f"| JAX blocks of {BLOCK}, LAPACK /s (frac) | sharded over {out.get('sharded_devices', '-')} host "
              "devices, unrolled /s (frac) | the same, blocked LAPACK /s (frac) | NumPy one-stream /s "
