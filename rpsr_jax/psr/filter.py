@@ -416,10 +416,10 @@ def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     `XLA_FLAGS=--xla_force_host_platform_device_count=N`, set before JAX starts,
     makes N host devices, and with N = the cores each core scans a share.
     benchmarks/filter_throughput.py measures it in a child process so started. On
-    the 2-core CPU, 2026-12-16, p = 20, B = 4096, over 2 host devices: the default
-    (unblocked, unrolled solve) ran 2.2 times as fast as on one device, 28 % of the
-    same process's float32 matmul rate, the fastest form measured; blocks of 16 with
-    the LAPACK solve 1.6 times (RESULTS.md "Filter throughput").
+    the 2-core CPU, 2026-12-16, p = 20, B = 4096, over 2 host devices, the default
+    (unblocked, unrolled solve) was the fastest form measured: 4.2e5 updates/s, 27 %
+    of the float32 matmul rate timed beside it, 2.5 times one device's unblocked scan
+    (RESULTS.md "Filter throughput"); 23 % in a run timed once, not interleaved.
 
     Several CPU devices and solver="lapack" need `block` <= 64: with jaxlib 0.10.2 the
     LAPACK Cholesky batched over 512 or more streams per device inside the scan
