@@ -169,6 +169,14 @@ def sharded_child(batches, steps, rounds):
                                          rounds=rounds, rows=rows)), flush=True)
 
 
+def fractions(res, rate):
+    """Adds k_frac_matmul = rate k * flops per update / matmul rate for the row's jax_ and numpy_ rates."""
+    for k, v in list(res.items()):
+        if k.startswith(("jax_", "numpy_")) and not k.endswith("_frac_matmul"):
+            f = res["flops_per_update_with_features"] if k.endswith("features") else res["flops_per_update"]
+            res[k + "_frac_matmul"] = v * f / rate
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -193,6 +201,8 @@ def main():
     n = 2048
     x = jnp.ones((n, n), jnp.float32)
     mm = jax.jit(lambda a: a @ a)
+    # timed again before every row, the best kept: the fractions are of the fastest rate this
+    # machine showed during the run (its speed drifts from minute to minute)
     rate = 2 * n ** 3 / timeit(mm, x)
     print(f"float32 matmul {n}^2: {rate / 1e9:.1f} GFLOP/s")
     rows = []
@@ -210,6 +220,7 @@ def main():
             pa = jnp.asarray(rng.normal(size=(T, B, p)) / np.sqrt(p), jnp.float32)
             q0 = jnp.asarray(rng.normal(size=(B, p)) / np.sqrt(p), jnp.float32)
             res = dict(p=p, batch=B, steps=T, flops_per_update=fl)
+            rate = max(rate, 2 * n ** 3 / timeit(mm, x))
             vm = jax.jit(lambda q, o, a: jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, o, a)[:, -1])
             res["jax_vmap_scan"] = B * T / timeit(vm, q0, po, pa, reps=reps)
             for solver in ("unrolled", "lapack"):
@@ -251,16 +262,17 @@ def main():
                 res["jax_batched_with_features"] = B * T / timeit(wf, q0, ro, ra, reps=reps)
                 res["state_norm_with_features"] = state_norm(wf(q0, ro, ra), f"p={p} B={B} features")
                 res["flops_per_update_with_features"] = fl + flops_feats(2, 1, D, p, p)
-            for k, v in list(res.items()):
-                if k.startswith(("jax_", "numpy_")):
-                    f = res["flops_per_update_with_features"] if k.endswith("features") else fl
-                    res[k + "_frac_matmul"] = v * f / rate
+            fractions(res, rate)  # with the rate so far, for the line below; redone at the end
             rows.append(res)
             print(f"p={p:2d} B={B:5d} vmap {res['jax_vmap_scan']:.3g}/s ({res['jax_vmap_scan_frac_matmul']:.1%})  "
                   f"batched-unrolled {res['jax_batched_unrolled']:.3g}/s ({res['jax_batched_unrolled_frac_matmul']:.1%})  "
                   f"batched-lapack {res['jax_batched_lapack']:.3g}/s  blocked-lapack {res.get('jax_blocked_lapack', float('nan')):.3g}/s  np-1 {res['numpy_one_stream']:.3g}/s  "
                   f"np-batched {res['numpy_batched_f32']:.3g}/s", flush=True)
-    # the blocked scan sharded across one host device per core, in a child started with the flag
+    rate = max(rate, 2 * n ** 3 / timeit(mm, x))
+    print(f"float32 matmul {n}^2, best of the run: {rate / 1e9:.1f} GFLOP/s")
+    for res in rows:
+        fractions(res, rate)
+    # the scan sharded across one host device per core, in a child started with the flag
     import subprocess
     ncpu = os.cpu_count() or 1
     env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") +
@@ -324,7 +336,7 @@ def record(out, path):
     lines = [f"Command: `{out['command']}` (JAX scans {out['rows'][0]['steps']} steps, best of {out['reps']} timed "
              f"run(s) after a warm-up call); machine: {out['cpus']}-core {out['machine']} CPU, jax {out['jax']}; "
              f"date {out['date']}. Generated from {path}.",
-             f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s. Peak RSS of the parent (getrusage): "
+             f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s (timed before every row and at the end, the best kept; the fractions of the parent's paths are of it). Peak RSS of the parent (getrusage): "
              f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `psr.filter_scan_batched` (scalar-plane "
              "Cholesky since 2026-12-16; the variants tried: section 'Filter variants'); blocked: the same with "
              f"block={BLOCK}, solver='lapack' (its streams scanned {BLOCK} at a time, one block after another); "
