@@ -53,6 +53,12 @@ def flops_feats(d_o, d_a, D, k_o, k_a):
 W_SCALE = 100.0
 
 
+# Calls of the 2048^2 matmul per timing, best kept (about 0.03 s each). With 1 to 3 calls
+# the rate read 163 to 228 GFLOP/s where 20 read 256 to 274 (2026-12-16, both with 1 and
+# with 2 host devices), which made the fractions of matmul too high.
+MATMUL_REPS = 20
+
+
 # Streams a block for the blocked path (`psr.filter_scan_batched(..., block=BLOCK)`): the
 # best block size at p = 20, B = 4096 on the 2-core CPU (2026-12-16; `python -m
 # benchmarks.filter_blocks`, RESULTS.md "Filter blocks").
@@ -161,7 +167,7 @@ def sharded_child(batches, steps, rounds):
             rows.append(row)
     mm_s = np.inf
     for _ in range(rounds):
-        mm_s = min(mm_s, timeit(mm, x))
+        mm_s = min(mm_s, timeit(mm, x, reps=MATMUL_REPS))
         for row, name, f, a in runs:
             t0 = time.perf_counter(); jax.block_until_ready(f(*a))
             row[name] = max(row[name], row["batch"] * steps / (time.perf_counter() - t0))
@@ -203,7 +209,7 @@ def main():
     mm = jax.jit(lambda a: a @ a)
     # timed again before every row, the best kept: the fractions are of the fastest rate this
     # machine showed during the run (its speed drifts from minute to minute)
-    rate = 2 * n ** 3 / timeit(mm, x)
+    rate = 2 * n ** 3 / timeit(mm, x, reps=MATMUL_REPS)
     print(f"float32 matmul {n}^2: {rate / 1e9:.1f} GFLOP/s")
     rows = []
     batches = [1, 64, 1024, 4096, 8192] if not args.quick else [1, 64, 4096]
@@ -220,7 +226,7 @@ def main():
             pa = jnp.asarray(rng.normal(size=(T, B, p)) / np.sqrt(p), jnp.float32)
             q0 = jnp.asarray(rng.normal(size=(B, p)) / np.sqrt(p), jnp.float32)
             res = dict(p=p, batch=B, steps=T, flops_per_update=fl)
-            rate = max(rate, 2 * n ** 3 / timeit(mm, x))
+            rate = max(rate, 2 * n ** 3 / timeit(mm, x, reps=MATMUL_REPS))
             vm = jax.jit(lambda q, o, a: jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, o, a)[:, -1])
             res["jax_vmap_scan"] = B * T / timeit(vm, q0, po, pa, reps=reps)
             for solver in ("unrolled", "lapack"):
@@ -268,7 +274,7 @@ def main():
                   f"batched-unrolled {res['jax_batched_unrolled']:.3g}/s ({res['jax_batched_unrolled_frac_matmul']:.1%})  "
                   f"batched-lapack {res['jax_batched_lapack']:.3g}/s  blocked-lapack {res.get('jax_blocked_lapack', float('nan')):.3g}/s  np-1 {res['numpy_one_stream']:.3g}/s  "
                   f"np-batched {res['numpy_batched_f32']:.3g}/s", flush=True)
-    rate = max(rate, 2 * n ** 3 / timeit(mm, x))
+    rate = max(rate, 2 * n ** 3 / timeit(mm, x, reps=MATMUL_REPS))
     print(f"float32 matmul {n}^2, best of the run: {rate / 1e9:.1f} GFLOP/s")
     for res in rows:
         fractions(res, rate)
@@ -284,8 +290,9 @@ def main():
     if r.returncode or not line:
         raise RuntimeError(f"sharded child failed: {r.stderr[-2000:]}")
     sharded = json.loads(line[0][len("SHARDJSON "):])
-    # each sharded figure is a fraction of the matmul rate timed beside it in the child
-    rate_sh = sharded["matmul_gflops"] * 1e9
+    # each sharded figure is a fraction of the higher of the child's matmul rate, timed
+    # beside it, and the parent's best
+    rate_sh = max(rate, sharded["matmul_gflops"] * 1e9)
     for sr in sharded["rows"]:
         for res in rows:
             if (res["p"], res["batch"]) == (sr["p"], sr["batch"]):
@@ -336,7 +343,7 @@ def record(out, path):
     lines = [f"Command: `{out['command']}` (JAX scans {out['rows'][0]['steps']} steps, best of {out['reps']} timed "
              f"run(s) after a warm-up call); machine: {out['cpus']}-core {out['machine']} CPU, jax {out['jax']}; "
              f"date {out['date']}. Generated from {path}.",
-             f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s (timed before every row and at the end, the best kept; the fractions of the parent's paths are of it). Peak RSS of the parent (getrusage): "
+             f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s (best of {MATMUL_REPS} calls, timed before every row and at the end, the best kept; the fractions of the parent's paths are of it). Peak RSS of the parent (getrusage): "
              f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `psr.filter_scan_batched` (scalar-plane "
              "Cholesky since 2026-12-16; the variants tried: section 'Filter variants'); blocked: the same with "
              f"block={BLOCK}, solver='lapack' (its streams scanned {BLOCK} at a time, one block after another); "
@@ -345,8 +352,8 @@ def record(out, path):
              "XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (a CPU is one JAX device otherwise, and "
              "the scan runs mostly on one core); its inputs are fresh draws of the same distribution, and its "
              f"runs and the matmul are timed {out.get('sharded_rounds', '-')} times interleaved, best kept, its "
-             "fractions being of the child's own matmul rate: "
-             f"{out.get('sharded_matmul_gflops', float('nan')):.1f} GFLOP/s.", "",
+             "fractions being of the higher of the child's matmul rate "
+             f"({out.get('sharded_matmul_gflops', float('nan')):.1f} GFLOP/s) and the parent's.", "",
              "| p | B | JAX vmap scan /s (frac) | JAX batched unrolled-Cholesky /s (frac) | JAX batched LAPACK /s (frac) "
              f"| JAX blocks of {BLOCK}, LAPACK /s (frac) | sharded over {out.get('sharded_devices', '-')} host "
              "devices, unrolled /s (frac) | the same, blocked LAPACK /s (frac) | NumPy one-stream /s "

@@ -417,9 +417,9 @@ def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     makes N host devices, and with N = the cores each core scans a share.
     benchmarks/filter_throughput.py measures it in a child process so started. On
     the 2-core CPU, 2026-12-16, p = 20, B = 4096, over 2 host devices, the default
-    (unblocked, unrolled solve) was the fastest form measured: 4.2e5 updates/s, 27 %
-    of the float32 matmul rate timed beside it, 2.5 times one device's unblocked scan
-    (RESULTS.md "Filter throughput"); 23 % in a run timed once, not interleaved.
+    (unblocked, unrolled solve) was the fastest form measured: 5.4e5 updates/s, 29 %
+    of the run's best float32 matmul rate (RESULTS.md "Filter throughput"); 2.1 to
+    3.7 times one device's unblocked scan over three recorded runs.
 
     Several CPU devices and solver="lapack" need `block` <= 64: with jaxlib 0.10.2 the
     LAPACK Cholesky batched over 512 or more streams per device inside the scan
