@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks._results import write_section
-from benchmarks.filter_throughput import flops_core, params, state_norm, timeit
+from benchmarks.filter_throughput import MATMUL_REPS, flops_core, params, state_norm, timeit
 from rpsr_jax import psr
 
 SECTION = "## Filter blocks"
@@ -60,7 +60,7 @@ def main(argv=None):
             t0 = time.perf_counter(); jax.block_until_ready(f(q0, po, pa))
             best[k] = min(best[k], time.perf_counter() - t0)
     n = 2048
-    rate = 2 * n ** 3 / timeit(jax.jit(lambda x: x @ x), jnp.ones((n, n), jnp.float32))
+    rate = 2 * n ** 3 / timeit(jax.jit(lambda x: x @ x), jnp.ones((n, n), jnp.float32), reps=MATMUL_REPS)
     fl = flops_core(p, *([p] * 7))
     rows = [dict(block=blk, solver=s, updates_per_s=B * T / best[(blk, s)],
                  frac_matmul=B * T / best[(blk, s)] * fl / rate, state_norm=runs[(blk, s)][1])
@@ -79,7 +79,7 @@ def main(argv=None):
         write_section(SECTION, [
             f"Command: `{meta['command']}`; {meta['cpus']} CPU cores, jax {meta['jax']}; date {meta['date']}. "
             f"Generated from `{args.out}`. p = {p}, B = {B}, {T} steps; best of {args.rounds} interleaved rounds "
-            f"after a compile-and-check call. Float32 2048^2 matmul measured after the rounds: "
+            f"after a compile-and-check call. Float32 2048^2 matmul measured after the rounds (best of {MATMUL_REPS} calls): "
             f"{meta['matmul_gflops']:.1f} GFLOP/s. `psr.filter_scan_batched(..., solver, block)`; one JAX "
             "device (for the sharded path see 'Filter throughput').", "", *table])
 

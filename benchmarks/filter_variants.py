@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks._results import write_section
-from benchmarks.filter_throughput import flops_core, params, state_norm, timeit
+from benchmarks.filter_throughput import MATMUL_REPS, flops_core, params, state_norm, timeit
 from rpsr_jax import psr
 from rpsr_jax.psr import filter as filter_mod
 from rpsr_jax.psr.filter import _sizes
@@ -187,7 +187,7 @@ def main(argv=None):
     P = params(p)
     fl = flops_core(p, *([p] * 7))
     n = 2048
-    rate = 2 * n ** 3 / timeit(jax.jit(lambda x: x @ x), jnp.ones((n, n), jnp.float32), reps=3)
+    rate = 2 * n ** 3 / timeit(jax.jit(lambda x: x @ x), jnp.ones((n, n), jnp.float32), reps=MATMUL_REPS)
     print(f"float32 matmul {n}^2: {rate / 1e9:.1f} GFLOP/s", flush=True)
     rng = np.random.default_rng(1)
     mk = lambda *s: jnp.asarray(rng.normal(size=s) / np.sqrt(p), jnp.float32)
