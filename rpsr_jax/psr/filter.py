@@ -317,6 +317,9 @@ def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
     Args:
       q: [B, p]; obs_feat: [B, K_o]; act_feat: [B, K_a].
       solver: "unrolled" (batched_cholesky_solve) or "lapack" (jnp cho_solve).
+        "lapack" run on several CPU devices at once (one's own shard_map or pmap)
+        can deadlock with jaxlib 0.10.2 for 512+ streams a device: see
+        `filter_scan_sharded`, which refuses that case.
     Returns:
       [B, p].
     """
