@@ -207,7 +207,11 @@ def _free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_processes_write_their_seeds_and_process_0_the_summary(tmp_path):
+    """Two real processes through jax.distributed on localhost against one (opt-in since
+    2026-12-16: about 60 s of CI time, which ran within a second of its 20-minute limit;
+    the seed split it relies on is checked by the pure tests above)."""
     args = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=30",
                     "seeds=5", "train.chunk_steps=100", "train.progress=false"]
     port = _free_port()
