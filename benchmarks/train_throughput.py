@@ -24,7 +24,7 @@ import jax
 import numpy as np
 
 from benchmarks._results import RESULTS_MD, write_section
-from rpsr_jax.train import loop
+from rpsr_jax.train import distributed, loop
 from rpsr_jax.train.config import from_dict, resolve
 
 
@@ -34,7 +34,10 @@ def _cache():
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
-def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, overrides: dict) -> dict:
+def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, overrides: dict,
+            devices: int = 1) -> dict:
+    """One row; ``devices`` > 1: the seeds split over that many devices (``distributed.seed_mesh``),
+    as ``experiments.run`` does."""
     d = {"env": {"name": task}, "algo": {"name": algo}, "seeds": seeds, "train": {"chunk_steps": chunk_steps}}
     for k, v in overrides.items():
         node = d
@@ -44,15 +47,18 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
         node[last] = v
     cfg = resolve(from_dict(d))
     setup = loop.build(cfg)
+    mesh = distributed.seed_mesh(seeds, devices) if devices > 1 else None
     k_prep, k_agent = loop.seed_keys(cfg.seed, seeds)
+    if mesh is not None:
+        k_prep, k_agent = distributed.put((k_prep, k_agent), mesh)
     t0 = time.perf_counter()
-    prepare = (loop.prepare_on_cpu(setup, seeds, None) if cfg.train.prepare_on == "cpu"
-               else loop.make_prepare(setup))
+    prepare = (loop.prepare_on_cpu(setup, seeds, mesh) if cfg.train.prepare_on == "cpu"
+               else loop.make_prepare(setup, mesh))
     enc, _ = prepare(k_prep)
-    state = loop.make_init(setup)(k_agent, enc)
+    state = loop.make_init(setup, mesh)(k_agent, enc)
     jax.block_until_ready(state)
     prep = time.perf_counter() - t0
-    chunk = loop.make_chunk(setup, chunk_steps)
+    chunk = loop.make_chunk(setup, chunk_steps, mesh)
     t0 = time.perf_counter()
     state, m = chunk(state)
     jax.block_until_ready(state)
@@ -67,6 +73,7 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
         "task": task,
         "algo": algo,
         "seeds": seeds,
+        "devices": devices,
         "num_envs": cfg.env.num_envs,
         "replay_ratio": cfg.algo.dqn.replay_ratio,
         "chunk_steps": chunk_steps,
@@ -117,13 +124,13 @@ def record(json_paths, md_path: str = RESULTS_MD, note: str = "", section: str =
                       f"{', '.join(incomplete)}."]
     if note:
         lines += ["", note]
-    lines += ["", "| task | seeds | envs/seed | updates/vector step | prepare s | first chunk (compile) s | env steps/s "
+    lines += ["", "| task | seeds | devices | envs/seed | updates/vector step | prepare s | first chunk (compile) s | env steps/s "
               "| per seed | paper budget's training steps at this rate (projection) |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         steps = paper_budget_steps(r["task"])
         proj = f"{steps / r['steps_per_s_per_seed'] / 60:.1f} min ({steps} steps a seed)" if steps else "- (episodes end early)"
-        lines.append(f"| {r['task']} | {r['seeds']} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
+        lines.append(f"| {r['task']} | {r['seeds']} | {r.get('devices', 1)} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
                      f"{r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
                      f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} | {proj} |")
     write_section(section, lines, md_path)
@@ -134,6 +141,9 @@ def main(argv=None):
     ap.add_argument("--tasks", default="cartpole,reacher")
     ap.add_argument("--seeds", default="1,8")
     ap.add_argument("--algo", default="rpsr_dqn")
+    ap.add_argument("--devices", default="1",
+                    help="device counts to split the seeds over, e.g. 1,2 (on a CPU: that many CPU devices "
+                         "are made of the cores; a count that does not divide the seeds is skipped)")
     ap.add_argument("--chunk-steps", type=int, default=1000)
     ap.add_argument("--chunks", type=int, default=5)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -146,6 +156,9 @@ def main(argv=None):
     if args.record:
         record(args.record, note=args.note, section=args.section)
         return
+    devs = [int(x) for x in args.devices.split(",")]
+    if max(devs) > 1:
+        distributed.set_cpu_devices(max(devs))  # before anything touches a device
     _cache()
     overrides = {}
     for kv in args.set:
@@ -170,21 +183,25 @@ def main(argv=None):
         os.replace(args.out + ".tmp", args.out)
 
     for task in args.tasks.split(","):
-        for s in [int(x) for x in args.seeds.split(",")]:
-            r = measure(task, s, args.algo, args.chunk_steps, args.chunks, overrides)
+        for s, n in [(int(x), n) for x in args.seeds.split(",") for n in devs]:
+            if s % n or n > len(jax.devices()):
+                print(f"{task:9s} seeds={s:<3d} devices={n}: skipped (needs a divisor of the seeds, "
+                      f"at most the {len(jax.devices())} devices there are)", flush=True)
+                continue
+            r = measure(task, s, args.algo, args.chunk_steps, args.chunks, overrides, n)
             rows.append(r)
             save()
             print(
-                f"{r['task']:9s} seeds={r['seeds']:<3d} prepare {r['prepare_s']:8.1f} s  first chunk "
+                f"{r['task']:9s} seeds={r['seeds']:<3d} devices={n} prepare {r['prepare_s']:8.1f} s  first chunk "
                 f"{r['first_chunk_s']:7.1f} s  {r['steps_per_s']:10.0f} env steps/s "
                 f"({r['steps_per_s_per_seed']:.0f} per seed)",
                 flush=True,
             )
     save(complete=True)
-    print("\n| task | seeds | prepare s | first chunk s | env steps/s | per seed |")
-    print("|---|---|---|---|---|---|")
+    print("\n| task | seeds | devices | prepare s | first chunk s | env steps/s | per seed |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['task']} | {r['seeds']} | {r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
+        print(f"| {r['task']} | {r['seeds']} | {r['devices']} | {r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
               f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} |")
 
 

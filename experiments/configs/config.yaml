@@ -13,8 +13,9 @@ train:
   progress: true
   devices: null          # devices the seeds are split over (must divide seeds); null = as many as divide them
   prepare_on: default    # default | cpu: exploration, fit and refinement on the host CPU devices, then train
+  cpu_devices: null      # JAX CPU devices made of the host's cores; null = one per core unless XLA_FLAGS / JAX_NUM_CPU_DEVICES chose
 
-seeds: 3
+seeds: 4               # a multiple of the cores: one CPU device each (train.cpu_devices)
 seed: 0
 budget: cpu              # cpu: small CartPole budgets for a ~10-minute CPU run; paper: the SPEC budgets
 run_dir: null            # null = runs/<env>-<algo>-<timestamp>

@@ -96,7 +96,7 @@ BUDGETS = ("cpu", "paper")
 PREPARE_ON = ("default", "cpu")
 
 # budget="cpu" (the CLI's no-argument run): smaller budgets for the tasks a
-# 2-core CPU can train in about ten minutes; a task absent here keeps the paper's
+# 2-core CPU can train in a few minutes; a task absent here keeps the paper's
 # budget. Applied before TASK_DEFAULTS, to fields left None only.
 BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingProxyType(
     {
@@ -119,8 +119,9 @@ BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingPr
 
 # Fields that do not change what a run computes: excluded from config_hash so
 # a run can be resumed from another directory, with progress bars off, or on
-# other devices (train.devices, train.prepare_on: where the work runs).
-_HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices", "train.prepare_on")
+# other devices (train.devices, train.cpu_devices, train.prepare_on: where the work runs).
+_HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices", "train.cpu_devices",
+                  "train.prepare_on")
 
 
 # --------------------------------------------------------------------------
@@ -381,9 +382,14 @@ class TrainConfig:
     # "default" = JAX's default device(s), like training; "cpu" = the host's CPU
     # devices, seeds split over them, then training on the default device(s).
     # On a GPU, refinement's BPTT (a long chain of small steps) can run faster on
-    # CPU cores; XLA_FLAGS=--xla_force_host_platform_device_count=N gives N CPU
-    # devices that prepare N seed blocks in parallel.
+    # CPU cores; the host's CPU devices (cpu_devices below) prepare that many seed
+    # blocks in parallel.
     prepare_on: str = "default"
+    # JAX CPU devices the host's cores are split into (distributed.set_cpu_devices),
+    # set when the run starts, before anything touches a device. None: one per core,
+    # unless JAX_NUM_CPU_DEVICES or XLA_FLAGS=--xla_force_host_platform_device_count=N
+    # already chose. On a CPU-only machine the seeds are then split over them.
+    cpu_devices: int | None = None
 
     def __post_init__(self) -> None:
         p = self._PATH
@@ -393,6 +399,7 @@ class TrainConfig:
         _bool(f"{p}.progress", self.progress)
         _int(f"{p}.devices", self.devices, 1, optional=True)
         _choice(f"{p}.prepare_on", self.prepare_on, PREPARE_ON)
+        _int(f"{p}.cpu_devices", self.cpu_devices, 1, optional=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -412,7 +419,7 @@ class ExperimentConfig:
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     algo: AlgoConfig = dataclasses.field(default_factory=AlgoConfig)
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
-    seeds: int = 3
+    seeds: int = 4
     seed: int = 0
     budget: str = "cpu"  # "cpu": BUDGET_DEFAULTS' small CPU budgets where a task has one; "paper": SPEC's
     run_dir: str | None = None

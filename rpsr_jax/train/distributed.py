@@ -42,6 +42,59 @@ ENV_NUM_PROCESSES = "JAX_NUM_PROCESSES"
 ENV_PROCESS_ID = "JAX_PROCESS_ID"
 # Task counts of the cluster managers JAX detects.
 ENV_TASK_COUNTS = ("SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE")
+# Ways a user already chose the number of CPU devices (left alone by :func:`set_cpu_devices`).
+ENV_NUM_CPU_DEVICES = "JAX_NUM_CPU_DEVICES"
+_XLA_CPU_COUNT_FLAG = "xla_force_host_platform_device_count"
+
+
+def host_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS reports it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def cpu_devices_chosen(environ: dict[str, str] | None = None) -> bool:
+    """Whether the environment already sets the CPU device count (``JAX_NUM_CPU_DEVICES``,
+    or ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS``)."""
+    env = os.environ if environ is None else environ
+    return bool(env.get(ENV_NUM_CPU_DEVICES)) or _XLA_CPU_COUNT_FLAG in env.get("XLA_FLAGS", "")
+
+
+def set_cpu_devices(requested: int | None = None) -> int | None:
+    """Splits the host's cores into that many JAX CPU devices (``jax_num_cpu_devices``).
+
+    One XLA CPU device runs this project's programs (small matrices, long
+    scans, vmapped seeds) largely on one core; seeds split over one CPU device
+    per core (``seed_mesh``, ``shard_map``) use them all (``benchmarks/RESULTS.md``,
+    "Training throughput", its devices column). Every seed's results are the
+    same whatever the device count.
+
+    Args:
+        requested: the device count (``train.cpu_devices``); ``None``: one per
+            core (:func:`host_cores`), unless the environment already chose
+            (:func:`cpu_devices_chosen`), which is then left as it is.
+    Returns:
+        The count set, or ``None`` where nothing was changed. Only possible
+        before anything touches a device (JAX fixes its devices then): later
+        it changes nothing, and warns if ``requested`` differs from the CPU
+        devices there are.
+    """
+    from jax._src import xla_bridge  # no public test for "devices not created yet"
+
+    if requested is None and cpu_devices_chosen():
+        return None
+    if xla_bridge.backends_are_initialized():
+        if requested is not None and requested != len(jax.devices("cpu")):
+            warnings.warn(
+                f"train.cpu_devices={requested} ignored: JAX's devices already exist in this process "
+                f"({len(jax.devices('cpu'))} CPU device(s)); set it before any JAX work, or set "
+                f"{ENV_NUM_CPU_DEVICES} before starting Python", stacklevel=2)
+        return None
+    n = host_cores() if requested is None else int(requested)
+    jax.config.update("jax_num_cpu_devices", n)
+    return n
 
 
 def _env_int(name: str, environ=None) -> int | None:

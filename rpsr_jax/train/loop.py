@@ -199,6 +199,7 @@ def train(cfg, run_dir) -> dict:
 
     cfg = resolve(cfg)
     run_dir = pathlib.Path(run_dir)
+    distributed.set_cpu_devices(cfg.train.cpu_devices)  # before anything below touches a device
     nproc, pid = jax.process_count(), jax.process_index()
     # This process's seeds (global indices) and the mesh that splits them over its devices.
     seeds = distributed.process_seeds(cfg.seeds) if nproc > 1 else np.arange(cfg.seeds)

@@ -95,6 +95,50 @@ def test_config_devices_must_divide_seeds():
     assert from_dict({"seeds": 6, "train": {"devices": 3}}).train.devices == 3
 
 
+def test_cpu_devices_chosen_reads_both_ways_of_choosing():
+    assert not distributed.cpu_devices_chosen({})
+    assert not distributed.cpu_devices_chosen({"XLA_FLAGS": "--xla_cpu_enable_fast_math=false"})
+    assert distributed.cpu_devices_chosen({"XLA_FLAGS": "--xla_force_host_platform_device_count=3"})
+    assert distributed.cpu_devices_chosen({"JAX_NUM_CPU_DEVICES": "3"})
+    assert distributed.host_cores() >= 1
+    with pytest.raises(ValueError, match=r"train\.cpu_devices must be an int >= 1 or None, got 0"):
+        from_dict({"train": {"cpu_devices": 0}})
+
+
+_CPU_DEVICES_SCRIPT = textwrap.dedent("""
+    import json, sys, warnings
+    import jax
+    from rpsr_jax.train import distributed
+    requested = None if sys.argv[1] == "none" else int(sys.argv[1])
+    set_to = distributed.set_cpu_devices(requested)
+    n = len(jax.devices("cpu"))
+    with warnings.catch_warnings(record=True) as w:  # devices exist now: changes nothing
+        warnings.simplefilter("always")
+        again = distributed.set_cpu_devices(n + 1)
+    print(json.dumps({"set_to": set_to, "devices": n, "again": again, "warned": [str(x.message) for x in w]}))
+""")
+
+
+@pytest.mark.parametrize("requested, xla_count, want_set, want_devices", [
+    ("none", None, "cores", "cores"),  # the default: one device per core
+    ("none", 3, None, 3),  # the environment chose: left alone
+    ("2", 3, 2, 2),  # train.cpu_devices wins over the environment
+    ("1", None, 1, 1),
+])
+def test_set_cpu_devices_in_a_fresh_process(requested, xla_count, want_set, want_devices):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    env.pop("JAX_NUM_CPU_DEVICES", None)
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={xla_count}" if xla_count else ""
+    out = subprocess.run([sys.executable, "-c", _CPU_DEVICES_SCRIPT, requested], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    cores = distributed.host_cores()
+    assert res["set_to"] == (cores if want_set == "cores" else want_set)
+    assert res["devices"] == (cores if want_devices == "cores" else want_devices)
+    assert res["again"] is None and len(res["warned"]) == 1 and "already exist" in res["warned"][0]
+
+
 # -- several devices (child process with 8 CPU devices) ----------------------
 
 _SCRIPT = textwrap.dedent("""
