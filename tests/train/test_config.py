@@ -210,7 +210,7 @@ def test_config_hash_is_stable_and_sensitive():
     # Bookkeeping fields are not part of it.
     same = from_dict({"run_dir": "elsewhere", "resume": True, "train": {"progress": False}})
     assert config_hash(same) == config_hash(a)
-    for change in ({"seeds": 4}, {"seed": 1}, {"algo": {"dqn": {"lr": 3e-4}}},
+    for change in ({"seeds": 5}, {"seed": 1}, {"algo": {"dqn": {"lr": 3e-4}}},
                    {"env": {"name": "reacher"}}, {"train": {"episodes": 10}}):
         assert config_hash(from_dict(change)) != config_hash(a), change
 
@@ -218,7 +218,12 @@ def test_config_hash_is_stable_and_sensitive():
 def test_config_hash_fixed_value():
     # Pinned so an accidental change of the hashing scheme or of a default
     # (which makes old checkpoints unresumable) is noticed. Update deliberately.
-    assert config_hash(ExperimentConfig()) == "8cc1130df35c0913"
+    assert config_hash(ExperimentConfig()) == "42c22aeaaa170769"
+    # The default seeds went from 3 to 4 on 2026-12-16 (deliberately); the scheme did not
+    # change: a run made with the old default still hashes as it did, and resumes.
+    assert config_hash(from_dict({"seeds": 3})) == "8cc1130df35c0913"
+    # train.cpu_devices (added then) is where the work runs, not what it computes.
+    assert config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1}})) == "8cc1130df35c0913"
 
 
 def test_unknown_task_without_defaults(monkeypatch):
