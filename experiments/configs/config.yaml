@@ -17,7 +17,7 @@ train:
 
 seeds: 4               # a multiple of the cores: one CPU device each (train.cpu_devices)
 seed: 0
-budget: cpu              # cpu: small CartPole budgets for a ~10-minute CPU run; paper: the SPEC budgets
+budget: cpu              # cpu: small CartPole budgets for a run of a few minutes on a 2-core CPU; paper: the SPEC budgets
 run_dir: null            # null = runs/<env>-<algo>-<timestamp>
 resume: false
 overwrite: false
