@@ -15,7 +15,7 @@ train:
   prepare_on: default    # default | cpu: exploration, fit and refinement on the host CPU devices, then train
   cpu_devices: null      # JAX CPU devices made of the host's cores; null = one per core unless XLA_FLAGS / JAX_NUM_CPU_DEVICES chose
 
-seeds: 4               # a multiple of the cores: one CPU device each (train.cpu_devices)
+seeds: 4               # 4 seeds split evenly over 1, 2 or 4 cores (one CPU device each: train.cpu_devices)
 seed: 0
 budget: cpu              # cpu: small CartPole budgets for a run of a few minutes on a 2-core CPU; paper: the SPEC budgets
 run_dir: null            # null = runs/<env>-<algo>-<timestamp>
