@@ -94,8 +94,13 @@ def make_prepare(setup: Setup, mesh=None):
 
 
 def make_init(setup: Setup, mesh=None):
-    """``init(keys[S], enc_params) -> AgentState`` jitted over seeds."""
-    return jax.jit(_spread(jax.vmap(setup.agent.init), mesh))
+    """``init(keys[S], enc_params) -> AgentState`` jitted over seeds (see :func:`over_seeds`).
+
+    On the CPU a scan over seeds, as in ``prepare``: DRQN's LSTM draws its four
+    recurrent kernels by QR (flax's orthogonal initializer), and four batched QRs at
+    once deadlocked jaxlib 0.10.2's CPU thread pool (8 seeds; 7 of 8 tries hung).
+    """
+    return jax.jit(_spread(over_seeds(setup.agent.init), mesh))
 
 
 def make_chunk(setup: Setup, chunk_steps: int, mesh=None):

@@ -70,6 +70,60 @@ def test_agent_init_per_seed_differs_in_network_env_and_key():
     assert not np.array_equal(st.key[0], st.key[1])
 
 
+
+def _lapack_result_shapes(hlo_text):
+    """The result shape of every LAPACK custom call in compiled HLO text (``f32[8,40,40]``...)."""
+    import re
+
+    return re.findall(r"= \(?([a-z0-9]+\[[0-9,]*\])[^\n]*custom_call_target=\"lapack_", hlo_text)
+
+
+def test_cpu_init_makes_no_batched_lapack_call():
+    # jaxlib 0.10.2 splits a batched LAPACK call over XLA's CPU pool and waits; DRQN's
+    # four orthogonal (QR) recurrent kernels, batched over 8 seeds by vmap, deadlocked
+    # that pool (loop.over_seeds). Seen from the compiled program: no QR has a seed axis.
+    cfg = resolve(from_dict({"algo": {"name": "drqn"}, "seeds": 8, "train": {"progress": False}}))
+    setup = loop.build(cfg)
+    kp, ka = loop.seed_keys(0, 8)
+    enc, _ = loop.make_prepare(setup)(kp)
+    hlo = loop.make_init(setup).lower(ka, enc).compile().as_text()
+    shapes = _lapack_result_shapes(hlo)
+    assert len(shapes) >= 4, shapes  # the LSTM's QRs are there, as unbatched [40,40] calls
+    assert all(sh.count(",") == 1 for sh in shapes), shapes
+
+
+def test_cpu_init_per_seed_equals_vmapped_init():
+    cfg = resolve(from_dict({"algo": {"name": "drqn"}, "seeds": 3, "train": {"progress": False}}))
+    setup = loop.build(cfg)
+    kp, ka = loop.seed_keys(0, 3)
+    enc, _ = loop.make_prepare(setup)(kp)
+    a = loop.make_init(setup)(ka, enc)
+    b = jax.jit(jax.vmap(setup.agent.init))(ka, enc)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_drqn_init_with_8_seeds_finishes_in_a_fresh_process():
+    # The deadlock itself (7 of 8 tries hung before the fix): 8 seeds' DRQN init on one
+    # CPU device, run 3 times in a new process; a hang is killed by the timeout.
+    code = (
+        "from rpsr_jax.train import loop\n"
+        "from rpsr_jax.train.config import from_dict, resolve\n"
+        "import jax\n"
+        "cfg = resolve(from_dict({'algo': {'name': 'drqn'}, 'seeds': 8}))\n"
+        "setup = loop.build(cfg)\n"
+        "kp, ka = loop.seed_keys(0, 8)\n"
+        "enc, _ = loop.make_prepare(setup)(kp)\n"
+        "init = loop.make_init(setup)\n"
+        "for i in range(3):\n"
+        "    jax.block_until_ready(init(ka, enc))\n"
+        "print('init done')\n"
+    )
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), JAX_NUM_CPU_DEVICES="1")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "init done" in out.stdout, out.stderr[-2000:]
+
+
 def _cli(args, **kw):
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
     return subprocess.Popen(
