@@ -12,6 +12,11 @@ HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 ORDER = ["rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full", "drqn", "rpsp"]
 SECTION = "## Results so far: CartPole on the 2-core CPU"
+# What else ran on the machine during a run (its wall time is then not a clean timing).
+SHARED = {
+    "drqn": "DRQN (2026-12-17 02:27-03:28 UTC) shared the two cores with a CI run (`.ci/run`, 26 min) "
+            "and a one-minute throughput benchmark, so its wall time overstates the run alone.",
+}
 
 
 def _time_v(log: str) -> dict:
@@ -47,7 +52,8 @@ def runs():
         rows.append(f"| cartpole-{algo} | {eps} | {min(steps)}-{max(steps)} | {s['wall_seconds']:.0f} s{prep} | "
                     f"{t.get('rss_gib', float('nan')):.1f} GiB | `{cmd}` |")
         found.append(algo)
-    return "\n".join(rows), found
+    notes = [SHARED[a] for a in found if a in SHARED]
+    return "\n".join(rows) + ("\n\n" + "\n".join(notes) if notes else ""), found
 
 
 def refine_line():
@@ -57,7 +63,8 @@ def refine_line():
     med = lambda v: sorted(v)[len(v) // 2]
     return (f"RPSR-DQN's filter (`runs/cartpole-rpsr_dqn/filter_errors.json`): {min(f['usable_episodes'])}-"
             f"{max(f['usable_episodes'])} usable exploration episodes of 1,000 a seed; refinement stopped after "
-            f"{min(ep)}-{max(ep)} epochs (the seeds are one vmapped program, so it ran {max(ep)}); the 10-step "
+            f"{min(ep)}-{max(ep)} epochs, each seed on its own (on the CPU the seeds are a scan, `loop.over_seeds`, so a "
+            f"device's preparation time is the sum of its seeds'); the 10-step "
             f"horizon prediction error fell from a median of {med(b):.2g} to {med(a):.2g} over the 8 seeds "
             f"(holding the last observation: {med(f['after_refine']['horizon_persistence']):.2g}).")
 
