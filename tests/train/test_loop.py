@@ -2,6 +2,7 @@
 
 import csv
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -70,11 +71,16 @@ def test_agent_init_per_seed_differs_in_network_env_and_key():
     assert not np.array_equal(st.key[0], st.key[1])
 
 
+def _drqn_init_inputs(seeds):
+    """A DRQN setup and its init's inputs (agent keys, prepared encoder params) for ``seeds`` seeds."""
+    setup = loop.build(resolve(from_dict({"algo": {"name": "drqn"}, "seeds": seeds, "train": {"progress": False}})))
+    kp, ka = loop.seed_keys(0, seeds)
+    enc, _ = loop.make_prepare(setup)(kp)
+    return setup, ka, enc
+
 
 def _lapack_result_shapes(hlo_text):
     """The result shape of every LAPACK custom call in compiled HLO text (``f32[8,40,40]``...)."""
-    import re
-
     return re.findall(r"= \(?([a-z0-9]+\[[0-9,]*\])[^\n]*custom_call_target=\"lapack_", hlo_text)
 
 
@@ -82,10 +88,7 @@ def test_cpu_init_makes_no_batched_lapack_call():
     # jaxlib 0.10.2 splits a batched LAPACK call over XLA's CPU pool and waits; DRQN's
     # four orthogonal (QR) recurrent kernels, batched over 8 seeds by vmap, deadlocked
     # that pool (loop.over_seeds). Seen from the compiled program: no QR has a seed axis.
-    cfg = resolve(from_dict({"algo": {"name": "drqn"}, "seeds": 8, "train": {"progress": False}}))
-    setup = loop.build(cfg)
-    kp, ka = loop.seed_keys(0, 8)
-    enc, _ = loop.make_prepare(setup)(kp)
+    setup, ka, enc = _drqn_init_inputs(8)
     hlo = loop.make_init(setup).lower(ka, enc).compile().as_text()
     shapes = _lapack_result_shapes(hlo)
     assert len(shapes) >= 4, shapes  # the LSTM's QRs are there, as unbatched [40,40] calls
@@ -93,10 +96,7 @@ def test_cpu_init_makes_no_batched_lapack_call():
 
 
 def test_cpu_init_per_seed_equals_vmapped_init():
-    cfg = resolve(from_dict({"algo": {"name": "drqn"}, "seeds": 3, "train": {"progress": False}}))
-    setup = loop.build(cfg)
-    kp, ka = loop.seed_keys(0, 3)
-    enc, _ = loop.make_prepare(setup)(kp)
+    setup, ka, enc = _drqn_init_inputs(3)
     a = loop.make_init(setup)(ka, enc)
     b = jax.jit(jax.vmap(setup.agent.init))(ka, enc)
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
