@@ -1,0 +1,153 @@
+"""The README of a folder of paper-budget CPU runs, and its section of the project README.
+
+Every figure is read from the run files (`runs/<task>-<algo>/summary.json`,
+`config.json`, `filter_errors.json`), the tables `python -m experiments.table`
+wrote (`tables/`) and the GNU `time -v` lines at the end of each run's log
+(`logs/run-<task>-<algo>.log`); nothing is typed. A folder's `make_readme.py`
+calls `write(...)` with what differs between tasks (the budget's wording, what
+else shared the machine during a run).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import re
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+ORDER = ["rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full", "drqn", "rpsp"]
+
+
+def time_v(log: str) -> dict:
+    """Wall time, peak RSS and the command from GNU time -v's lines at the end of a run log."""
+    out = {}
+    m = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)", log)
+    if m:
+        parts = [float(x) for x in m[1].split(":")]
+        out["elapsed_s"] = sum(p * 60 ** i for i, p in enumerate(reversed(parts)))
+    m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", log)
+    if m:
+        out["rss_gib"] = int(m[1]) / 2 ** 20
+    m = re.search(r"Command being timed: \"(.*)\"", log)
+    if m:
+        out["command"] = m[1]
+    return out
+
+
+def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, list[str]]:
+    """The table of runs (episodes, env steps, wall time, RSS, command) and the algorithms found."""
+    rows = ["| run | episodes a seed | env steps a seed (min-max) | wall time (preparation) | peak RSS | command |",
+            "|---|---|---|---|---|---|"]
+    found = []
+    for algo in ORDER:
+        d = here / "runs" / f"{task}-{algo}"
+        if not (d / "summary.json").is_file():
+            continue
+        s = json.loads((d / "summary.json").read_text())
+        t = time_v((here / "logs" / f"run-{task}-{algo}.log").read_text())
+        steps = [int(v) for v in s["env_steps_per_seed"].values()]
+        eps = json.loads((d / "config.json").read_text())["config"]["train"]["episodes"]
+        prep = f" ({s['prepare_seconds']:.0f} s)" if s.get("prepare_seconds") else ""
+        cmd = re.sub(r"^timeout \d+ ", "", t.get("command", "?"))  # the runs' own time limits
+        rows.append(f"| {task}-{algo} | {eps} | {min(steps)}-{max(steps)} | {s['wall_seconds']:.0f} s{prep} | "
+                    f"{t.get('rss_gib', float('nan')):.1f} GiB | `{cmd}` |")
+        found.append(algo)
+    notes = [shared[a] for a in found if a in shared]
+    return "\n".join(rows) + ("\n\n" + "\n".join(notes) if notes else ""), found
+
+
+def refine_line(here: pathlib.Path, task: str, horizon: int) -> str:
+    """What RPSR-DQN's refinement did, from its filter_errors.json ('' if there is no such run)."""
+    path = here / "runs" / f"{task}-rpsr_dqn" / "filter_errors.json"
+    if not path.is_file():
+        return ""
+    f = json.loads(path.read_text())
+    ep = f["refine_epochs"]
+    b, a = f["before_refine"]["horizon"], f["after_refine"]["horizon"]
+    med = lambda v: sorted(v)[len(v) // 2]
+    n = len(ep)
+    return (f"RPSR-DQN's filter (`runs/{task}-rpsr_dqn/filter_errors.json`): {min(f['usable_episodes'])}-"
+            f"{max(f['usable_episodes'])} usable exploration episodes of {max(f['explore_episodes']):,} a seed; "
+            f"refinement stopped after "
+            f"{min(ep)}-{max(ep)} epochs, each seed on its own (on the CPU the seeds are a scan, `loop.over_seeds`, so a "
+            f"device's preparation time is the sum of its seeds'); the {horizon}-step "
+            f"horizon prediction error fell from a median of {med(b):.2g} to {med(a):.2g} over the {n} seeds "
+            f"(holding the last observation: {med(f['after_refine']['horizon_persistence']):.2g}).")
+
+
+def claims(here: pathlib.Path, task: str) -> str:
+    """The task's lines of tables/claims.md: the verdict per claim and its first two tests."""
+    text = (here / "tables" / "claims.md").read_text()
+    keep = []
+    for block in text.split("\n## ")[1:]:
+        title, _, body = block.partition("\n")
+        lines = body.splitlines()
+        at = [i for i, l in enumerate(lines) if l.startswith(f"- {task}:")]
+        if at:
+            keep.append(f"- {title}: {lines[at[0]][len(f'- {task}: '):]}")
+            keep += [l for l in lines[at[0] + 1:] if l.startswith("  - ")][:2]  # its tests, if any
+    return "\n".join(keep)
+
+
+def write(here: pathlib.Path, *, task: str, title: str, date: str, budget: str, horizon: int,
+          section: str, shared: dict[str, str] | None = None, before: str = "## Layout") -> None:
+    """Writes `here`/README.md and replaces (or inserts before `before`) the README's `section`."""
+    shared = shared or {}
+    rel = here.relative_to(ROOT).as_posix()
+    table, found = runs(here, task, shared)
+    t2 = (here / "tables" / "table2.md").read_text().strip()
+    t1 = (here / "tables" / "table1.md").read_text().strip()
+    names = ", ".join(found)
+    refine = refine_line(here, task, horizon)
+    figure = f"{title}: running mean of 25 episodes, mean and 95 % band over 8 seeds"
+    text = f"""# {title} on the 2-core CPU at the paper's budget ({date})
+
+Machine: this project's 2-core x86_64 CPU (no GPU, 24 GiB, jax 0.10.2 on the CPU), {date},
+the seeds split over 2 CPU devices (`train.cpu_devices`' default, one per core), one run at a
+time. Runs: {names}; 8 seeds each, the paper's budget ({budget}). Each command was run under GNU `time -v` and a time limit (`timeout`, not shown below; `logs/`).
+
+{table}
+{chr(10) + refine + chr(10) if refine else ""}
+Tables (`python -m experiments.table {rel}/runs --out {rel}/tables`):
+
+{t2}
+
+{t1}
+
+{(here / "tables" / "speed.md").read_text().strip()}
+
+Claims of SPEC section 8 on {title} (`tables/claims.md`, Welch's t-test, level 0.05):
+
+{claims(here, task)}
+
+![{figure}](tables/curves_{task}_episodes.png)
+
+Generated by `python {rel}/make_readme.py` from the run files.
+"""
+    (here / "README.md").write_text(text)
+    block = f"""{section}
+
+The paper's {title} budget, 8 seeds a run, on this project's 2-core CPU ({date}),
+runs {names}: [`{rel}/`]({rel}/README.md)
+has the commands, logs, per-episode CSVs and claims.
+
+{table}
+
+{t2}
+
+Claims on {title}:
+
+{claims(here, task)}
+
+![{figure}]({rel}/tables/curves_{task}_episodes.png)
+
+"""
+    readme = (ROOT / "README.md").read_text()
+    if section in readme:
+        start = readme.index(section)
+        end = readme.index("\n## ", start + 3) + 1
+        readme = readme[:start] + block + readme[end:]
+    else:
+        at = readme.index(before)
+        readme = readme[:at] + block + readme[at:]
+    (ROOT / "README.md").write_text(readme)
