@@ -34,6 +34,12 @@ def time_v(log: str) -> dict:
     return out
 
 
+def span(values) -> str:
+    """``min-max`` of the values, or the one value when they are all equal."""
+    lo, hi = min(values), max(values)
+    return f"{lo}" if lo == hi else f"{lo}-{hi}"
+
+
 def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, list[str]]:
     """The table of runs (episodes, env steps, wall time, RSS, command) and the algorithms found."""
     rows = ["| run | episodes a seed | env steps a seed (min-max) | wall time (preparation) | peak RSS | command |",
@@ -49,7 +55,7 @@ def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, li
         eps = json.loads((d / "config.json").read_text())["config"]["train"]["episodes"]
         prep = f" ({s['prepare_seconds']:.0f} s)" if s.get("prepare_seconds") else ""
         cmd = re.sub(r"^timeout \d+ ", "", t.get("command", "?"))  # the runs' own time limits
-        rows.append(f"| {task}-{algo} | {eps} | {min(steps)}-{max(steps)} | {s['wall_seconds']:.0f} s{prep} | "
+        rows.append(f"| {task}-{algo} | {eps} | {span(steps)} | {s['wall_seconds']:.0f} s{prep} | "
                     f"{t.get('rss_gib', float('nan')):.1f} GiB | `{cmd}` |")
         found.append(algo)
     notes = [shared[a] for a in found if a in shared]
@@ -66,10 +72,10 @@ def refine_line(here: pathlib.Path, task: str, horizon: int) -> str:
     b, a = f["before_refine"]["horizon"], f["after_refine"]["horizon"]
     med = lambda v: sorted(v)[len(v) // 2]
     n = len(ep)
-    return (f"RPSR-DQN's filter (`runs/{task}-rpsr_dqn/filter_errors.json`): {min(f['usable_episodes'])}-"
-            f"{max(f['usable_episodes'])} usable exploration episodes of {max(f['explore_episodes']):,} a seed; "
+    return (f"RPSR-DQN's filter (`runs/{task}-rpsr_dqn/filter_errors.json`): {span(f['usable_episodes'])}"
+            f" usable exploration episodes of {max(f['explore_episodes']):,} a seed; "
             f"refinement stopped after "
-            f"{min(ep)}-{max(ep)} epochs, each seed on its own (on the CPU the seeds are a scan, `loop.over_seeds`, so a "
+            f"{span(ep)} epochs, each seed on its own (on the CPU the seeds are a scan, `loop.over_seeds`, so a "
             f"device's preparation time is the sum of its seeds'); the {horizon}-step "
             f"horizon prediction error fell from a median of {med(b):.2g} to {med(a):.2g} over the {n} seeds "
             f"(holding the last observation: {med(f['after_refine']['horizon_persistence']):.2g}).")
