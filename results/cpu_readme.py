@@ -81,6 +81,19 @@ def refine_line(here: pathlib.Path, task: str, horizon: int) -> str:
             f"(holding the last observation: {med(f['after_refine']['horizon_persistence']):.2g}).")
 
 
+def epsilon_line(here: pathlib.Path, task: str) -> str:
+    """Where the epsilon schedule ends, in episodes, for a task whose episodes all have the same length."""
+    c = json.loads((here / "runs" / f"{task}-rpsr_dqn" / "config.json").read_text())["config"]
+    d, env = c["algo"]["dqn"], c["env"]
+    per_episode = env["max_steps"] * d["replay_ratio"]  # updates a seed makes per episode of each env
+    end = d["learning_starts_episodes"] + d["eps_decay_updates"] / per_episode
+    return (f"Every {task} episode lasts {env['max_steps']} steps, so the DQN-family algorithms' epsilon "
+            f"schedule (from 1 to {d['eps_min']:g} over {d['eps_decay_updates']:,} updates, after "
+            f"{d['learning_starts_episodes']} episodes, {d['replay_ratio']} update a step) ends at episode "
+            f"{end:,.0f}: until then the curves mostly follow the schedule, and the episodes to the threshold "
+            f"below measure it as much as the algorithms.")
+
+
 def claims(here: pathlib.Path, task: str) -> str:
     """The task's lines of tables/claims.md: the verdict per claim and its first two tests."""
     text = (here / "tables" / "claims.md").read_text()
@@ -96,8 +109,13 @@ def claims(here: pathlib.Path, task: str) -> str:
 
 
 def write(here: pathlib.Path, *, task: str, title: str, date: str, budget: str, horizon: int,
-          section: str, shared: dict[str, str] | None = None, before: str = "## Layout") -> None:
-    """Writes `here`/README.md and replaces (or inserts before `before`) the README's `section`."""
+          section: str, shared: dict[str, str] | None = None, before: str = "## Layout",
+          fixed_length: bool = False) -> None:
+    """Writes `here`/README.md and replaces (or inserts before `before`) the README's `section`.
+
+    ``fixed_length``: the task's episodes never end early (Reacher), so where the epsilon
+    schedule ends is stated in episodes.
+    """
     shared = shared or {}
     rel = here.relative_to(ROOT).as_posix()
     table, found = runs(here, task, shared)
@@ -120,7 +138,7 @@ Tables (`python -m experiments.table {rel}/runs --out {rel}/tables`):
 
 {t1}
 
-{(here / "tables" / "speed.md").read_text().strip()}
+{epsilon_line(here, task) + chr(10) + chr(10) if fixed_length else ""}{(here / "tables" / "speed.md").read_text().strip()}
 
 Claims of SPEC section 8 on {title} (`tables/claims.md`, Welch's t-test, level 0.05):
 

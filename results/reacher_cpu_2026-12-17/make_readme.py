@@ -25,4 +25,4 @@ if __name__ == "__main__":
                "update an environment step; RPSR-DQN explores 50 random episodes of 500 steps (Reacher's "
                "time limit lifted), fits and refines up to 100 BPTT epochs first",
         section="## Results so far: Reacher on the 2-core CPU", shared=SHARED,
-        before="## Results so far: CartPole on the 2-core CPU")
+        before="## Results so far: CartPole on the 2-core CPU", fixed_length=True)
