@@ -108,6 +108,19 @@ def claims(here: pathlib.Path, task: str) -> str:
     return "\n".join(keep)
 
 
+def put_section(block: str, section: str, before: str) -> None:
+    """Replaces the README's ``section`` (up to the next "## ") by ``block``, or inserts it before ``before``."""
+    readme = (ROOT / "README.md").read_text()
+    if section in readme:
+        start = readme.index(section)
+        end = readme.index("\n## ", start + 3) + 1
+        readme = readme[:start] + block + readme[end:]
+    else:
+        at = readme.index(before)
+        readme = readme[:at] + block + readme[at:]
+    (ROOT / "README.md").write_text(readme)
+
+
 def write(here: pathlib.Path, *, task: str, title: str, date: str, budget: str, horizon: int,
           section: str, shared: dict[str, str] | None = None, before: str = "## Layout",
           fixed_length: bool = False) -> None:
@@ -166,15 +179,7 @@ Claims on {title}:
 ![{figure}]({rel}/tables/curves_{task}_episodes.png)
 
 """
-    readme = (ROOT / "README.md").read_text()
-    if section in readme:
-        start = readme.index(section)
-        end = readme.index("\n## ", start + 3) + 1
-        readme = readme[:start] + block + readme[end:]
-    else:
-        at = readme.index(before)
-        readme = readme[:at] + block + readme[at:]
-    (ROOT / "README.md").write_text(readme)
+    put_section(block, section, before)
 
 
 def claim_summary(here: pathlib.Path) -> str:
@@ -231,12 +236,4 @@ RPSR-DQN is significantly lower, so its p is that of "RPSR-DQN lower":
 {claim_summary(here)}
 
 """
-    readme = (ROOT / "README.md").read_text()
-    if section in readme:
-        start = readme.index(section)
-        end = readme.index("\n## ", start + 3) + 1
-        readme = readme[:start] + block + readme[end:]
-    else:
-        at = readme.index(before)
-        readme = readme[:at] + block + readme[at:]
-    (ROOT / "README.md").write_text(readme)
+    put_section(block, section, before)
