@@ -109,14 +109,19 @@ def test_rpsp_learns_partially_observed_cartpole(tmp_path):
     assert last >= 2.0 * rand, (last, rand)
 
 
+def _vmapped(setup, abstract):
+    cfg, s, model = setup
+    agent, _ = rpsp.make_agent(s.venv, algorithms.agent_hyper(cfg), rpsp.RPSPHyper(rollout_len=8), fut_len=5)
+    models = jax.tree.map(lambda x: jnp.stack([x, x]), model)
+    init = jax.vmap(agent.init)
+    keys = jax.random.split(jax.random.PRNGKey(1), 2)
+    return agent, (jax.eval_shape(init, keys, models) if abstract else jax.jit(init)(keys, models))
+
+
 def test_update_is_a_real_cond_under_the_loops_vmap(setup):
     """Under the loop's named seed vmap the segment update stays a cond (skipped on K - 1 of
-    K steps), not a select that computes it every step; the step's results are unchanged."""
-    cfg, s, model = setup
-    hp = algorithms.agent_hyper(cfg)
-    agent, _ = rpsp.make_agent(s.venv, hp, rpsp.RPSPHyper(rollout_len=8), fut_len=5)
-    models = jax.tree.map(lambda x: jnp.stack([x, x]), model)
-    states = jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(1), 2), models)
+    K steps), not a select that computes it every step (traced only, nothing compiled)."""
+    agent, states = _vmapped(setup, abstract=True)
 
     def batched_preds(closed):  # predicates of the top-level conds of a jaxpr
         return [e.invars[0].aval.shape for e in closed.jaxpr.eqns if e.primitive.name == "cond"]
@@ -125,6 +130,14 @@ def test_update_is_a_real_cond_under_the_loops_vmap(setup):
     plain = jax.make_jaxpr(jax.vmap(agent.step))(states)
     assert batched_preds(named) == [()]  # one cond, on an unbatched predicate
     assert batched_preds(plain) == []  # without the axis name it is a select
+
+
+# Opt-in (-m slow) since 2026-12-17 for CI time (two compiles of the vmapped step, about
+# 50 s); the learning test above runs the named-vmap cond through the training loop.
+@pytest.mark.slow
+def test_cond_and_select_steps_give_the_same_results(setup):
+    """The named vmap's cond and the plain vmap's select step alike, past one update."""
+    agent, states = _vmapped(setup, abstract=False)
     run_named = jax.jit(jax.vmap(agent.step, axis_name=loop.SEED_AXIS_NAME))
     run_plain = jax.jit(jax.vmap(agent.step))
     a = b = states

@@ -105,8 +105,12 @@ def test_out_of_range_indices_are_clipped():
 def test_reset_keys_and_dtypes(name):
   env = envs.make(name)
   reset = jax.jit(jax.vmap(env.reset))
-  keys = jax.random.split(jax.random.PRNGKey(3), 8)
+  # Reacher's target statistics below need 4000 states: one batch (one MJX compile), its
+  # first 8 for the checks of every task.
+  keys = jax.random.split(jax.random.PRNGKey(3), 4000 if name == "reacher" else 8)
   a, b = reset(keys), reset(keys)
+  many = a
+  a, b = jax.tree.map(lambda x: x[:8], a), jax.tree.map(lambda x: x[:8], b)
   chex_equal = jax.tree.map(lambda x, y: np.testing.assert_array_equal(x, y), a, b)
   del chex_equal
   full = np.asarray(a.info["full_obs"])
@@ -118,8 +122,7 @@ def test_reset_keys_and_dtypes(name):
   for k in ("terminated", "truncation"):
     np.testing.assert_array_equal(a.info[k], 0.0)
   if name == "reacher":  # target uniform in the disk of radius 0.2, zero velocity
-    keys = jax.random.split(jax.random.PRNGKey(4), 4000)
-    s = reset(keys)
+    s = many
     tgt = np.asarray(s.pipeline_state.qpos[:, 2:])
     r = np.linalg.norm(tgt, axis=1)
     assert r.max() < 0.2 and abs(np.mean(r < 0.1) - 0.25) < 0.03  # area fraction

@@ -44,12 +44,15 @@ def _ours(env, keys, actions):
   return jax.jit(jax.vmap(one))(keys, actions)
 
 
-@pytest.mark.parametrize("name", envs.ENV_NAMES)
+# Swimmer and Reacher opt-in (-m slow) since 2026-12-17 for CI time (about 75 s each of
+# MJX compiles in a child process); the default suite keeps CartPole here and the
+# one-step float32 parity of both MJX tasks (test_envs_parity_f32.py).
+@pytest.mark.parametrize("name", ["cartpole", *(pytest.param(n, marks=pytest.mark.slow) for n in ("reacher", "swimmer"))])
 def test_float64_trajectory_parity(name):
   if not jax.config.jax_enable_x64:
     child_env = dict(os.environ, JAX_ENABLE_X64="1")
     res = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider",
+        [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-n", "0", "-m", "",
          f"{__file__}::test_float64_trajectory_parity[{name}]"],
         env=child_env, capture_output=True, text=True, timeout=900)
     print(res.stdout[-3000:])

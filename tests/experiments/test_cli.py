@@ -206,6 +206,11 @@ def test_real_multirun_two_values(tmp_path):
     check_complete(tmp_path / "sweep" / "1-cartpole-dqn_1frame", 2, 3)
 
 
+# Opt-in (-m slow) since 2026-12-17: two Reacher training compiles, about 170 s of CI
+# time. The default suite round-trips an MJX state through the Checkpointer
+# (tests/train/test_checkpoint.py::test_mjx_env_state_round_trip) and resumes
+# CartPole runs through the CLI (test_real_resume_same_run_dir) and after SIGKILL.
+@pytest.mark.slow
 def test_real_mjx_run_checkpoints_and_resumes(tmp_path):
     # An MJX task through the whole CLI: its state (MJX data, zero-size contact
     # arrays included) is checkpointed and restored by a resume.

@@ -46,6 +46,11 @@ from rpsr_jax.envs.rollout import random_episodes
 sys.path.insert(0, os.path.dirname(__file__))
 from _helpers import filter_states, ridge_r2  # noqa: E402
 
+# Opt-in (-m slow) since 2026-12-17: fitting the model at the paper's exploration budget
+# took about 170 s of CI time. The default suite checks the same estimator on CartPole
+# (test_cartpole_model.py) and the fit's properties on small data (test_fit.py).
+pytestmark = pytest.mark.slow
+
 MASK = [0, 1, 2]  # the paper's observed angles
 VEL = [3, 4, 5, 6, 7]  # the masked velocities
 N_TRAIN, N_TEST, T = 50, 20, 500  # SPEC sec. 2: 50 episodes of 500 steps

@@ -220,3 +220,24 @@ def test_sigkill_right_after_save_leaves_a_complete_checkpoint(tmp_path):
     state, step, extra = Checkpointer(tmp_path, "h").restore(make_state())
     assert step == 5 and extra == {"ok": True}
     assert_tree_equal(state, make_state(4.0))
+
+
+def test_mjx_env_state_round_trip(tmp_path):
+    """A vmapped Reacher state (brax State around MJX data, zero-size contact arrays
+    included) saved and restored into another state of the same shapes: the restored
+    state is the saved one, leaf by leaf, with the same pytree types. (The same through
+    the whole CLI, resume included: the opt-in test_cli.py::test_real_mjx_run_checkpoints_and_resumes.)"""
+    from rpsr_jax import envs
+
+    env = envs.make("reacher")
+    reset = jax.jit(jax.vmap(env.reset))
+    saved = reset(jax.random.split(jax.random.PRNGKey(0), 2))
+    like = reset(jax.random.split(jax.random.PRNGKey(1), 2))
+    assert any(np.size(x) == 0 for x in jax.tree.leaves(saved)), "expected zero-size MJX leaves"
+    assert not np.array_equal(np.asarray(saved.obs), np.asarray(like.obs))
+    ck = Checkpointer(tmp_path, "h")
+    ck.save(3, saved)
+    state, step, _ = Checkpointer(tmp_path, "h").restore(like)
+    assert step == 3
+    assert_tree_equal(state, saved)
+    assert type(state.pipeline_state) is type(saved.pipeline_state)

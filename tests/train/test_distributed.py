@@ -167,7 +167,7 @@ _SCRIPT = textwrap.dedent("""
                 s = loop.train(cfg, run)
             res[f"{name}-{d}"] = {"devices": s["devices"], "warnings": [str(x.message) for x in w]}
     # Preparation on the CPU devices (2 of the 8 take the 2 seeds), training on one device.
-    if "rpsr2" not in parts:
+    if "cpuprep" not in parts:
         json.dump(res, open(f"{out}/res.json", "w")); sys.exit(0)
     run = f"{out}/rpsr2-cpuprep"
     cfg = from_dict({"algo": RPSR, "seeds": 2, "run_dir": run, "train": {
@@ -201,13 +201,19 @@ def _sharded_runs(tmp_path, parts):
 
 
 def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
-    """RPSR-DQN's seeds over 2 devices (fit and filter inside shard_map) against 1 device;
-    fewer seeds than devices, over the devices that divide them evenly (with a warning):
-    the train.prepare_on=cpu run (2 seeds prepared over 2 of the 8 CPU devices, trained
-    on 1) gives the same episodes. DQN-kframes over 4 and 2 devices is also in the
-    default suite (test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run);
-    over 8: the opt-in test below."""
-    res = _sharded_runs(tmp_path, ["rpsr2"])
+    """RPSR-DQN's seeds over 2 devices (fit and filter inside shard_map) against 1 device.
+    DQN-kframes over 4 and 2 devices is also in the default suite
+    (test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run); over 8 and
+    the train.prepare_on=cpu run: the opt-in tests below."""
+    _sharded_runs(tmp_path, ["rpsr2"])
+
+
+@pytest.mark.slow
+def test_cpu_prepared_run_equals_the_one_device_run(tmp_path):
+    """Fewer seeds than devices go over the devices that divide them evenly (with a
+    warning): the train.prepare_on=cpu run (2 seeds prepared over 2 of the 8 CPU devices,
+    trained on 1) gives the episodes of the 1-device run (opt-in since 2026-12-17: CI time)."""
+    res = _sharded_runs(tmp_path, ["rpsr2", "cpuprep"])
     assert len(res["rpsr2-cpuprep"]["devices"]) == 1
     assert any("split over 2 of 8 devices" in w for w in res["rpsr2-cpuprep"]["warnings"])
     assert _rows(tmp_path / "rpsr2-cpuprep") == _rows(tmp_path / "rpsr2-1")
