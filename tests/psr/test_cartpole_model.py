@@ -43,6 +43,13 @@ RCFG = psr.RefineConfig(max_epochs=5)
 N_REFINE = 150
 
 
+# Opt-in (-m slow) since 2026-12-17: fitting at 1,000 exploration episodes and the
+# refinement took about 150 s of CI time. The default suite checks the estimator on
+# the linear-Gaussian system (test_fit.py::test_model_models_linear_gaussian), that
+# refinement lowers the held-out horizon loss (test_fit.py) and, on CartPole,
+# RPSR-DQN's learning test, which asserts that refinement lowered the held-out error.
+pytestmark = pytest.mark.slow
+
 def _episodes(key, n):
     env = envs.make("cartpole", obs_mask="full")
     ep = random_episodes(env, key, n, 200)

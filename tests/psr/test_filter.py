@@ -43,10 +43,15 @@ class FilterUpdateTest(chex.TestCase):
                                        rtol=1e-4, atol=1e-5)
 
 
+# Five fitted filters with eight held-out streams each (ten with four until 2026-12-17:
+# the fits are the cost, so the same 40 streams come from half the fits, for CI time).
+NUM_FITTED, NUM_STREAMS = 5, 8
+
+
 @pytest.fixture(scope="module")
 def fitted():
-    """Ten 2SR-fitted filters at SIZES with four 200-step held-out feature streams each."""
-    return fitted_filters(10, t=200, num_streams=4)
+    """NUM_FITTED 2SR-fitted filters at SIZES with NUM_STREAMS 200-step held-out feature streams each."""
+    return fitted_filters(NUM_FITTED, t=200, num_streams=NUM_STREAMS)
 
 
 def _f64(x):
@@ -72,7 +77,7 @@ def _perturbation_growth(P, q0, po, pa, starts=(0, 50, 100, 150), rel=1e-6):
 @pytest.mark.parametrize("scan", [psr.filter_scan, psr.filter_scan_hoisted],
                          ids=["stepwise", "hoisted"])
 @settings(max_examples=8, deadline=None)
-@given(key=st.integers(0, 9), stream=st.integers(0, 3))
+@given(key=st.integers(0, NUM_FITTED - 1), stream=st.integers(0, NUM_STREAMS - 1))
 def test_scan_float32_vs_float64_reference_200_steps(fitted, scan, key, stream):
     """The float32 JAX scan against the float64 NumPy reference over 200 steps.
 

@@ -202,9 +202,8 @@ def _sharded_runs(tmp_path, parts):
 
 def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
     """RPSR-DQN's seeds over 2 devices (fit and filter inside shard_map) against 1 device.
-    DQN-kframes over 4 and 2 devices is also in the default suite
-    (test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run); over 8 and
-    the train.prepare_on=cpu run: the opt-in tests below."""
+    DQN-kframes over 8 devices, over 4 and 2 with a kill and a resume, and the
+    train.prepare_on=cpu run: the opt-in tests below."""
     _sharded_runs(tmp_path, ["rpsr2"])
 
 
@@ -235,6 +234,10 @@ _RESUME_ARGS = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_
                 "algo.dqn.buffer_capacity=4000"]
 
 
+# Opt-in (-m slow) since 2026-12-17 for CI time (about 100 s): the default suite kills and
+# resumes an RPSR-DQN run (test_loop.py::test_sigkill_then_resume_equals_uninterrupted)
+# and checks sharded against unsharded episodes (above).
+@pytest.mark.slow
 def test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run(tmp_path):
     one, killed = tmp_path / "one", tmp_path / "killed"
     p = _cli([*_RESUME_ARGS, "train.devices=1", f"run_dir={one}"], _env())

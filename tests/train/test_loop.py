@@ -158,8 +158,8 @@ ALGOS = {
 }
 
 
-# dqn_kframes is opt-in (-m slow) for test time: the default suite kills and resumes a
-# dqn_kframes run in test_distributed.py (resumed on another device mesh).
+# dqn_kframes is opt-in (-m slow) for test time, like its kill and resume on another
+# device mesh in test_distributed.py; RPSR-DQN's kill and resume is the default suite's.
 @pytest.mark.parametrize("algo", ["rpsr_dqn", pytest.param("dqn_kframes", marks=pytest.mark.slow)])
 def test_sigkill_then_resume_equals_uninterrupted(tmp_path, algo):
     full, killed = tmp_path / "full", tmp_path / "killed"
