@@ -235,6 +235,10 @@ def train(cfg, run_dir) -> dict:
         counts = [int(c) for c in extra["episodes_per_seed"]]
         rd.truncate_to(dict(zip(seeds.tolist(), counts)))
         prep_seconds = float(extra.get("prepare_seconds", float("nan")))
+        # The run's time before this process, up to its last checkpoint (what a kill lost after it
+        # is redone here, so not counted twice); unknown for checkpoints written before 2026-12-17.
+        elapsed_before = float(extra.get("elapsed_seconds", float("nan")))
+        resumed_at = chunks_done
         print(f"resumed {run_dir} at chunk {chunks_done} ({min(counts)} episodes on the slowest seed)", flush=True)
     else:
         t0 = time.time()
@@ -245,7 +249,9 @@ def train(cfg, run_dir) -> dict:
         prep_seconds = time.time() - t0
         print(f"prepared in {prep_seconds:.1f} s, compile included", flush=True)
         chunks_done, counts = 0, [0] * num_seeds
-        ckpt.save(0, (state, report), {"episodes_per_seed": counts, "prepare_seconds": prep_seconds})
+        elapsed_before, resumed_at = 0.0, None
+        ckpt.save(0, (state, report), {"episodes_per_seed": counts, "prepare_seconds": prep_seconds,
+                                       "elapsed_seconds": time.time() - t_start})
     report_host = _report_to_host(report)
     rd.write_filter_errors(report_host)
 
@@ -284,7 +290,8 @@ def train(cfg, run_dir) -> dict:
                 ckpt.save(
                     chunks_done,
                     (state, report),
-                    {"episodes_per_seed": counts, "prepare_seconds": prep_seconds},
+                    {"episodes_per_seed": counts, "prepare_seconds": prep_seconds,
+                     "elapsed_seconds": elapsed_before + time.time() - t_start},
                 )
                 since_ckpt = 0
             if bar is not None:
@@ -304,7 +311,10 @@ def train(cfg, run_dir) -> dict:
     wall = time.time() - t_start
     _save_final_params(rd.path, state)
     extra_summary = {
-        "wall_seconds": wall,
+        # A resumed run: its processes' times up to each one's last checkpoint, plus this one's.
+        "wall_seconds": elapsed_before + wall,
+        "wall_seconds_this_process": wall,
+        "resumed_at_chunk": resumed_at,
         "prepare_seconds": prep_seconds,
         "chunks": chunks_done,
         "env_steps_per_seed_run": chunks_done * chunk_steps * num_envs,

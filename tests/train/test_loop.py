@@ -1,6 +1,7 @@
 """The training loop: determinism, per-seed independence, SIGKILL + resume equals uninterrupted."""
 
 import csv
+import json
 import os
 import re
 import subprocess
@@ -177,3 +178,9 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, algo):
     assert p.returncode == 0, out
     assert "resumed" in out
     assert _rows(killed) == _rows(full)
+    # The summary's wall time is the whole run's: the killed process's time up to its last
+    # checkpoint (its preparation at least) plus the resumed process's.
+    one, two = (json.loads((d / "summary.json").read_text()) for d in (full, killed))
+    assert one["wall_seconds"] == one["wall_seconds_this_process"] and one["resumed_at_chunk"] is None
+    assert two["resumed_at_chunk"] >= 1
+    assert two["wall_seconds"] >= two["wall_seconds_this_process"] + two["prepare_seconds"] > 0
