@@ -226,6 +226,10 @@ def train(cfg, run_dir) -> dict:
     chunk = make_chunk(setup, chunk_steps, mesh)
     t_start = time.time()
 
+    def ckpt_meta() -> dict:  # the checkpoint's metadata, read when it is saved
+        return {"episodes_per_seed": counts, "prepare_seconds": prep_seconds,
+                "elapsed_seconds": elapsed_before + time.time() - t_start}
+
     latest = ckpt.latest_step() if cfg.resume else None
     if latest is not None:
         target = jax.eval_shape(lambda kp, ka: (lambda pr: (init(ka, pr[0]), pr[1]))(prepare(kp)), k_prep, k_agent)
@@ -250,8 +254,7 @@ def train(cfg, run_dir) -> dict:
         print(f"prepared in {prep_seconds:.1f} s, compile included", flush=True)
         chunks_done, counts = 0, [0] * num_seeds
         elapsed_before, resumed_at = 0.0, None
-        ckpt.save(0, (state, report), {"episodes_per_seed": counts, "prepare_seconds": prep_seconds,
-                                       "elapsed_seconds": time.time() - t_start})
+        ckpt.save(0, (state, report), ckpt_meta())
     report_host = _report_to_host(report)
     rd.write_filter_errors(report_host)
 
@@ -287,12 +290,7 @@ def train(cfg, run_dir) -> dict:
             since_ckpt += 1
             done_all = min(counts) >= target_episodes
             if since_ckpt >= cfg.train.checkpoint_every or done_all:
-                ckpt.save(
-                    chunks_done,
-                    (state, report),
-                    {"episodes_per_seed": counts, "prepare_seconds": prep_seconds,
-                     "elapsed_seconds": elapsed_before + time.time() - t_start},
-                )
+                ckpt.save(chunks_done, (state, report), ckpt_meta())
                 since_ckpt = 0
             if bar is not None:
                 rate = steps_loop / max(time.time() - t_loop, 1e-9)
