@@ -42,6 +42,37 @@ def seed_counts(here: pathlib.Path) -> str:
     return " or ".join(str(n) for n in sorted(counts))
 
 
+def first_part(log: str) -> tuple[float, int, float] | None:
+    """(preparation s, episodes, progress-bar s at them) from the log of a run's killed first process.
+
+    The bar starts after the preparation and is updated after each chunk's checkpoint, so its
+    last reading is that process's training time up to its last checkpoint (or just after it).
+    """
+    prep = re.search(r"prepared in ([0-9.]+) s", log)
+    bars = re.findall(r"\| (\d+)/\d+ \[(?:(\d+):)?(\d+):(\d+)<", log)
+    if not prep or not bars:
+        return None
+    n, h, m, sec = bars[-1]
+    return float(prep[1]), int(n), 3600 * int(h or 0) + 60 * int(m) + int(sec)
+
+
+def wall(here: pathlib.Path, task: str, algo: str, s: dict) -> str:
+    """The run's wall time: summary.json's, or for a run resumed from a checkpoint written before
+    checkpoints kept the elapsed time (wall_seconds null), the resumed process's time plus what the
+    first process's log (logs/run-<task>-<algo>.part1.log) shows of its time up to the checkpoint."""
+    if s.get("wall_seconds") is not None:
+        return f"{s['wall_seconds']:.0f} s"
+    this = f"{s['wall_seconds_this_process']:.0f} s resumed at chunk {s['resumed_at_chunk']}"
+    part = here / "logs" / f"run-{task}-{algo}.part1.log"
+    got = first_part(part.read_text()) if part.is_file() else None
+    if got is None:
+        return this + " (the first process's time is not known)"
+    prep, n, bar = got
+    return (f"&ge; {s['wall_seconds_this_process'] + prep + bar:.0f} s: {this}, after a first process's "
+            f"{prep:.0f} s of preparation and {bar:.0f} s to episode {n} (`logs/{part.name}`; its time "
+            f"before the preparation is not in the log)")
+
+
 def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, list[str]]:
     """The table of runs (episodes, env steps, wall time, RSS, command) and the algorithms found."""
     rows = ["| run | episodes a seed | env steps a seed (min-max) | wall time (preparation) | peak RSS | command |",
@@ -55,9 +86,10 @@ def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, li
         t = time_v((here / "logs" / f"run-{task}-{algo}.log").read_text())
         steps = [int(v) for v in s["env_steps_per_seed"].values()]
         eps = json.loads((d / "config.json").read_text())["config"]["train"]["episodes"]
-        prep = f" ({s['prepare_seconds']:.0f} s)" if s.get("prepare_seconds") else ""
+        # (a resumed run's wall() text states its preparation)
+        prep = f" ({s['prepare_seconds']:.0f} s)" if s.get("prepare_seconds") and s.get("wall_seconds") is not None else ""
         cmd = re.sub(r"^timeout \d+ ", "", t.get("command", "?"))  # the runs' own time limits
-        rows.append(f"| {task}-{algo} | {eps} | {span(steps)} | {s['wall_seconds']:.0f} s{prep} | "
+        rows.append(f"| {task}-{algo} | {eps} | {span(steps)} | {wall(here, task, algo, s)}{prep} | "
                     f"{t.get('rss_gib', float('nan')):.1f} GiB | `{cmd}` |")
         found.append(algo)
     notes = [shared[a] for a in found if a in shared]

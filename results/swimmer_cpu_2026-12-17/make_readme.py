@@ -12,7 +12,14 @@ sys.path.insert(0, str(HERE.parent))
 import cpu_readme  # noqa: E402  (results/cpu_readme.py)
 
 # What else ran on the machine during a run (its wall time is then not a clean timing).
-SHARED: dict[str, str] = {}
+SHARED: dict[str, str] = {
+    "dqn_kframes": "DQN-kframes ran in two processes: the first (2026-12-17, 15:23-15:52 UTC) was stopped at "
+                   "the end of that session after its checkpoint at episode 250; the second resumed it "
+                   "(`resume=true`, 16:36-18:10 UTC). Its checkpoints predate the elapsed time kept in "
+                   "checkpoints, so summary.json's wall_seconds is null and the row adds the first log's "
+                   "figures. From 16:46 to 16:54 UTC an 8-minute CartPole measurement of checkpoint cost ran "
+                   "beside the second process on the same 2 cores, so its wall time is not a clean timing.",
+}
 
 if __name__ == "__main__":
     cpu_readme.write(
@@ -20,5 +27,5 @@ if __name__ == "__main__":
         budget="`budget=paper`: 1,000 episodes of 1,000 steps a seed, one environment a seed and one gradient "
                "update an environment step; RPSR-DQN explores 50 random episodes of 500 steps, fits and "
                "refines up to 100 BPTT epochs first",
-        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN and DQN-1frame)", shared=SHARED,
+        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame and DQN-kframes)", shared=SHARED,
         before="## Results so far: Reacher on the 2-core CPU", fixed_length=True)
