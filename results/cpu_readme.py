@@ -57,11 +57,13 @@ def first_part(log: str) -> tuple[float, int, float] | None:
 
 
 def wall(here: pathlib.Path, task: str, algo: str, s: dict) -> str:
-    """The run's wall time: summary.json's, or for a run resumed from a checkpoint written before
-    checkpoints kept the elapsed time (wall_seconds null), the resumed process's time plus what the
-    first process's log (logs/run-<task>-<algo>.part1.log) shows of its time up to the checkpoint."""
+    """The run table's "wall time (preparation)" cell: summary.json's, or for a run resumed from a
+    checkpoint written before checkpoints kept the elapsed time (wall_seconds null), the resumed
+    process's time plus what the first process's log (logs/run-<task>-<algo>.part1.log) shows of
+    its time up to the checkpoint."""
     if s.get("wall_seconds") is not None:
-        return f"{s['wall_seconds']:.0f} s"
+        prep = f" ({s['prepare_seconds']:.0f} s)" if s.get("prepare_seconds") else ""
+        return f"{s['wall_seconds']:.0f} s{prep}"
     this = f"{s['wall_seconds_this_process']:.0f} s resumed at chunk {s['resumed_at_chunk']}"
     part = here / "logs" / f"run-{task}-{algo}.part1.log"
     got = first_part(part.read_text()) if part.is_file() else None
@@ -86,10 +88,8 @@ def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, li
         t = time_v((here / "logs" / f"run-{task}-{algo}.log").read_text())
         steps = [int(v) for v in s["env_steps_per_seed"].values()]
         eps = json.loads((d / "config.json").read_text())["config"]["train"]["episodes"]
-        # (a resumed run's wall() text states its preparation)
-        prep = f" ({s['prepare_seconds']:.0f} s)" if s.get("prepare_seconds") and s.get("wall_seconds") is not None else ""
         cmd = re.sub(r"^timeout \d+ ", "", t.get("command", "?"))  # the runs' own time limits
-        rows.append(f"| {task}-{algo} | {eps} | {span(steps)} | {wall(here, task, algo, s)}{prep} | "
+        rows.append(f"| {task}-{algo} | {eps} | {span(steps)} | {wall(here, task, algo, s)} | "
                     f"{t.get('rss_gib', float('nan')):.1f} GiB | `{cmd}` |")
         found.append(algo)
     notes = [shared[a] for a in found if a in shared]
