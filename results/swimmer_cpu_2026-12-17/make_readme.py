@@ -27,5 +27,5 @@ if __name__ == "__main__":
         budget="`budget=paper`: 1,000 episodes of 1,000 steps a seed, one environment a seed and one gradient "
                "update an environment step; RPSR-DQN explores 50 random episodes of 500 steps, fits and "
                "refines up to 100 BPTT epochs first",
-        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame and DQN-kframes)", shared=SHARED,
+        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame, DQN-kframes and DQN-full)", shared=SHARED,
         before="## Results so far: Reacher on the 2-core CPU", fixed_length=True)
