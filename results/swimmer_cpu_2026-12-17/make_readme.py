@@ -19,6 +19,14 @@ SHARED: dict[str, str] = {
                    "checkpoints, so summary.json's wall_seconds is null and the row adds the first log's "
                    "figures. From 16:46 to 16:54 UTC an 8-minute CartPole measurement of checkpoint cost ran "
                    "beside the second process on the same 2 cores, so its wall time is not a clean timing.",
+    "drqn": "DRQN ran in four processes, each stopped by SIGTERM a few seconds after a checkpoint had been "
+            "committed and resumed from it (`resume=true`): 2026-12-17 18:11-19:16 UTC (to episode 280), "
+            "19:37-20:04 (to 380), 21:53-22:19 (to 490) and 22:34 to 2026-12-18 00:08 UTC (to 1,000); their "
+            "logs are `run-swimmer-drqn.part1.log` to `.part3.log` and `run-swimmer-drqn.log`. summary.json's "
+            "wall_seconds adds each process's time up to its last checkpoint (kept in the checkpoints), so it "
+            "leaves out the episodes run after a checkpoint and lost at each stop. For about 20 s from 21:53 UTC "
+            "the DQN-full filing (`experiments.table`, the README scripts) ran beside the third process; the "
+            "`device` tool's calls (packing the working tree) and short `ls`/`tail` checks ran beside all four.",
 }
 
 if __name__ == "__main__":
@@ -27,5 +35,5 @@ if __name__ == "__main__":
         budget="`budget=paper`: 1,000 episodes of 1,000 steps a seed, one environment a seed and one gradient "
                "update an environment step; RPSR-DQN explores 50 random episodes of 500 steps, fits and "
                "refines up to 100 BPTT epochs first",
-        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame, DQN-kframes and DQN-full)", shared=SHARED,
+        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame, DQN-kframes, DQN-full and DRQN)", shared=SHARED,
         before="## Results so far: Reacher on the 2-core CPU", fixed_length=True)
