@@ -26,7 +26,8 @@ SHARED: dict[str, str] = {
             "wall_seconds adds each process's time up to its last checkpoint (kept in the checkpoints), so it "
             "leaves out the episodes run after a checkpoint and lost at each stop. For about 20 s from 21:53 UTC "
             "the DQN-full filing (`experiments.table`, the README scripts) ran beside the third process; the "
-            "`device` tool's calls (packing the working tree) and short `ls`/`tail` checks ran beside all four.",
+            "`device` tool's calls (packing the working tree) ran beside the second to fourth, and short "
+            "`ls`/`tail` checks beside all four.",
 }
 
 if __name__ == "__main__":
