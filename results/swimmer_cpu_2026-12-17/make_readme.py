@@ -28,6 +28,15 @@ SHARED: dict[str, str] = {
             "the DQN-full filing (`experiments.table`, the README scripts) ran beside the third process; the "
             "`device` tool's calls (packing the working tree) ran beside the second to fourth, and short "
             "`ls`/`tail` checks beside all four.",
+    "rpsp": "RPSP ran in two processes: the first (2026-12-18, 00:10-01:15 UTC) was stopped by SIGTERM at the "
+            "end of that session after its checkpoint at episode 720 had been committed; the second resumed it "
+            "(`resume=true`, from 01:30 UTC). Their logs are `run-swimmer-rpsp.part1.log` and "
+            "`run-swimmer-rpsp.log`. summary.json's wall_seconds adds each process's time up to its last "
+            "checkpoint (kept in the checkpoints), so it leaves out the episodes lost at the stop. During the "
+            "first process's first 10 minutes the DRQN filing's `git` commands, a `duplicates` check, a "
+            "one-off `python3 -c` over a CSV and two `device` calls (packing the working tree) ran beside it, "
+            "and at 00:36 UTC the README scripts for a few seconds; `device` calls ran beside the second "
+            "process (starting 01:31, 01:36 and 01:48 UTC); short `ls`/`tail`/`grep` checks ran beside both.",
 }
 
 if __name__ == "__main__":
@@ -36,5 +45,5 @@ if __name__ == "__main__":
         budget="`budget=paper`: 1,000 episodes of 1,000 steps a seed, one environment a seed and one gradient "
                "update an environment step; RPSR-DQN explores 50 random episodes of 500 steps, fits and "
                "refines up to 100 BPTT epochs first",
-        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame, DQN-kframes, DQN-full and DRQN)", shared=SHARED,
+        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame, DQN-kframes, DQN-full, DRQN and RPSP)", shared=SHARED,
         before="## Results so far: Reacher on the 2-core CPU", fixed_length=True)
