@@ -39,6 +39,45 @@ SHARED: dict[str, str] = {
             "process (starting 01:31, 01:36 and 01:48 UTC); short `ls`/`tail`/`grep` checks ran beside both.",
 }
 
+def greedy_note() -> str:
+    """The DQN-full diagnostic (`greedy_check.py` -> tables/greedy_check.json, the runs' CSVs), no figure typed."""
+    import csv
+    import json
+    import statistics
+
+    g = json.loads((HERE / "tables" / "greedy_check.json").read_text())
+
+    def q_vs_g(algo: str) -> str:
+        row = g[algo]["by_epsilon"]["0.0"]
+        q = row["max_q_at_start"]
+        return (f"{statistics.median(q):.4g} (range {min(q):.4g} to {max(q):.4g}) against "
+                f"{statistics.median(row['discounted_return_from_start']):.3g}")
+
+    def early(algo: str) -> str:
+        cfg = json.loads((HERE / "runs" / f"swimmer-{algo}" / "config.json").read_text())["config"]
+        start = int(cfg["algo"]["dqn"]["learning_starts_episodes"])
+        with open(HERE / "runs" / f"swimmer-{algo}" / "episodes.csv") as fh:
+            x = [float(r["return"]) for r in csv.DictReader(fh) if start <= int(r["episode"]) < 2 * start]
+        return f"{statistics.mean(x):.3g}"
+
+    full, one = g["dqn_full"], g["dqn_1frame"]
+    assert full["key"] == one["key"] and full["gamma"] == one["gamma"]
+    return (
+        "**DQN-full on Swimmer is no upper bound here: its Q-values diverged.** "
+        "`python results/swimmer_cpu_2026-12-17/greedy_check.py` rolls each seed's final Q-network out for one "
+        f"episode of {full['steps']:,} steps from a fresh reset with epsilon 0 (`tables/greedy_check.json`, the "
+        "same rollout keys for both; the final parameters are in `runs/swimmer-dqn_{full,1frame}/final_params.npz`). "
+        f"The largest Q-value at the first state, median over the {full['seeds']} seeds, against the median "
+        f"discounted return (gamma {full['gamma']}) then collected from that state: DQN-full {q_vs_g('dqn_full')}; "
+        f"DQN-1frame {q_vs_g('dqn_1frame')}. DQN-full fell behind as soon as learning started: its across-seed "
+        f"mean return over the 50 episodes after `learning_starts_episodes` is {early('dqn_full')}, DQN-1frame's "
+        f"{early('dqn_1frame')} (the first 50 random-policy episodes are the same for both). Its observation adds "
+        "the five velocities, unscaled as gymnasium gives them, to the three angles; the DQN settings are the "
+        "paper's for every algorithm (squared TD loss, no input scaling). Whether a Huber loss, input scaling or "
+        "a smaller learning rate would cure it was not tested."
+    )
+
+
 if __name__ == "__main__":
     cpu_readme.write(
         HERE, task="swimmer", title="Swimmer", date="2026-12-17", horizon=10,
@@ -46,4 +85,4 @@ if __name__ == "__main__":
                "update an environment step; RPSR-DQN explores 50 random episodes of 500 steps, fits and "
                "refines up to 100 BPTT epochs first",
         section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame, DQN-kframes, DQN-full, DRQN and RPSP)", shared=SHARED,
-        before="## Results so far: Reacher on the 2-core CPU", fixed_length=True)
+        before="## Results so far: Reacher on the 2-core CPU", fixed_length=True, notes=greedy_note())
