@@ -2,7 +2,8 @@
 
     python results/swimmer_cpu_2026-12-17/greedy_check.py
 
-For each seed's final Q-network (`runs/swimmer-<algo>/final_params.npz`) one episode of 1,000 steps from a fresh
+For each seed's final Q-network (`runs/swimmer-<algo>/final_params.npz`, and those of the short DQN-full check runs
+under `checks/` where present) one episode of 1,000 steps from a fresh
 reset (its own key), with epsilon 0 and 0.1, on the observation the run trained on. Records the return, the largest
 Q-value at the first state against the discounted return (gamma of the run's config) collected from it, the mean of
 max_a Q over the episode, and how far the observations range. Writes `tables/greedy_check.json` and prints a table.
@@ -22,9 +23,10 @@ from rpsr_jax import envs
 from rpsr_jax.agents.networks import QNetwork
 
 HERE = pathlib.Path(__file__).resolve().parent
-ALGOS = ("dqn_full", "dqn_1frame")
+RUNS = ("runs/swimmer-dqn_full", "runs/swimmer-dqn_1frame", "checks/swimmer-dqn_full-150ep",
+        "checks/swimmer-dqn_full-150ep-lr1e-5")
 EPSILONS = (0.0, 0.1)
-KEY = 123  # rollout keys: split(PRNGKey(KEY), seeds); the same for both algorithms
+KEY = 123  # rollout keys: split(PRNGKey(KEY), seeds); the same for every run
 
 
 def load_params(path: pathlib.Path) -> dict:
@@ -39,9 +41,9 @@ def load_params(path: pathlib.Path) -> dict:
     return tree
 
 
-def check(algo: str) -> dict:
-    run = HERE / "runs" / f"swimmer-{algo}"
+def check(run: pathlib.Path) -> dict:
     cfg = json.loads((run / "config.json").read_text())["config"]
+    algo = cfg["algo"]["name"]
     env = envs.make("swimmer", obs_mask="full" if algo == "dqn_full" else cfg["env"]["obs_mask"],
                     actions=cfg["env"]["actions"], max_steps=cfg["env"]["max_steps"])
     net = QNetwork(hidden=tuple(cfg["algo"]["dqn"]["hidden"]), n_actions=env.n_actions)
@@ -64,7 +66,8 @@ def check(algo: str) -> dict:
         _, (r, full_obs, qmax) = jax.lax.scan(body, state, jax.random.split(key, steps))
         return r, full_obs, qmax
 
-    out = {"gamma": gamma, "seeds": seeds, "steps": steps, "key": KEY, "by_epsilon": {}}
+    out = {"algo": algo, "lr": float(cfg["algo"]["dqn"]["lr"]), "episodes": int(cfg["train"]["episodes"]),
+           "gamma": gamma, "seeds": seeds, "steps": steps, "key": KEY, "by_epsilon": {}}
     keys = jax.random.split(jax.random.PRNGKey(KEY), seeds)
     for eps in EPSILONS:
         r, full_obs, qmax = (np.asarray(x) for x in
@@ -81,15 +84,15 @@ def check(algo: str) -> dict:
 
 
 def main() -> None:
-    results = {algo: check(algo) for algo in ALGOS}
+    results = {name: check(HERE / name) for name in RUNS if (HERE / name / "final_params.npz").exists()}
     path = HERE / "tables" / "greedy_check.json"
     path.write_text(json.dumps(results, indent=1) + "\n")
-    print(f"{'algo':<11} {'eps':>4} {'return (median)':>16} {'disc. return (median)':>22} "
+    print(f"{'run':<34} {'eps':>4} {'return (median)':>16} {'disc. return (median)':>22} "
           f"{'max Q at start (median)':>24} {'mean max Q (min-max)':>22}")
-    for algo, res in results.items():
+    for name, res in results.items():
         for eps, row in res["by_epsilon"].items():
             mq = np.asarray(row["mean_max_q"])
-            print(f"{algo:<11} {eps:>4} {np.median(row['return']):>16.4g} "
+            print(f"{name:<34} {eps:>4} {np.median(row['return']):>16.4g} "
                   f"{np.median(row['discounted_return_from_start']):>22.4g} "
                   f"{np.median(row['max_q_at_start']):>24.4g} {f'{mq.min():.4g}-{mq.max():.4g}':>22}")
     print(f"wrote {path.relative_to(HERE.parent.parent)}")

@@ -48,7 +48,7 @@ def greedy_note() -> str:
     g = json.loads((HERE / "tables" / "greedy_check.json").read_text())
 
     def q_vs_g(algo: str) -> str:
-        row = g[algo]["by_epsilon"]["0.0"]
+        row = g[f"runs/swimmer-{algo}"]["by_epsilon"]["0.0"]
         q = row["max_q_at_start"]
         return (f"{statistics.median(q):.4g} (range {min(q):.4g} to {max(q):.4g}) against "
                 f"{statistics.median(row['discounted_return_from_start']):.3g}")
@@ -60,13 +60,13 @@ def greedy_note() -> str:
             x = [float(r["return"]) for r in csv.DictReader(fh) if start <= int(r["episode"]) < 2 * start]
         return f"{statistics.mean(x):.3g}"
 
-    full, one = g["dqn_full"], g["dqn_1frame"]
+    full, one = g["runs/swimmer-dqn_full"], g["runs/swimmer-dqn_1frame"]
     assert full["key"] == one["key"] and full["gamma"] == one["gamma"]
     return (
         "**DQN-full on Swimmer is no upper bound here: its Q-values diverged.** "
         "`python results/swimmer_cpu_2026-12-17/greedy_check.py` rolls each seed's final Q-network out for one "
         f"episode of {full['steps']:,} steps from a fresh reset with epsilon 0 (`tables/greedy_check.json`, the "
-        "same rollout keys for both; the final parameters are in `runs/swimmer-dqn_{full,1frame}/final_params.npz`). "
+        "same rollout keys for every run; the final parameters are in `runs/swimmer-dqn_{full,1frame}/final_params.npz`). "
         f"The largest Q-value at the first state, median over the {full['seeds']} seeds, against the median "
         f"discounted return (gamma {full['gamma']}) then collected from that state: DQN-full {q_vs_g('dqn_full')}; "
         f"DQN-1frame {q_vs_g('dqn_1frame')}. DQN-full fell behind as soon as learning started: its across-seed "
@@ -74,7 +74,50 @@ def greedy_note() -> str:
         f"{early('dqn_1frame')} (the first 50 random-policy episodes are the same for both). Its observation adds "
         "the five velocities, unscaled as gymnasium gives them, to the three angles; the DQN settings are the "
         "paper's for every algorithm (squared TD loss, no input scaling). Whether a Huber loss, input scaling or "
-        "a smaller learning rate would cure it was not tested."
+        "a smaller learning rate would cure it was not tested at the paper's budget; "
+        + checks_note(g)
+    )
+
+
+def checks_note(g: dict) -> str:
+    """The two 150-episode DQN-full runs under checks/ (the paper's learning rate and a 10x smaller one)."""
+    import csv
+    import statistics
+
+    def rows(run: str) -> list:
+        with open(HERE / run / "episodes.csv") as fh:
+            return [(int(r["seed"]), int(r["episode"]), r["return"]) for r in csv.DictReader(fh)]
+
+    base, low = "checks/swimmer-dqn_full-150ep", "checks/swimmer-dqn_full-150ep-lr1e-5"
+    n = g[base]["episodes"]
+    same = rows(base) == [r for r in rows("runs/swimmer-dqn_full") if r[1] < n]
+
+    def q(run: str) -> str:
+        row = g[run]["by_epsilon"]["0.0"]
+        return (f"{statistics.median(row['max_q_at_start']):.4g} against "
+                f"{statistics.median(row['discounted_return_from_start']):.3g}")
+
+    def med(run: str) -> float:
+        return statistics.median(g[run]["by_epsilon"]["0.0"]["max_q_at_start"])
+
+    def late(run: str) -> str:
+        with open(HERE / run / "episodes.csv") as fh:
+            x = [float(r["return"]) for r in csv.DictReader(fh) if int(r["episode"]) >= n - 50]
+        return f"{statistics.mean(x):.3g}"
+
+    return (
+        f"two short runs of {n} episodes (`checks/`, the same 8 seeds and config but `train.episodes={n}`, one "
+        f"with `algo.dqn.lr={g[low]['lr']:g}`) look at its start. At the paper's learning rate "
+        f"({g[base]['lr']:g}) the short run's episodes are "
+        + ("identical to the paper-budget run's first ones (same config and seeds, CPU)" if same else
+           "NOT identical to the paper-budget run's first ones")
+        + f"; after {n} episodes its median max Q at the first state is already {q(base)} (the discounted return "
+        f"collected, as above). At lr {g[low]['lr']:g}: {q(low)}, and a mean return over episodes {n - 50}-{n - 1} "
+        f"of {late(low)} against {late(base)}. So at the paper's learning rate DQN-full's values run away within "
+        f"its first {n} episodes; the smaller rate keeps the median max Q at the first state "
+        f"{med(base) / med(low):.3g} times lower there, still above the returns it collects (no longer run was "
+        "made). Both short runs ran on this 2-core CPU on 2026-12-18, one after the other "
+        "(`logs/check-*.log`)."
     )
 
 
