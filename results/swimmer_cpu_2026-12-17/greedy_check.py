@@ -24,7 +24,7 @@ from rpsr_jax.agents.networks import QNetwork
 
 HERE = pathlib.Path(__file__).resolve().parent
 RUNS = ("runs/swimmer-dqn_full", "runs/swimmer-dqn_1frame", "checks/swimmer-dqn_full-150ep",
-        "checks/swimmer-dqn_full-150ep-lr1e-5")
+        "checks/swimmer-dqn_full-150ep-lr1e-5", "checks/swimmer-dqn_full-lr1e-5")
 EPSILONS = (0.0, 0.1)
 KEY = 123  # rollout keys: split(PRNGKey(KEY), seeds); the same for every run
 

@@ -115,9 +115,32 @@ def checks_note(g: dict) -> str:
         f"collected, as above). At lr {g[low]['lr']:g}: {q(low)}, and a mean return over episodes {n - 50}-{n - 1} "
         f"of {late(low)} against {late(base)}. So at the paper's learning rate DQN-full's values run away within "
         f"its first {n} episodes; the smaller rate keeps the median max Q at the first state "
-        f"{med(base) / med(low):.3g} times lower there, still above the returns it collects (no longer run was "
-        "made). Both short runs ran on this 2-core CPU on 2026-12-18, one after the other "
-        "(`logs/check-*.log`)."
+        f"{med(base) / med(low):.3g} times lower there, still above the returns it collects. Both short runs ran "
+        "on this 2-core CPU on 2026-12-18, one after the other (`logs/check-*.log`)."
+        + long_check_note(g, q)
+    )
+
+
+def long_check_note(g: dict, q) -> str:
+    """DQN-full at lr 1e-5 and the paper's budget (checks/swimmer-dqn_full-lr1e-5), where that run exists."""
+    import json
+
+    run = "checks/swimmer-dqn_full-lr1e-5"
+    if run not in g:
+        return " No run of DQN-full at the smaller learning rate and the paper's budget was made."
+
+    def cell(path: str, metric: str) -> str:
+        a = json.loads((HERE / path / "summary.json").read_text())["across_seeds"][metric]
+        return f"{a['mean']:.4g} ± {a['half_width']:.3g} (n={a['n']})"
+
+    rows = [("DQN-full, lr 1e-05 (`checks/`)", run), ("DQN-full, the paper's lr 1e-4", "runs/swimmer-dqn_full"),
+            ("DQN-1frame", "runs/swimmer-dqn_1frame")]
+    table = "\n".join(f"| {name} | {cell(p, 'last25_mean')} | {cell(p, 'best')} |" for name, p in rows)
+    return (
+        f" DQN-full at lr {g[run]['lr']:g} and the paper's budget ({g[run]['episodes']:,} episodes, otherwise "
+        "the same command; `logs/check-swimmer-dqn_full-lr1e-5.log`) ends with a median max Q at the first "
+        f"state of {q(run)}:\n\n| run (Swimmer, 8 seeds) | last-25 mean ± 95 % CI | best ± 95 % CI |\n"
+        f"|---|---|---|\n{table}\n\nIt is a check of one setting, not a row of the paper's tables."
     )
 
 
