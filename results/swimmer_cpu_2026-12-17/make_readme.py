@@ -121,13 +121,49 @@ def checks_note(g: dict) -> str:
     )
 
 
+def partial_check_note(run: str) -> str:
+    """The paper-budget DQN-full check at lr 1e-5 where it was stopped before its end (episodes.csv, no summary)."""
+    import csv
+    import statistics
+
+    if not (HERE / run / "episodes.csv").exists():
+        return " No run of DQN-full at the smaller learning rate and the paper's budget was made."
+
+    def returns(path: str) -> dict:
+        by_seed: dict = {}
+        with open(HERE / path / "episodes.csv") as fh:
+            for r in csv.DictReader(fh):
+                by_seed.setdefault(int(r["seed"]), []).append(float(r["return"]))
+        return by_seed
+
+    part = returns(run)
+    done = min(len(x) for x in part.values()) // 100 * 100
+    paths = {"DQN-full, lr 1e-05 (stopped)": run, "DQN-full, the paper's lr 1e-4": "runs/swimmer-dqn_full",
+             "DQN-1frame": "runs/swimmer-dqn_1frame"}
+    head = " | ".join(f"{i}-{i + 99}" for i in range(0, done, 100))
+    lines = []
+    for name, path in paths.items():
+        r = returns(path)
+        means = " | ".join(f"{statistics.mean(x for s in r.values() for x in s[i:i + 100]):.3g}"
+                           for i in range(0, done, 100))
+        lines.append(f"| {name} | {means} |")
+    return (
+        " DQN-full at lr 1e-05 and the paper's budget (otherwise the same command, "
+        "`logs/check-swimmer-dqn_full-lr1e-5.log`) was stopped before its end, after "
+        f"{min(len(x) for x in part.values())} episodes a seed (`checks/swimmer-dqn_full-lr1e-5/episodes.csv`; no "
+        "summary or final parameters). Across-seed mean return per 100 episodes:\n\n"
+        f"| run (Swimmer, 8 seeds) | {head} |\n|---|{'---|' * (done // 100)}\n" + "\n".join(lines)
+        + "\n\nIt is a check of one setting, not a row of the paper's tables."
+    )
+
+
 def long_check_note(g: dict, q) -> str:
     """DQN-full at lr 1e-5 and the paper's budget (checks/swimmer-dqn_full-lr1e-5), where that run exists."""
     import json
 
     run = "checks/swimmer-dqn_full-lr1e-5"
     if run not in g:
-        return " No run of DQN-full at the smaller learning rate and the paper's budget was made."
+        return partial_check_note(run)
 
     def cell(path: str, metric: str) -> str:
         a = json.loads((HERE / path / "summary.json").read_text())["across_seeds"][metric]
