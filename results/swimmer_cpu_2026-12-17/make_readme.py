@@ -39,143 +39,77 @@ SHARED: dict[str, str] = {
             "process (starting 01:31, 01:36 and 01:48 UTC); short `ls`/`tail`/`grep` checks ran beside both.",
 }
 
-def greedy_note() -> str:
-    """The DQN-full diagnostic (`greedy_check.py` -> tables/greedy_check.json, the runs' CSVs), no figure typed."""
+def _episodes(run: str) -> list[dict]:
+    """The rows of `run`/episodes.csv."""
     import csv
+
+    with open(HERE / run / "episodes.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+def greedy_note() -> str:
+    """The DQN-full diagnostic (`greedy_check.py` -> tables/greedy_check.json, the runs' files), no figure typed."""
     import json
     import statistics
 
     g = json.loads((HERE / "tables" / "greedy_check.json").read_text())
+    full_run, one_run = "runs/swimmer-dqn_full", "runs/swimmer-dqn_1frame"
+    base, low, long = ("checks/swimmer-dqn_full-150ep", "checks/swimmer-dqn_full-150ep-lr1e-5",
+                       "checks/swimmer-dqn_full-lr1e-5")
 
-    def q_vs_g(algo: str) -> str:
-        row = g[f"runs/swimmer-{algo}"]["by_epsilon"]["0.0"]
-        q = row["max_q_at_start"]
-        return (f"{statistics.median(q):.4g} (range {min(q):.4g} to {max(q):.4g}) against "
-                f"{statistics.median(row['discounted_return_from_start']):.3g}")
+    def med(run: str) -> float:
+        return statistics.median(g[run]["by_epsilon"]["0.0"]["max_q_at_start"])
 
-    def early(algo: str) -> str:
-        cfg = json.loads((HERE / "runs" / f"swimmer-{algo}" / "config.json").read_text())["config"]
-        start = int(cfg["algo"]["dqn"]["learning_starts_episodes"])
-        with open(HERE / "runs" / f"swimmer-{algo}" / "episodes.csv") as fh:
-            x = [float(r["return"]) for r in csv.DictReader(fh) if start <= int(r["episode"]) < 2 * start]
-        return f"{statistics.mean(x):.3g}"
+    def q(run: str, spread: bool = False) -> str:
+        row = g[run]["by_epsilon"]["0.0"]
+        qs = row["max_q_at_start"]
+        rng = f" (range {min(qs):.4g} to {max(qs):.4g})" if spread else ""
+        return f"{med(run):.4g}{rng} against {statistics.median(row['discounted_return_from_start']):.3g}"
 
-    full, one = g["runs/swimmer-dqn_full"], g["runs/swimmer-dqn_1frame"]
-    assert full["key"] == one["key"] and full["gamma"] == one["gamma"]
+    def mean_return(run: str, lo: int, hi: int) -> str:
+        return f"{statistics.mean(float(r['return']) for r in _episodes(run) if lo <= int(r['episode']) < hi):.3g}"
+
+    def cell(run: str, metric: str) -> str:
+        a = json.loads((HERE / run / "summary.json").read_text())["across_seeds"][metric]
+        return f"{a['mean']:.4g} ± {a['half_width']:.3g} (n={a['n']})"
+
+    full = g[full_run]
+    assert all(g[r]["key"] == full["key"] and g[r]["gamma"] == full["gamma"] for r in (one_run, base, low, long))
+    start = int(json.loads((HERE / full_run / "config.json").read_text())["config"]["algo"]["dqn"]
+                ["learning_starts_episodes"])
+    n = g[base]["episodes"]
+    key = lambda r: (r["seed"], r["episode"], r["return"])  # noqa: E731
+    same = [key(r) for r in _episodes(base)] == [key(r) for r in _episodes(full_run) if int(r["episode"]) < n]
+    rows = [(f"DQN-full, lr {g[long]['lr']:g} (`checks/`)", long), ("DQN-full, the paper's lr 1e-4", full_run),
+            ("DQN-1frame", one_run)]
+    table = "\n".join(f"| {name} | {cell(p, 'last25_mean')} | {cell(p, 'best')} |" for name, p in rows)
     return (
         "**DQN-full on Swimmer is no upper bound here: its Q-values diverged.** "
         "`python results/swimmer_cpu_2026-12-17/greedy_check.py` rolls each seed's final Q-network out for one "
         f"episode of {full['steps']:,} steps from a fresh reset with epsilon 0 (`tables/greedy_check.json`, the "
         "same rollout keys for every run; the final parameters are in `runs/swimmer-dqn_{full,1frame}/final_params.npz`). "
         f"The largest Q-value at the first state, median over the {full['seeds']} seeds, against the median "
-        f"discounted return (gamma {full['gamma']}) then collected from that state: DQN-full {q_vs_g('dqn_full')}; "
-        f"DQN-1frame {q_vs_g('dqn_1frame')}. DQN-full fell behind as soon as learning started: its across-seed "
-        f"mean return over the 50 episodes after `learning_starts_episodes` is {early('dqn_full')}, DQN-1frame's "
-        f"{early('dqn_1frame')} (the first 50 random-policy episodes are the same for both). Its observation adds "
-        "the five velocities, unscaled as gymnasium gives them, to the three angles; the DQN settings are the "
-        "paper's for every algorithm (squared TD loss, no input scaling). Whether a Huber loss, input scaling or "
-        "a smaller learning rate would cure it was not tested at the paper's budget; "
-        + checks_note(g)
-    )
-
-
-def checks_note(g: dict) -> str:
-    """The two 150-episode DQN-full runs under checks/ (the paper's learning rate and a 10x smaller one)."""
-    import csv
-    import statistics
-
-    def rows(run: str) -> list:
-        with open(HERE / run / "episodes.csv") as fh:
-            return [(int(r["seed"]), int(r["episode"]), r["return"]) for r in csv.DictReader(fh)]
-
-    base, low = "checks/swimmer-dqn_full-150ep", "checks/swimmer-dqn_full-150ep-lr1e-5"
-    n = g[base]["episodes"]
-    same = rows(base) == [r for r in rows("runs/swimmer-dqn_full") if r[1] < n]
-
-    def q(run: str) -> str:
-        row = g[run]["by_epsilon"]["0.0"]
-        return (f"{statistics.median(row['max_q_at_start']):.4g} against "
-                f"{statistics.median(row['discounted_return_from_start']):.3g}")
-
-    def med(run: str) -> float:
-        return statistics.median(g[run]["by_epsilon"]["0.0"]["max_q_at_start"])
-
-    def late(run: str) -> str:
-        with open(HERE / run / "episodes.csv") as fh:
-            x = [float(r["return"]) for r in csv.DictReader(fh) if int(r["episode"]) >= n - 50]
-        return f"{statistics.mean(x):.3g}"
-
-    return (
-        f"two short runs of {n} episodes (`checks/`, the same 8 seeds and config but `train.episodes={n}`, one "
+        f"discounted return (gamma {full['gamma']}) then collected from that state: DQN-full {q(full_run, True)}; "
+        f"DQN-1frame {q(one_run, True)}. DQN-full fell behind as soon as learning started: its across-seed "
+        f"mean return over the 50 episodes after `learning_starts_episodes` is {mean_return(full_run, start, 2 * start)}, "
+        f"DQN-1frame's {mean_return(one_run, start, 2 * start)} (the first 50 random-policy episodes are the same "
+        "for both). Its observation adds the five velocities, unscaled as gymnasium gives them, to the three angles; "
+        "the DQN settings are the paper's for every algorithm (squared TD loss, no input scaling). Whether a Huber "
+        "loss or input scaling would cure it was not tested; a smaller learning rate was. "
+        f"Two short runs of {n} episodes (`checks/`, the same 8 seeds and config but `train.episodes={n}`, one "
         f"with `algo.dqn.lr={g[low]['lr']:g}`) look at its start. At the paper's learning rate "
         f"({g[base]['lr']:g}) the short run's episodes are "
         + ("identical to the paper-budget run's first ones (same config and seeds, CPU)" if same else
            "NOT identical to the paper-budget run's first ones")
         + f"; after {n} episodes its median max Q at the first state is already {q(base)} (the discounted return "
         f"collected, as above). At lr {g[low]['lr']:g}: {q(low)}, and a mean return over episodes {n - 50}-{n - 1} "
-        f"of {late(low)} against {late(base)}. So at the paper's learning rate DQN-full's values run away within "
-        f"its first {n} episodes; the smaller rate keeps the median max Q at the first state "
-        f"{med(base) / med(low):.3g} times lower there, still above the returns it collects. Both short runs ran "
-        "on this 2-core CPU on 2026-12-18, one after the other (`logs/check-*.log`)."
-        + long_check_note(g, q)
-    )
-
-
-def partial_check_note(run: str) -> str:
-    """The paper-budget DQN-full check at lr 1e-5 where it was stopped before its end (episodes.csv, no summary)."""
-    import csv
-    import statistics
-
-    if not (HERE / run / "episodes.csv").exists():
-        return " No run of DQN-full at the smaller learning rate and the paper's budget was made."
-
-    def returns(path: str) -> dict:
-        by_seed: dict = {}
-        with open(HERE / path / "episodes.csv") as fh:
-            for r in csv.DictReader(fh):
-                by_seed.setdefault(int(r["seed"]), []).append(float(r["return"]))
-        return by_seed
-
-    part = returns(run)
-    done = min(len(x) for x in part.values()) // 100 * 100
-    paths = {"DQN-full, lr 1e-05 (stopped)": run, "DQN-full, the paper's lr 1e-4": "runs/swimmer-dqn_full",
-             "DQN-1frame": "runs/swimmer-dqn_1frame"}
-    head = " | ".join(f"{i}-{i + 99}" for i in range(0, done, 100))
-    lines = []
-    for name, path in paths.items():
-        r = returns(path)
-        means = " | ".join(f"{statistics.mean(x for s in r.values() for x in s[i:i + 100]):.3g}"
-                           for i in range(0, done, 100))
-        lines.append(f"| {name} | {means} |")
-    return (
-        " DQN-full at lr 1e-05 and the paper's budget (otherwise the same command, "
-        "`logs/check-swimmer-dqn_full-lr1e-5.log`) was stopped before its end, after "
-        f"{min(len(x) for x in part.values())} episodes a seed (`checks/swimmer-dqn_full-lr1e-5/episodes.csv`; no "
-        "summary or final parameters). Across-seed mean return per 100 episodes:\n\n"
-        f"| run (Swimmer, 8 seeds) | {head} |\n|---|{'---|' * (done // 100)}\n" + "\n".join(lines)
-        + "\n\nIt is a check of one setting, not a row of the paper's tables."
-    )
-
-
-def long_check_note(g: dict, q) -> str:
-    """DQN-full at lr 1e-5 and the paper's budget (checks/swimmer-dqn_full-lr1e-5), where that run exists."""
-    import json
-
-    run = "checks/swimmer-dqn_full-lr1e-5"
-    if run not in g:
-        return partial_check_note(run)
-
-    def cell(path: str, metric: str) -> str:
-        a = json.loads((HERE / path / "summary.json").read_text())["across_seeds"][metric]
-        return f"{a['mean']:.4g} ± {a['half_width']:.3g} (n={a['n']})"
-
-    rows = [("DQN-full, lr 1e-05 (`checks/`)", run), ("DQN-full, the paper's lr 1e-4", "runs/swimmer-dqn_full"),
-            ("DQN-1frame", "runs/swimmer-dqn_1frame")]
-    table = "\n".join(f"| {name} | {cell(p, 'last25_mean')} | {cell(p, 'best')} |" for name, p in rows)
-    return (
-        f" DQN-full at lr {g[run]['lr']:g} and the paper's budget ({g[run]['episodes']:,} episodes, otherwise "
+        f"of {mean_return(low, n - 50, n)} against {mean_return(base, n - 50, n)}. So at the paper's learning rate "
+        f"DQN-full's values run away within its first {n} episodes; the smaller rate keeps the median max Q at the "
+        f"first state {med(base) / med(low):.3g} times lower there, still above the returns it collects. Both short "
+        "runs ran on this 2-core CPU on 2026-12-18, one after the other (`logs/check-*.log`). "
+        f"DQN-full at lr {g[long]['lr']:g} and the paper's budget ({g[long]['episodes']:,} episodes, otherwise "
         "the same command; `logs/check-swimmer-dqn_full-lr1e-5.log`) ends with a median max Q at the first "
-        f"state of {q(run)}:\n\n| run (Swimmer, 8 seeds) | last-25 mean ± 95 % CI | best ± 95 % CI |\n"
+        f"state of {q(long)}:\n\n| run (Swimmer, 8 seeds) | last-25 mean ± 95 % CI | best ± 95 % CI |\n"
         f"|---|---|---|\n{table}\n\nIt is a check of one setting, not a row of the paper's tables."
     )
 
