@@ -17,17 +17,21 @@ Variants, `<scan>-<solve>`:
 * scan `stepwise`: `psr.filter_scan` (the per-step `filter_update`);
   `hoisted`: `psr.filter_scan_hoisted` (the products that do not depend on
   the state done for all steps before the scan).
-* solve `u4`: the library's Cholesky (`linalg.spd_solve`) with its column
-  loops unrolled by 4 (`filter.CHOLESKY_UNROLL`, the default) and its own VJP
-  (two triangular solves with the saved factor); `u4ad`: the same forward,
-  differentiated through every loop step (the library before 2026-12-16's
-  custom VJP); `ufull`: fully unrolled; `cusolver`: `jax.scipy.linalg.cho_factor`/`cho_solve` (LAPACK on
+* solve `sw1`: the library's (`filter.spd_solve`, `filter.SOLVE_UNROLL`):
+  `linalg.spd_solve_sweep`, the inverse by the sweep operator, its loop not
+  unrolled; `sw4` / `swfull`: unrolled by 4 / fully; `u4`: the Cholesky solve
+  (`linalg.spd_solve`) with its column loops unrolled by 4 and its own VJP (two
+  triangular solves with the saved factor), the library's before 2026-12-18;
+  `u4ad`: the same forward, differentiated through every loop step (the
+  library before 2026-12-16's custom VJP); `ufull`: fully unrolled; `cusolver`: `jax.scipy.linalg.cho_factor`/`cho_solve` (LAPACK on
   the CPU, where jaxlib 0.10.2's batched LAPACK solves deadlock on 2 cores:
   accelerators only); `planes`: `psr.batched_cholesky_solve` (every entry of
   the factor a scalar: elementwise operations only, which XLA can fuse).
 * optional `-c<chunk>`: `RefineConfig.chunk` (the unroll in chunks of that many
   steps, chunks wholly past a trajectory's end skipped; 0 = one scan over all
   padded steps); without it, RefineConfig's default.
+* optional `-prefix` or `-chunks` (after any `-c<chunk>`): `RefineConfig.skip`,
+  how those chunks are skipped; without it, RefineConfig's default.
 
 Writes JSON (`--out`); `--record` also writes the "## Refinement variants"
 section of benchmarks/RESULTS.md from it.
@@ -72,12 +76,13 @@ def _planes_solve(g, rhs, unroll=None):
 
 
 SOLVES = {"u4": (linalg.spd_solve, 4), "u4ad": (linalg.spd_solve_autodiff, 4), "ufull": (linalg.spd_solve, True),
+          "sw1": (linalg.spd_solve_sweep, 1), "sw4": (linalg.spd_solve_sweep, 4), "swfull": (linalg.spd_solve_sweep, True),
           "cusolver": (_cusolver_solve, 4), "planes": (_planes_solve, 4)}
 
 
 def _set_solve(name: str):
     """Patch the filter module's solve (read at trace time) for variant `name`."""
-    filter_mod.spd_solve, filter_mod.CHOLESKY_UNROLL = SOLVES[name]
+    filter_mod.spd_solve, filter_mod.SOLVE_UNROLL = SOLVES[name]
 
 
 def prepare_data(task: str, seeds: int, backend: str):
@@ -101,26 +106,30 @@ def prepare_data(task: str, seeds: int, backend: str):
     return cfg, model, data, time.perf_counter() - t0
 
 
-def parse_variant(name: str) -> tuple[str, str, int | None]:
-    """``<scan>-<solve>[-c<chunk>]`` -> (scan, solve, chunk or None: RefineConfig's default)."""
+def parse_variant(name: str) -> tuple[str, str, int | None, str | None]:
+    """``<scan>-<solve>[-c<chunk>][-<skip>]`` -> (scan, solve, chunk, skip); None: RefineConfig's default."""
     parts = name.split("-")
     scan, solve = (parts + [""])[:2]
-    chunk = None
-    if len(parts) == 3 and parts[2][:1] == "c" and parts[2][1:].isdigit():
-        chunk = int(parts[2][1:])
-    elif len(parts) != 2:
-        scan = ""  # malformed
-    if scan not in ("stepwise", "hoisted") or solve not in SOLVES:
-        raise ValueError(f"unknown variant {name!r}: <stepwise|hoisted>-<{'|'.join(SOLVES)}>[-c<chunk>]")
-    return scan, solve, chunk
+    chunk = skip = None
+    rest = parts[2:]
+    if rest and rest[0][:1] == "c" and rest[0][1:].isdigit():
+        chunk = int(rest.pop(0)[1:])
+    if rest and rest[0] in psr.refine_skips():
+        skip = rest.pop(0)
+    if rest or scan not in ("stepwise", "hoisted") or solve not in SOLVES:
+        raise ValueError(f"unknown variant {name!r}: <stepwise|hoisted>-<{'|'.join(SOLVES)}>[-c<chunk>]"
+                         f"[-<{'|'.join(psr.refine_skips())}>]")
+    return scan, solve, chunk, skip
 
 
 def time_variant(model, data, name: str, epochs: int, backend: str) -> dict:
-    scan, solve, chunk = parse_variant(name)
+    scan, solve, chunk, skip = parse_variant(name)
     _set_solve(solve)
     rcfg = psr.RefineConfig(max_epochs=epochs, scan=scan)
     if chunk is not None:
         rcfg = dataclasses.replace(rcfg, chunk=chunk)
+    if skip is not None:
+        rcfg = dataclasses.replace(rcfg, skip=skip)
     fn = jax.jit(loop.over_seeds(lambda m, o, a, ln: psr.refine(m, o, a, ln, rcfg)[1], backend))
     t0 = time.perf_counter()
     hist = jax.block_until_ready(fn(model, data.obs, data.act, data.lengths))

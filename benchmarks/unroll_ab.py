@@ -1,6 +1,6 @@
-"""A/B of the Cholesky loop unrolling in the filter update, on the training step.
+"""A/B of the loop unrolling of the filter update's solve, on the training step.
 
-For each unroll value (``rpsr_jax.psr.filter.CHOLESKY_UNROLL``) and seed count,
+For each unroll value (``rpsr_jax.psr.filter.SOLVE_UNROLL``) and seed count,
 in one process: the compile-and-first-run time of a CartPole RPSR-DQN training
 chunk (no persistent cache) and its steady rate over ``--chunks`` more chunks.
 
@@ -30,7 +30,7 @@ PREP = {"algo.psr.explore_episodes": 40, "algo.psr.explore_max_len": 60, "algo.p
 
 
 def measure(unroll: str, seeds: int, chunk_steps: int, chunks: int) -> dict:
-    psr_filter.CHOLESKY_UNROLL = True if unroll == "full" else int(unroll)  # read when the chunk is traced
+    psr_filter.SOLVE_UNROLL = True if unroll == "full" else int(unroll)  # read when the chunk is traced
     r = train_throughput.measure("cartpole", seeds, "rpsr_dqn", chunk_steps, chunks, PREP)
     return {"unroll": unroll, "seeds": seeds, "first_chunk_s": r["first_chunk_s"], "steps_per_s": r["steps_per_s"]}
 

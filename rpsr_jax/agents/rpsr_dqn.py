@@ -48,8 +48,16 @@ def psr_config(cfg) -> psr.PSRConfig:
 
 
 def refine_config(cfg) -> psr.RefineConfig:
+    """The refinement settings; the skip of padding by where the preparation runs.
+
+    Seeds are ``lax.map``-ped on the CPU (``train.loop.over_seeds``), where
+    ``skip="prefix"`` is a real skip, and ``vmap``-ped on an accelerator, where
+    it would run every prefix: ``"chunks"`` there (``psr.RefineConfig.skip``).
+    """
     pc = cfg.algo.psr
-    return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs))
+    on_cpu = cfg.train.prepare_on == "cpu" or jax.default_backend() == "cpu"
+    return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs),
+                            skip="prefix" if on_cpu else "chunks")
 
 
 def num_eval_episodes(cfg) -> int:

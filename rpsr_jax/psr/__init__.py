@@ -12,7 +12,7 @@ from rpsr_jax.psr.filter import (FilterParams, act_features, batched_cholesky_so
                                  filter_update_batched, hoisted_inputs,
                                  initial_state, model_update, model_update_checked, obs_features,
                                  predict_horizon, predict_one_step)
-from rpsr_jax.psr.refine import RefineConfig, RefineHistory, horizon_losses, refine, refine_jit
+from rpsr_jax.psr.refine import RefineConfig, RefineHistory, horizon_losses, refine, refine_jit, refine_skips
 from rpsr_jax.psr.regression import PSRConfig, RPSRModel, fit, fit_jit, validate_data
 
 __all__ = [
@@ -23,6 +23,6 @@ __all__ = [
     "filter_update",
     "filter_update_batched", "hoisted_inputs", "initial_state", "model_update", "model_update_checked",
     "obs_features", "predict_horizon", "predict_one_step",
-    "RefineConfig", "RefineHistory", "horizon_losses", "refine", "refine_jit",
+    "RefineConfig", "RefineHistory", "horizon_losses", "refine", "refine_jit", "refine_skips",
     "PSRConfig", "RPSRModel", "fit", "fit_jit", "validate_data",
 ]

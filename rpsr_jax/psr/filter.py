@@ -23,7 +23,7 @@ import numpy as np
 from jax.experimental import checkify
 
 from rpsr_jax.psr.features import apply_features, kron_rows
-from rpsr_jax.psr.linalg import spd_solve
+from rpsr_jax.psr import linalg
 
 
 class FilterParams(NamedTuple):
@@ -57,12 +57,15 @@ def _check_params(params: FilterParams, p: int, k_o: int, k_a: int) -> None:
     chex.assert_shape(params.U_st, (k_fo * k_fa, p))
 
 
-# Iterations of the Cholesky column loops of `filter_update` unrolled (read at
-# trace time). For K_o = 20 on the CPU, 4 compiles the training step in about
-# half the time of full unrolling, runs faster with one seed and about as fast
-# with 8; `python -m benchmarks.unroll_ab` measures it (benchmarks/RESULTS.md,
-# "Cholesky unrolling").
-CHOLESKY_UNROLL = 4
+# The solve of step 4 (read at trace time; benchmarks and tests swap it):
+# `linalg.spd_solve_sweep`, the inverse by the sweep operator, n loop steps and a
+# loop-free VJP. On this project's 2-core CPU it refines (BPTT) faster than the
+# Cholesky solve (`linalg.spd_solve`, unrolled by 4, the library's before
+# 2026-12-18): `python -m benchmarks.refine_variants`, benchmarks/RESULTS.md.
+spd_solve = linalg.spd_solve_sweep
+# Iterations of the solve's loops unrolled (read at trace time); `python -m
+# benchmarks.unroll_ab` measures the training step against it (benchmarks/RESULTS.md).
+SOLVE_UNROLL = 1
 
 
 def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
@@ -103,8 +106,8 @@ def _condition_on_obs(params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array
     # 4. condition on the observation: v = (phi_o C)(C^T C + lam I)^{-1}.
     g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
     rhs = obs_feat @ c_oo
-    # Cholesky: G is SPD (lam > 0). Loop unrolling: see CHOLESKY_UNROLL.
-    v = spd_solve(g, rhs, unroll=CHOLESKY_UNROLL)
+    # G is SPD (lam > 0): see spd_solve and SOLVE_UNROLL above.
+    v = spd_solve(g, rhs, unroll=SOLVE_UNROLL)
     # 5.-6. project the shifted future and read the new state.
     a = jnp.einsum("jir,i->jr", params.U_efo.reshape(k_fo, k_o, k_efo), v)  # [K_fo, K_efo]
     return (a @ c_efo_fa).reshape(-1) @ params.U_st

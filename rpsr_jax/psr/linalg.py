@@ -37,6 +37,21 @@ def spd_solve(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.A
     return _solve_with(_spd_solve, g, rhs, unroll)
 
 
+def spd_solve_sweep(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
+    """`spd_solve` by the inverse of g from the sweep operator (Gauss-Jordan without pivoting).
+
+    n sequential rank-1 updates of g (a pivot on each diagonal entry, positive
+    for SPD g as in Cholesky) give g^{-1}; x = g^{-1} rhs. Its VJP needs no
+    loop: rhs_bar = g^{-1} x_bar, g_bar = -rhs_bar x^T. Fewer operations in
+    sequence than `spd_solve` (n loop steps in all, against 3n forward and 2n
+    backward), which is what bounds the filter's small solves on the CPU; the
+    same solution up to rounding (tested against `spd_solve`).
+
+    Args / Returns: as `spd_solve`.
+    """
+    return _solve_with(_spd_solve_inv, g, rhs, unroll)
+
+
 def spd_solve_autodiff(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
     """`spd_solve` without its VJP: reverse mode through every loop step (the
     library's derivative before 2026-12-16; kept for benchmarks and tests)."""
@@ -101,3 +116,40 @@ def _spd_solve_bwd(un, res, x_bar):
 
 
 _spd_solve.defvjp(_spd_solve_fwd, _spd_solve_bwd)
+
+
+def _sweep_inverse(g: jax.Array, un: int) -> jax.Array:
+    """g^{-1} for SPD g: the sweep operator on every index (each sweep keeps the matrix symmetric)."""
+    n = g.shape[0]
+    idx = jnp.arange(n)
+
+    def sweep(k, a):
+        col = a[:, k]
+        d = col[k]
+        cd = col / d
+        a = a - jnp.outer(col, cd)
+        a = jnp.where(idx[:, None] == k, cd[None, :], a)
+        a = jnp.where(idx[None, :] == k, cd[:, None], a)
+        return a.at[k, k].set(-1.0 / d)
+
+    return -jax.lax.fori_loop(0, n, sweep, g, unroll=un)  # sweeping every index gives -g^{-1}
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def _spd_solve_inv(g: jax.Array, b: jax.Array, un: int) -> jax.Array:
+    return _sweep_inverse(g, un) @ b
+
+
+def _spd_solve_inv_fwd(g, b, un):
+    g_inv = _sweep_inverse(g, un)
+    x = g_inv @ b
+    return x, (g_inv, x)
+
+
+def _spd_solve_inv_bwd(un, res, x_bar):
+    g_inv, x = res
+    b_bar = g_inv @ x_bar  # g symmetric
+    return -b_bar @ x.T, b_bar
+
+
+_spd_solve_inv.defvjp(_spd_solve_inv_fwd, _spd_solve_inv_bwd)

@@ -23,6 +23,7 @@ from rpsr_jax.psr.regression import RPSRModel
 
 
 _SCANS = {"hoisted": filter_scan_hoisted, "stepwise": filter_scan}
+_SKIPS = ("prefix", "chunks")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,14 +44,28 @@ class RefineConfig:
     # sequence, more work in parallel). On this project's 2-core CPU stepwise
     # is the faster (`python -m benchmarks.refine_variants`, RESULTS.md).
     scan: str = "stepwise"
-    # The filter is unrolled in chunks of `chunk` steps, and a chunk whose
+    # The filter is unrolled in chunks of `chunk` steps, and the chunks whose
     # states all lie past the trajectory's last valid t (mask 0: padding after
-    # the episode ended) is skipped by a lax.cond: the same loss and gradient,
+    # the episode ended) are skipped (`skip` below): the same loss and gradient,
     # without the work on padding (CartPole's random episodes last ~26 of their
-    # 200 padded steps). A real skip where seeds are lax.map-ped (the CPU,
-    # train.loop.over_seeds); under vmap the cond becomes a select and both
-    # branches run. 0: one scan over all steps.
-    chunk: int = 25
+    # 200 padded steps). 0: one scan over all steps. 10: on the CPU, with the
+    # prefix skip, as fast as 25 on Reacher and faster on CartPole
+    # (benchmarks/RESULTS.md, "Refinement variants").
+    chunk: int = 10
+    # How those chunks are skipped:
+    # "prefix": each training step unrolls only a prefix of the padded steps,
+    #   the shortest of chunk, 2 chunk, 4 chunk, ..., T that holds every valid
+    #   state (lax.switch over those lengths, each branch its own value and
+    #   gradient). A real skip where seeds are lax.map-ped (the CPU,
+    #   train.loop.over_seeds); under vmap the switch becomes a select and every
+    #   branch runs (up to about 2.6x the work of one full unroll).
+    # "chunks": one scan over all chunks, each behind a lax.cond (a real skip
+    #   under lax.map; under vmap a select: about the work of one full unroll).
+    # On this project's 2-core CPU "prefix" is the faster on CartPole and
+    # Reacher (`python -m benchmarks.refine_variants`, benchmarks/RESULTS.md,
+    # "Refinement variants"); rpsr_dqn.refine_config picks "chunks" where the
+    # preparation runs vmapped (an accelerator).
+    skip: str = "prefix"
 
     def __post_init__(self):
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 0:
@@ -65,6 +80,8 @@ class RefineConfig:
         for name in ("b1", "b2"):
             if not 0.0 <= float(getattr(self, name)) < 1.0:
                 raise ValueError(f"RefineConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+        if self.skip not in _SKIPS:
+            raise ValueError(f"RefineConfig.skip must be one of {list(_SKIPS)}, got {self.skip!r}")
         if self.scan not in _SCANS:
             raise ValueError(f"RefineConfig.scan must be one of {sorted(_SCANS)}, got {self.scan!r}")
         if self.min_lr > self.lr:
@@ -137,14 +154,15 @@ def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array
 
 
 def states_upto(scan_fn, params, q0: jax.Array, obs_feats: jax.Array, act_feats: jax.Array,
-                n_states: jax.Array, chunk: int) -> jax.Array:
+                n_states: jax.Array | None, chunk: int) -> jax.Array:
     """``scan_fn(params, q0, obs_feats, act_feats)`` ([T+1, p]) where only states[:n_states] count.
 
     The T steps run in chunks of ``chunk``; a chunk whose output states all lie
     at or past ``n_states`` is skipped (``lax.cond``) and gives zeros. States
     before ``n_states`` are those of one scan over all steps. The last chunk is
     padded with copies of the last step's features (finite inputs, results
-    dropped). ``chunk`` 0 or >= T: one scan.
+    dropped). ``chunk`` 0 or >= T: one scan. ``n_states`` None: every chunk
+    runs (no cond).
     """
     t = obs_feats.shape[0]
     if chunk <= 0 or chunk >= t:
@@ -163,6 +181,8 @@ def states_upto(scan_fn, params, q0: jax.Array, obs_feats: jax.Array, act_feats:
 
     def body(q, xs):
         c, oc, ac = xs
+        if n_states is None:
+            return run(q, oc, ac)
         # chunk c's steps give states c*chunk + 1 .. c*chunk + chunk
         return jax.lax.cond(c * chunk + 1 < n_states, run, skip, q, oc, ac)
 
@@ -171,15 +191,72 @@ def states_upto(scan_fn, params, q0: jax.Array, obs_feats: jax.Array, act_feats:
 
 
 def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwise",
-               chunk: int = 0) -> jax.Array:
-    """sum_t mask_t ||kron(q_t, phi_fa(a_{t..t+k-1})) W_h - o_{t..t+k-1}||^2 for one trajectory."""
+               chunk: int = 0, skip: bool = True) -> jax.Array:
+    """sum_t mask_t ||kron(q_t, phi_fa(a_{t..t+k-1})) W_h - o_{t..t+k-1}||^2 for one trajectory.
+
+    ``skip``: chunks past the last valid state are skipped (``states_upto``);
+    False: every chunk runs.
+    """
     m = _with(model, tp)
     # mask_t = [t + k <= len]: a prefix, so the valid states are q_0 .. q_{n-1}
-    n_valid = jnp.sum(d.mask > 0)
+    n_valid = jnp.sum(d.mask > 0) if skip else None
     states = states_upto(_SCANS[scan], m.filter, tp.q0, d.obs_feats, d.act_feats, n_valid, chunk)
     pred = kron_rows(states, d.fut_act_feats) @ tp.W_h
     err = jnp.sum((pred - d.targets) ** 2, axis=-1)
     return jnp.sum(jnp.where(d.mask > 0, err, 0.0))
+
+
+def refine_skips() -> tuple[str, ...]:
+    """The values ``RefineConfig.skip`` accepts."""
+    return _SKIPS
+
+
+def prefix_steps(t: int, chunk: int) -> tuple[int, ...]:
+    """The unroll lengths of ``RefineConfig.skip="prefix"``: chunk, 2 chunk, 4 chunk, ... below T, then T.
+
+    ``chunk`` 0 or >= T: ``(T,)``.
+    """
+    if chunk <= 0 or chunk >= t:
+        return (t,)
+    out, m = [], 1
+    while m * chunk < t:
+        out.append(m * chunk)
+        m *= 2
+    return tuple(out) + (t,)
+
+
+def _prefix(d: TrajData, steps: int) -> TrajData:
+    """The first ``steps`` filter steps of a trajectory and the ``steps + 1`` states they give."""
+    return TrajData(obs_feats=d.obs_feats[:steps], act_feats=d.act_feats[:steps],
+                    fut_act_feats=d.fut_act_feats[:steps + 1], targets=d.targets[:steps + 1],
+                    mask=d.mask[:steps + 1])
+
+
+def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwise",
+                       chunk: int = 0, skip: str = "prefix") -> tuple[jax.Array, Trainable]:
+    """Value and gradient (w.r.t. ``tp``) of one trajectory's horizon loss, unrolling only what counts.
+
+    ``skip`` "prefix": ``lax.switch`` over the unroll lengths of
+    :func:`prefix_steps` (the shortest holding the valid states q_0 ..
+    q_{n-1}, that is ``steps >= n - 1``), plus a branch of zeros for a
+    trajectory with no valid state; "chunks": one chunked unroll with skips
+    (``states_upto``). The same loss and gradient as the full unroll, up to
+    rounding.
+    """
+    if skip == "chunks":
+        return jax.value_and_grad(lambda p: _traj_loss(model, p, d, scan, chunk))(tp)
+    steps = prefix_steps(d.obs_feats.shape[0], chunk)
+
+    def branch(s):
+        return lambda p: jax.value_and_grad(
+            lambda p_: _traj_loss(model, p_, _prefix(d, s), scan, chunk, skip=False))(p)
+
+    def nothing(p):
+        return jnp.zeros((), d.targets.dtype), jax.tree.map(jnp.zeros_like, p)
+
+    n_valid = jnp.sum(d.mask > 0)
+    idx = jnp.where(n_valid > 0, 1 + jnp.sum(jnp.asarray(steps[:-1]) < n_valid - 1), 0)
+    return jax.lax.switch(idx, [nothing] + [branch(s) for s in steps], tp)
 
 
 def horizon_losses(model: RPSRModel, obs, act, lengths) -> tuple[jax.Array, jax.Array]:
@@ -221,7 +298,8 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]
     n_usable = jnp.maximum(jnp.sum(usable), 1)
     adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
-    loss_grad = jax.value_and_grad(lambda tp, d: _traj_loss(model, tp, d, cfg.scan, cfg.chunk))
+    def loss_grad(tp, d):
+        return traj_loss_and_grad(model, tp, d, cfg.scan, cfg.chunk, cfg.skip)
 
     def val_loss(tp):
         return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.scan, cfg.chunk))(val))

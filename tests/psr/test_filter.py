@@ -265,10 +265,14 @@ def test_nonfinite_state_is_reported_with_its_step():
         psr.checkify_filter_scan(P, q0, po_bad, pa)
 
 
+@pytest.mark.parametrize("solve_name,unroll", [("spd_solve", 4), ("spd_solve_sweep", 1), ("spd_solve_sweep", True)])
 @pytest.mark.parametrize("n,m", [(5, 0), (12, 3), (20, 1)])
-def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m):
-    """linalg.spd_solve's own VJP against the derivative of jnp.linalg.solve, for g = C^T C + lam I."""
+def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unroll):
+    """linalg.spd_solve's and spd_solve_sweep's own VJPs against the derivative of
+    jnp.linalg.solve, for g = C^T C + lam I."""
     from rpsr_jax.psr import linalg
+
+    solve = getattr(linalg, solve_name)
 
     rng = np.random.default_rng(n)
     c = jnp.asarray(np.eye(n) + 0.3 * rng.normal(size=(n, n)) / np.sqrt(n), jnp.float32)
@@ -279,19 +283,43 @@ def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m):
         g = c.T @ c + 0.01 * jnp.eye(n, dtype=c.dtype)
         return jnp.sum(w * solve(g, b))
 
-    mine = jax.jit(jax.value_and_grad(lambda c, b: loss(lambda g, r: linalg.spd_solve(g, r, 4), c, b),
+    mine = jax.jit(jax.value_and_grad(lambda c, b: loss(lambda g, r: solve(g, r, unroll), c, b),
                                       argnums=(0, 1)))(c, b)
     dense = jax.value_and_grad(lambda c, b: loss(jnp.linalg.solve, c, b), argnums=(0, 1))(c, b)
     np.testing.assert_allclose(mine[0], dense[0], rtol=1e-4)
     for got, want in zip(mine[1], dense[1]):
         np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()))
     # the VJP is used: the jaxpr of the gradient holds no derivative of the factorization loop
-    assert "custom_vjp_call" in str(jax.make_jaxpr(lambda c: linalg.spd_solve(c, b[..., None] if m == 0 else b))(
+    assert "custom_vjp_call" in str(jax.make_jaxpr(lambda c: solve(c, b[..., None] if m == 0 else b))(
         c.T @ c + jnp.eye(n)))
 
 
+def test_spd_solve_sweep_solves_like_cholesky_on_filter_like_matrices():
+    """The sweep-operator solve against the Cholesky solve and float64 NumPy, g = C^T C + lam I
+    with C symmetric (the filter's C_oo) of the filter's size and conditioning."""
+    from rpsr_jax.psr import linalg
+
+    rng = np.random.default_rng(3)
+    worst = {"sweep": 0.0, "cholesky": 0.0}
+    for _ in range(20):
+        a = rng.normal(size=(20, 20))
+        c = (a + a.T) * rng.uniform(0.05, 2.0)
+        g = c.T @ c + 0.01 * np.eye(20)
+        r = rng.normal(size=20)
+        want = np.linalg.solve(g, r)
+        scale = np.abs(want).max()
+        for name, f in (("sweep", linalg.spd_solve_sweep), ("cholesky", linalg.spd_solve)):
+            got = np.asarray(jax.jit(f)(jnp.asarray(g, jnp.float32), jnp.asarray(r, jnp.float32)), np.float64)
+            worst[name] = max(worst[name], np.abs(got - want).max() / scale)
+    # float32 solves of matrices with condition numbers up to ~1e4-1e6: both well within 1e-2 of
+    # the float64 solution, and the sweep no worse than 10x the Cholesky solve's error
+    assert worst["sweep"] < 1e-2 and worst["cholesky"] < 1e-2, worst
+    assert worst["sweep"] <= 10 * worst["cholesky"] + 1e-6, worst
+
+
 def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
-    """BPTT through the filter: the custom VJP gives the gradient of autodiff through the loops."""
+    """BPTT through the filter: the custom VJPs (Cholesky, sweep) give the gradient of autodiff
+    through the Cholesky loops."""
     from rpsr_jax.psr import filter as filter_mod
     from rpsr_jax.psr import linalg
 
@@ -302,17 +330,20 @@ def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
         return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa)))
 
     grads = {}
-    for name, solve in (("vjp", linalg.spd_solve), ("autodiff", linalg.spd_solve_autodiff)):
+    for name, solve in (("vjp", linalg.spd_solve), ("sweep", linalg.spd_solve_sweep),
+                        ("autodiff", linalg.spd_solve_autodiff)):
         saved = filter_mod.spd_solve
         filter_mod.spd_solve = solve  # read at trace time
         try:
             grads[name] = jax.jit(jax.grad(loss))(params)
         finally:
             filter_mod.spd_solve = saved
-    for f in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
-        got, want = getattr(grads["vjp"], f), getattr(grads["autodiff"], f)
-        assert float(jnp.abs(want).max()) > 0, f
-        np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()), err_msg=f)
+    for name in ("vjp", "sweep"):
+        for f in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
+            got, want = getattr(grads[name], f), getattr(grads["autodiff"], f)
+            assert float(jnp.abs(want).max()) > 0, f
+            np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()),
+                                       err_msg=f"{name} {f}")
 
 
 _SHARDED_SCRIPT = r"""

@@ -171,17 +171,19 @@ def test_refinement_lowers_heldout_horizon_loss(lg):
 
 
 def test_refinement_scan_and_chunk_change_only_the_unroll(lg):
-    """RefineConfig.scan (stepwise/hoisted) and .chunk (skipping padding) give the same refinement."""
+    """RefineConfig.scan (stepwise/hoisted), .chunk and .skip (skipping padding) give the same refinement."""
     d = lg
     sub = slice(0, 30)
     o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
     out = {}
-    for scan, chunk in (("stepwise", 0), ("hoisted", 0), ("stepwise", 10)):
-        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, scan=scan, chunk=chunk)
-        out[scan, chunk] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
-    m_0, h_0 = out["stepwise", 0]
+    for scan, chunk, skip in (("stepwise", 0, "prefix"), ("hoisted", 0, "prefix"), ("stepwise", 10, "prefix"),
+                              ("stepwise", 10, "chunks")):
+        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, scan=scan, chunk=chunk, skip=skip)
+        out[scan, chunk, skip] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
+    m_0, h_0 = out["stepwise", 0, "prefix"]
     # hoisted: other products, other rounding; chunked: the same steps, skipped padding
-    for key, rtol in ((("hoisted", 0), 1e-4), (("stepwise", 10), 1e-5)):
+    for key, rtol in ((("hoisted", 0, "prefix"), 1e-4), (("stepwise", 10, "prefix"), 1e-5),
+                      (("stepwise", 10, "chunks"), 1e-5)):
         m, h = out[key]
         np.testing.assert_allclose(h.train_loss[:5], h_0.train_loss[:5], rtol=rtol, err_msg=str(key))
         np.testing.assert_allclose(h.val_init, h_0.val_init, rtol=rtol, err_msg=str(key))
@@ -220,6 +222,57 @@ def test_states_upto_skips_only_states_past_n(scan):
         assert np.all(np.asarray(got[first_skipped:]) == 0), n
     # chunk 0 (or >= T) is the plain scan
     np.testing.assert_array_equal(states_upto(_SCANS[scan], params, q0, po, pa, 3, 0), full)
+
+
+def test_prefix_steps_double_from_chunk_and_end_at_t():
+    from rpsr_jax.psr.refine import prefix_steps
+
+    assert prefix_steps(191, 10) == (10, 20, 40, 80, 160, 191)
+    assert prefix_steps(40, 10) == (10, 20, 40)
+    assert prefix_steps(41, 10) == (10, 20, 40, 41)
+    assert prefix_steps(10, 10) == (10,) and prefix_steps(7, 10) == (7,) and prefix_steps(30, 0) == (30,)
+
+
+@pytest.mark.parametrize("scan", ["stepwise", "hoisted"])
+def test_traj_loss_and_grad_prefix_equals_the_full_unroll(scan):
+    """The prefix skip gives one full unroll's loss and gradient for every number of valid
+    states, at and around the prefix lengths, and zeros for a trajectory with none."""
+    from _helpers import random_feats, random_params
+    from rpsr_jax.psr.refine import TrajData, Trainable, prefix_steps, traj_loss_and_grad
+
+    params, q0 = random_params(4)
+    params = params._replace(W_s2ex=params.W_s2ex * 10)  # states that do not collapse to 0
+    t, k_fa, kd = 23, 3, 2
+    po, pa = random_feats(4, t, 5, 4)
+    rng = np.random.default_rng(4)
+    fut = jnp.asarray(rng.normal(size=(t + 1, k_fa)), jnp.float32)
+    tgt = jnp.asarray(rng.normal(size=(t + 1, kd)), jnp.float32)
+    w_h = jnp.asarray(rng.normal(size=(q0.shape[0] * k_fa, kd)), jnp.float32)
+    # only the filter, q0 and W_h enter the loss
+    model = psr.RPSRModel(**{f: None for f in psr.RPSRModel._fields})._replace(filter=params, q0=q0, W_h=w_h)
+    tp = Trainable(W_h=w_h, W_s2ex=params.W_s2ex, W_s2oo=params.W_s2oo, q0=q0)
+    assert prefix_steps(t, 5) == (5, 10, 20, 23)
+    f = {s: jax.jit(lambda d, s=s: traj_loss_and_grad(model, tp, d, scan, 5 if s != "full" else 0,
+                                                        "chunks" if s == "full" else s))
+         for s in ("prefix", "chunks", "full")}
+    for n in (0, 1, 2, 5, 6, 7, 10, 11, 12, 20, 21, 22, 24):
+        d = TrajData(obs_feats=po, act_feats=pa, fut_act_feats=fut, targets=tgt,
+                     mask=(jnp.arange(t + 1) < n).astype(jnp.float32))
+        want_l, want_g = f["full"](d)
+        assert (float(want_l) > 0) == (n > 0), n
+        for s in ("prefix", "chunks"):
+            got_l, got_g = f[s](d)
+            np.testing.assert_allclose(got_l, want_l, rtol=1e-5, err_msg=f"{s} {n}")
+            for x, y in zip(jax.tree.leaves(got_g), jax.tree.leaves(want_g)):
+                np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5 * float(jnp.abs(y).max() + 1e-30),
+                                           err_msg=f"{s} {n}")
+        if n == 0:
+            assert all(float(jnp.abs(x).max()) == 0 for x in jax.tree.leaves(f["prefix"](d)[1]))
+
+
+def test_refine_config_rejects_unknown_skip():
+    with pytest.raises(ValueError, match="RefineConfig.skip"):
+        psr.RefineConfig(skip="never")
 
 
 def test_refine_config_rejects_bad_chunk():
