@@ -48,9 +48,8 @@ class RefineConfig:
     # states all lie past the trajectory's last valid t (mask 0: padding after
     # the episode ended) are skipped (`skip` below): the same loss and gradient,
     # without the work on padding (CartPole's random episodes last ~26 of their
-    # 200 padded steps). 0: one scan over all steps. 10: on the CPU, with the
-    # prefix skip, as fast as 25 on Reacher and faster on CartPole
-    # (benchmarks/RESULTS.md, "Refinement variants").
+    # 200 padded steps). 0: one scan over all steps. 10: with the prefix skip
+    # on the CPU, faster than 25 on CartPole (2026-12-18, one process).
     chunk: int = 10
     # How those chunks are skipped:
     # "prefix": each training step unrolls only a prefix of the padded steps,
@@ -61,10 +60,12 @@ class RefineConfig:
     #   branch runs (up to about 2.6x the work of one full unroll).
     # "chunks": one scan over all chunks, each behind a lax.cond (a real skip
     #   under lax.map; under vmap a select: about the work of one full unroll).
-    # On this project's 2-core CPU "prefix" is the faster on CartPole and
-    # Reacher (`python -m benchmarks.refine_variants`, benchmarks/RESULTS.md,
-    # "Refinement variants"); rpsr_dqn.refine_config picks "chunks" where the
-    # preparation runs vmapped (an accelerator).
+    # On this project's 2-core CPU "prefix" with chunk 10 refines CartPole much
+    # faster than "chunks" with 25; on Reacher (full-length episodes, nothing to
+    # skip) the two are within this machine's run-to-run noise of each other
+    # (`python -m benchmarks.refine_variants`, benchmarks/RESULTS.md, "Refinement
+    # variants"). rpsr_dqn.refine_config picks "chunks" where the preparation
+    # runs vmapped (an accelerator).
     skip: str = "prefix"
 
     def __post_init__(self):
