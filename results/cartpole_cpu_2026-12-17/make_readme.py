@@ -17,9 +17,24 @@ SHARED = {
             "and a one-minute throughput benchmark, so its wall time overstates the run alone.",
 }
 
+def retimed_note() -> str:
+    """RPSR-DQN re-timed after 2026-12-18's refinement speed-up (results/cartpole_cpu_2026-12-18_rpsr)."""
+    import json
+
+    run = HERE.parent / "cartpole_cpu_2026-12-18_rpsr" / "run"
+    if not (run / "summary.json").exists():
+        return ""
+    s = json.loads((run / "summary.json").read_text())
+    l25 = s["across_seeds"]["last25_mean"]
+    return (f"RPSR-DQN re-timed with the library of 2026-12-18 (the sweep-operator solve and the prefix skip of "
+            f"refinement), the same command and machine: {s['wall_seconds']:.0f} s, of which preparation "
+            f"{s['prepare_seconds']:.0f} s; last-25 mean {l25['mean']:.4g} ± {l25['half_width']:.4g}. The tables above "
+            f"keep the 2026-12-17 run; `results/cartpole_cpu_2026-12-18_rpsr/README.md` has both side by side.")
+
+
 if __name__ == "__main__":
     cpu_readme.write(
         HERE, task="cartpole", title="CartPole", date="2026-12-17", horizon=10,
         budget="`budget=paper`: 5,000 episodes of at most 200 steps a seed; RPSR-DQN explores 1,000 random "
                "episodes, fits and refines up to 100 BPTT epochs first",
-        section="## Results so far: CartPole on the 2-core CPU", shared=SHARED)
+        section="## Results so far: CartPole on the 2-core CPU", shared=SHARED, notes=retimed_note())
