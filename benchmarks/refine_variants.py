@@ -17,7 +17,7 @@ Variants, `<scan>-<solve>`:
 * scan `stepwise`: `psr.filter_scan` (the per-step `filter_update`);
   `hoisted`: `psr.filter_scan_hoisted` (the products that do not depend on
   the state done for all steps before the scan).
-* solve `sw1`: the library's (`filter.spd_solve`, `filter.SOLVE_UNROLL`):
+* solve `sw1`: the library's (`filter.bptt_spd_solve`, `filter.BPTT_SOLVE_UNROLL`):
   `linalg.spd_solve_sweep`, the inverse by the sweep operator, its loop not
   unrolled; `sw4` / `swfull`: unrolled by 4 / fully; `u4`: the Cholesky solve
   (`linalg.spd_solve`) with its column loops unrolled by 4 and its own VJP (two
@@ -82,7 +82,7 @@ SOLVES = {"u4": (linalg.spd_solve, 4), "u4ad": (linalg.spd_solve_autodiff, 4), "
 
 def _set_solve(name: str):
     """Patch the filter module's solve (read at trace time) for variant `name`."""
-    filter_mod.spd_solve, filter_mod.SOLVE_UNROLL = SOLVES[name]
+    filter_mod.bptt_spd_solve, filter_mod.BPTT_SOLVE_UNROLL = SOLVES[name]
 
 
 def prepare_data(task: str, seeds: int, backend: str):

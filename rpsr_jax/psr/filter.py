@@ -57,19 +57,23 @@ def _check_params(params: FilterParams, p: int, k_o: int, k_a: int) -> None:
     chex.assert_shape(params.U_st, (k_fo * k_fa, p))
 
 
-# The solve of step 4 (read at trace time; benchmarks and tests swap it):
-# `linalg.spd_solve_sweep`, the inverse by the sweep operator, n loop steps and a
-# loop-free VJP. On this project's 2-core CPU it refines (BPTT) faster than the
-# Cholesky solve (`linalg.spd_solve`, unrolled by 4, the library's before
-# 2026-12-18): `python -m benchmarks.refine_variants`, benchmarks/RESULTS.md.
-spd_solve = linalg.spd_solve_sweep
-# Iterations of the solve's loops unrolled (read at trace time); `python -m
-# benchmarks.unroll_ab` measures the training step against it (benchmarks/RESULTS.md).
+# The solves of step 4 (read at trace time; benchmarks and tests swap them).
+# Forward filtering (training, evaluation): the Cholesky solve, `linalg.spd_solve`,
+# its loops not unrolled; `python -m benchmarks.unroll_ab` measures the training
+# step with it and with the sweep below (benchmarks/RESULTS.md, "Filter solve in
+# the training step"), and the Cholesky solve was the faster there.
+spd_solve = linalg.spd_solve
 SOLVE_UNROLL = 1
+# Under reverse-mode differentiation (refinement's BPTT, ``bptt=True``):
+# `linalg.spd_solve_sweep`, the inverse by the sweep operator, whose VJP needs no
+# loop; it refines faster than the Cholesky solve (`python -m
+# benchmarks.refine_variants`, benchmarks/RESULTS.md, "Refinement variants").
+bptt_spd_solve = linalg.spd_solve_sweep
+BPTT_SOLVE_UNROLL = 1
 
 
 def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
-                  act_feat: jax.Array) -> jax.Array:
+                  act_feat: jax.Array, bptt: bool = False) -> jax.Array:
     """One filter step for ONE stream, exactly SPEC sec. 4.
 
     Conditions on the action a_t, then on the observation o_t it produced.
@@ -79,6 +83,8 @@ def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
       q: [p] state.
       obs_feat: [K_o] phi_o(o_t).
       act_feat: [K_a] phi_a(a_t).
+      bptt: True where the update is differentiated in reverse mode (the
+        solve of step 4: see ``bptt_spd_solve`` above); the same maths.
     Returns:
       [p] next state.
     """
@@ -94,11 +100,11 @@ def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
     # 3. observation covariance after the action (symmetric by construction).
     c = (q @ params.W_s2oo).reshape(k_oo, k_a) @ act_feat  # [K_oo]
     c_oo = (params.U_oo @ c).reshape(k_o, k_o)
-    return _condition_on_obs(params, c_efo_fa, c_oo, obs_feat)
+    return _condition_on_obs(params, c_efo_fa, c_oo, obs_feat, bptt)
 
 
 def _condition_on_obs(params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array,
-                      obs_feat: jax.Array) -> jax.Array:
+                      obs_feat: jax.Array, bptt: bool = False) -> jax.Array:
     """Steps 4-6 of SPEC sec. 4 for one stream: c_efo_fa [K_efo, K_fa], c_oo [K_o, K_o] -> [p]."""
     k_o = obs_feat.shape[0]
     k_efo = params.U_efo.shape[1]
@@ -106,27 +112,31 @@ def _condition_on_obs(params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array
     # 4. condition on the observation: v = (phi_o C)(C^T C + lam I)^{-1}.
     g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
     rhs = obs_feat @ c_oo
-    # G is SPD (lam > 0): see spd_solve and SOLVE_UNROLL above.
-    v = spd_solve(g, rhs, unroll=SOLVE_UNROLL)
+    # G is SPD (lam > 0): the solves above.
+    if bptt:
+        v = bptt_spd_solve(g, rhs, unroll=BPTT_SOLVE_UNROLL)
+    else:
+        v = spd_solve(g, rhs, unroll=SOLVE_UNROLL)
     # 5.-6. project the shifted future and read the new state.
     a = jnp.einsum("jir,i->jr", params.U_efo.reshape(k_fo, k_o, k_efo), v)  # [K_fo, K_efo]
     return (a @ c_efo_fa).reshape(-1) @ params.U_st
 
 
 def filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
-                act_feats: jax.Array) -> jax.Array:
+                act_feats: jax.Array, bptt: bool = False) -> jax.Array:
     """Run the filter over one stream with lax.scan.
 
     Args:
       q0: [p] initial state.
       obs_feats: [T, K_o]; act_feats: [T, K_a] (step t conditions on a_t then o_t).
+      bptt: as `filter_update`'s.
     Returns:
       states [T+1, p]: states[0] = q0, states[t+1] = f(states[t], o_t, a_t).
     """
     chex.assert_rank([q0, obs_feats, act_feats], [1, 2, 2])
 
     def step(q, x):
-        q1 = filter_update(params, q, x[0], x[1])
+        q1 = filter_update(params, q, x[0], x[1], bptt)
         return q1, q1
 
     _, qs = jax.lax.scan(step, q0, (obs_feats, act_feats))
@@ -162,7 +172,7 @@ def hoisted_inputs(params: FilterParams, act_feats: jax.Array, k_o: int) -> tupl
 
 
 def filter_update_hoisted(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
-                          p_t: jax.Array, n_t: jax.Array) -> jax.Array:
+                          p_t: jax.Array, n_t: jax.Array, bptt: bool = False) -> jax.Array:
     """filter_update given step t's hoisted factors (`hoisted_inputs`): same maths.
 
     Steps 1-3 of `filter_update` become two vector-matrix products; steps 4-6
@@ -171,11 +181,11 @@ def filter_update_hoisted(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
     k_o = obs_feat.shape[0]
     c_efo_fa = (q @ p_t).reshape(params.U_efo.shape[1], -1)
     c_oo = (q @ n_t).reshape(k_o, k_o)
-    return _condition_on_obs(params, c_efo_fa, c_oo, obs_feat)
+    return _condition_on_obs(params, c_efo_fa, c_oo, obs_feat, bptt)
 
 
 def filter_scan_hoisted(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
-                        act_feats: jax.Array) -> jax.Array:
+                        act_feats: jax.Array, bptt: bool = False) -> jax.Array:
     """filter_scan with the state-independent products hoisted out of the scan.
 
     The same states as `filter_scan` (up to float rounding; tested). Fewer,
@@ -190,7 +200,7 @@ def filter_scan_hoisted(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     pm, nm = hoisted_inputs(params, act_feats, obs_feats.shape[1])
 
     def step(q, x):
-        q1 = filter_update_hoisted(params, q, *x)
+        q1 = filter_update_hoisted(params, q, *x, bptt=bptt)
         return q1, q1
 
     _, qs = jax.lax.scan(step, q0, (obs_feats, pm, nm))

@@ -10,6 +10,7 @@ logic as selects, so it jits with a static config and vmaps over seeds:
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import chex
@@ -57,7 +58,7 @@ class RefineConfig:
     #   state (lax.switch over those lengths, each branch its own value and
     #   gradient). A real skip where seeds are lax.map-ped (the CPU,
     #   train.loop.over_seeds); under vmap the switch becomes a select and every
-    #   branch runs (up to about 2.6x the work of one full unroll).
+    #   branch runs (the prefix lengths add up to under 3x one full unroll).
     # "chunks": one scan over all chunks, each behind a lax.cond (a real skip
     #   under lax.map; under vmap a select: about the work of one full unroll).
     # On this project's 2-core CPU "prefix" with chunk 10 refines CartPole much
@@ -201,7 +202,8 @@ def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwi
     m = _with(model, tp)
     # mask_t = [t + k <= len]: a prefix, so the valid states are q_0 .. q_{n-1}
     n_valid = jnp.sum(d.mask > 0) if skip else None
-    states = states_upto(_SCANS[scan], m.filter, tp.q0, d.obs_feats, d.act_feats, n_valid, chunk)
+    scan_fn = functools.partial(_SCANS[scan], bptt=True)  # refinement's loss: the filter's BPTT solve
+    states = states_upto(scan_fn, m.filter, tp.q0, d.obs_feats, d.act_feats, n_valid, chunk)
     pred = kron_rows(states, d.fut_act_feats) @ tp.W_h
     err = jnp.sum((pred - d.targets) ** 2, axis=-1)
     return jnp.sum(jnp.where(d.mask > 0, err, 0.0))

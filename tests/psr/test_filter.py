@@ -294,6 +294,28 @@ def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unr
         c.T @ c + jnp.eye(n)))
 
 
+def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient():
+    """filter_scan(bptt=True) (the sweep solve) against the default (the Cholesky solve).
+
+    W_s2ex x 3 keeps the states from collapsing to 0, but makes these random filters
+    chaotic: any two float32 solves' rounding differences grow about 10x every 3 steps
+    (2e-6 after 3 steps, 3e-4 after 6), so 5 steps are compared."""
+    params, q0 = random_params(8)
+    params = params._replace(W_s2ex=params.W_s2ex * 3)
+    po, pa = random_feats(8, 5, 5, 4)
+    out = {}
+    for bptt in (False, True):
+        def loss(p):
+            return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa, bptt=bptt)))
+        out[bptt] = (psr.filter_scan(params, q0, po, pa, bptt=bptt), jax.jit(jax.grad(loss))(params))
+    assert float(jnp.linalg.norm(out[False][0], axis=1).min()) > 0.1
+    np.testing.assert_allclose(out[True][0], out[False][0], rtol=1e-4, atol=1e-6)
+    for f in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
+        got, want = getattr(out[True][1], f), getattr(out[False][1], f)
+        assert float(jnp.abs(want).max()) > 0, f
+        np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()), err_msg=f)
+
+
 def test_spd_solve_sweep_solves_like_cholesky_on_filter_like_matrices():
     """The sweep-operator solve against the Cholesky solve and float64 NumPy, g = C^T C + lam I
     with C symmetric (the filter's C_oo) of the filter's size and conditioning."""
