@@ -21,15 +21,16 @@ def retimed_note() -> str:
     """RPSR-DQN re-timed after 2026-12-18's refinement speed-up (results/cartpole_cpu_2026-12-18_rpsr)."""
     import json
 
-    run = HERE.parent / "cartpole_cpu_2026-12-18_rpsr" / "run"
+    run = HERE.parent / "cartpole_cpu_2026-12-18_rpsr" / "run_1167098"
     if not (run / "summary.json").exists():
         return ""
     s = json.loads((run / "summary.json").read_text())
     l25 = s["across_seeds"]["last25_mean"]
-    return (f"RPSR-DQN re-timed with the library of 2026-12-18 (the sweep-operator solve and the prefix skip of "
-            f"refinement), the same command and machine: {s['wall_seconds']:.0f} s, of which preparation "
+    return (f"RPSR-DQN re-timed with the library of 2026-12-18 (`1167098`: the sweep-operator solve and the "
+            f"prefix skip in refinement), the same command and machine: {s['wall_seconds']:.0f} s, of which preparation "
             f"{s['prepare_seconds']:.0f} s; last-25 mean {l25['mean']:.4g} ± {l25['half_width']:.4g}. The tables above "
-            f"keep the 2026-12-17 run; `results/cartpole_cpu_2026-12-18_rpsr/README.md` has both side by side.")
+            f"keep the 2026-12-17 run; `results/cartpole_cpu_2026-12-18_rpsr/README.md` has it beside this one and "
+            f"another 2026-12-18 run.")
 
 
 if __name__ == "__main__":

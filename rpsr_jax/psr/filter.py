@@ -61,7 +61,8 @@ def _check_params(params: FilterParams, p: int, k_o: int, k_a: int) -> None:
 # Forward filtering (training, evaluation): the Cholesky solve, `linalg.spd_solve`,
 # its loops not unrolled; `python -m benchmarks.unroll_ab` measures the training
 # step with it and with the sweep below (benchmarks/RESULTS.md, "Filter solve in
-# the training step"), and the Cholesky solve was the faster there.
+# the training step"): with 8 seeds the Cholesky solve was the faster, with 1
+# seed the two were close.
 spd_solve = linalg.spd_solve
 SOLVE_UNROLL = 1
 # Under reverse-mode differentiation (refinement's BPTT, ``bptt=True``):
