@@ -251,8 +251,7 @@ def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, scan: str =
     steps = prefix_steps(d.obs_feats.shape[0], chunk)
 
     def branch(s):
-        return lambda p: jax.value_and_grad(
-            lambda p_: _traj_loss(model, p_, _prefix(d, s), scan, chunk, skip=False))(p)
+        return jax.value_and_grad(lambda p: _traj_loss(model, p, _prefix(d, s), scan, chunk, skip=False))
 
     def nothing(p):
         return jnp.zeros((), d.targets.dtype), jax.tree.map(jnp.zeros_like, p)
