@@ -17,9 +17,12 @@ Variants, `<scan>-<solve>`:
 * scan `stepwise`: `psr.filter_scan` (the per-step `filter_update`);
   `hoisted`: `psr.filter_scan_hoisted` (the products that do not depend on
   the state done for all steps before the scan).
-* solve `sw1`: the library's (`filter.bptt_spd_solve`, `filter.BPTT_SOLVE_UNROLL`):
+* solve `lapack`: the library's (`filter.bptt_spd_solve`, `filter.BPTT_SOLVE_UNROLL`):
+  `linalg.spd_solve_lapack`, the inverse from LAPACK's Cholesky, one matrix at
+  a time (the sweep below under vmap and off the CPU); `sw1`:
   `linalg.spd_solve_sweep`, the inverse by the sweep operator, its loop not
-  unrolled; `sw4` / `swfull`: unrolled by 4 / fully; `u4`: the Cholesky solve
+  unrolled (the library's on 2026-12-18 before 08:00 UTC); `sw4` /
+  `swfull`: unrolled by 4 / fully; `u4`: the Cholesky solve
   (`linalg.spd_solve`) with its column loops unrolled by 4 and its own VJP (two
   triangular solves with the saved factor), the library's before 2026-12-18;
   `u4ad`: the same forward, differentiated through every loop step (the
@@ -32,6 +35,9 @@ Variants, `<scan>-<solve>`:
   padded steps); without it, RefineConfig's default.
 * optional `-prefix` or `-chunks` (after any `-c<chunk>`): `RefineConfig.skip`,
   how those chunks are skipped; without it, RefineConfig's default.
+* optional `-g<growth>` (last): `RefineConfig.growth`, how the prefix lengths
+  grow (`psr.refine.prefix_steps`); `-g2`: chunk, 2 chunk, 4 chunk, ... (the
+  library's before 08:00 UTC on 2026-12-18).
 
 Writes JSON (`--out`); `--record` also writes the "## Refinement variants"
 section of benchmarks/RESULTS.md from it.
@@ -77,7 +83,8 @@ def _planes_solve(g, rhs, unroll=None):
 
 SOLVES = {"u4": (linalg.spd_solve, 4), "u4ad": (linalg.spd_solve_autodiff, 4), "ufull": (linalg.spd_solve, True),
           "sw1": (linalg.spd_solve_sweep, 1), "sw4": (linalg.spd_solve_sweep, 4), "swfull": (linalg.spd_solve_sweep, True),
-          "cusolver": (_cusolver_solve, 4), "planes": (_planes_solve, 4)}
+          "lapack": (linalg.spd_solve_lapack, 1), "cusolver": (_cusolver_solve, 4),
+          "planes": (_planes_solve, 4)}
 
 
 def _set_solve(name: str):
@@ -106,30 +113,42 @@ def prepare_data(task: str, seeds: int, backend: str):
     return cfg, model, data, time.perf_counter() - t0
 
 
-def parse_variant(name: str) -> tuple[str, str, int | None, str | None]:
-    """``<scan>-<solve>[-c<chunk>][-<skip>]`` -> (scan, solve, chunk, skip); None: RefineConfig's default."""
+def _growth(part: str) -> float | None:
+    try:
+        return float(part[1:]) if part[:1] == "g" and float(part[1:]) > 1 else None
+    except ValueError:
+        return None
+
+
+def parse_variant(name: str) -> tuple[str, str, int | None, str | None, float | None]:
+    """``<scan>-<solve>[-c<chunk>][-<skip>][-g<growth>]`` -> (scan, solve, chunk, skip, growth);
+    None: RefineConfig's default."""
     parts = name.split("-")
     scan, solve = (parts + [""])[:2]
-    chunk = skip = None
+    chunk = skip = growth = None
     rest = parts[2:]
     if rest and rest[0][:1] == "c" and rest[0][1:].isdigit():
         chunk = int(rest.pop(0)[1:])
     if rest and rest[0] in psr.refine_skips():
         skip = rest.pop(0)
+    if rest and _growth(rest[0]) is not None:
+        growth = _growth(rest.pop(0))
     if rest or scan not in ("stepwise", "hoisted") or solve not in SOLVES:
         raise ValueError(f"unknown variant {name!r}: <stepwise|hoisted>-<{'|'.join(SOLVES)}>[-c<chunk>]"
-                         f"[-<{'|'.join(psr.refine_skips())}>]")
-    return scan, solve, chunk, skip
+                         f"[-<{'|'.join(psr.refine_skips())}>][-g<growth above 1>]")
+    return scan, solve, chunk, skip, growth
 
 
 def time_variant(model, data, name: str, epochs: int, backend: str) -> dict:
-    scan, solve, chunk, skip = parse_variant(name)
+    scan, solve, chunk, skip, growth = parse_variant(name)
     _set_solve(solve)
     rcfg = psr.RefineConfig(max_epochs=epochs, scan=scan)
     if chunk is not None:
         rcfg = dataclasses.replace(rcfg, chunk=chunk)
     if skip is not None:
         rcfg = dataclasses.replace(rcfg, skip=skip)
+    if growth is not None:
+        rcfg = dataclasses.replace(rcfg, growth=growth)
     fn = jax.jit(loop.over_seeds(lambda m, o, a, ln: psr.refine(m, o, a, ln, rcfg)[1], backend))
     t0 = time.perf_counter()
     hist = jax.block_until_ready(fn(model, data.obs, data.act, data.lengths))

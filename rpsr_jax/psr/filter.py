@@ -66,10 +66,12 @@ def _check_params(params: FilterParams, p: int, k_o: int, k_a: int) -> None:
 spd_solve = linalg.spd_solve
 SOLVE_UNROLL = 1
 # Under reverse-mode differentiation (refinement's BPTT, ``bptt=True``):
-# `linalg.spd_solve_sweep`, the inverse by the sweep operator, whose VJP needs no
-# loop; it refines faster than the Cholesky solve (`python -m
-# benchmarks.refine_variants`, benchmarks/RESULTS.md, "Refinement variants").
-bptt_spd_solve = linalg.spd_solve_sweep
+# `linalg.spd_solve_lapack`, the inverse from LAPACK's Cholesky one matrix at a
+# time on the CPU (the sweep operator's under vmap and on other platforms), whose
+# VJP needs no loop; it refines faster than the sweep and the Cholesky loops
+# (`python -m benchmarks.refine_variants`, benchmarks/RESULTS.md, "Refinement
+# variants").
+bptt_spd_solve = linalg.spd_solve_lapack
 BPTT_SOLVE_UNROLL = 1
 
 
@@ -127,6 +129,12 @@ def filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
                 act_feats: jax.Array, bptt: bool = False) -> jax.Array:
     """Run the filter over one stream with lax.scan.
 
+    Each step is `filter_update`'s maths, with two of its products arranged for
+    a scan: phi_a(a_t) U_efa (no state in it) for all t before the scan, and
+    q W_s2ex and q W_s2oo as one product with the two weights side by side
+    (fewer operations a step: refinement's BPTT runs this scan; tested against
+    the float64 reference).
+
     Args:
       q0: [p] initial state.
       obs_feats: [T, K_o]; act_feats: [T, K_a] (step t conditions on a_t then o_t).
@@ -135,12 +143,22 @@ def filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
       states [T+1, p]: states[0] = q0, states[t+1] = f(states[t], o_t, a_t).
     """
     chex.assert_rank([q0, obs_feats, act_feats], [1, 2, 2])
+    k_o, k_a = obs_feats.shape[1], act_feats.shape[1]
+    _check_params(params, q0.shape[0], k_o, k_a)
+    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
+    bs = jnp.einsum("ijr,ti->trj", params.U_efa.reshape(k_a, k_fa, k_efa), act_feats)
+    w = jnp.concatenate([params.W_s2ex, params.W_s2oo], axis=1)  # [p, K_efo*K_efa + K_oo*K_a]
+    n_ex = k_efo * k_efa
 
     def step(q, x):
-        q1 = filter_update(params, q, x[0], x[1], bptt)
+        obs_feat, act_feat, b = x
+        y = q @ w
+        c_efo_fa = y[:n_ex].reshape(k_efo, k_efa) @ b  # steps 1-2
+        c_oo = (params.U_oo @ (y[n_ex:].reshape(k_oo, k_a) @ act_feat)).reshape(k_o, k_o)  # 3
+        q1 = _condition_on_obs(params, c_efo_fa, c_oo, obs_feat, bptt)
         return q1, q1
 
-    _, qs = jax.lax.scan(step, q0, (obs_feats, act_feats))
+    _, qs = jax.lax.scan(step, q0, (obs_feats, act_feats, bs))
     return jnp.concatenate([q0[None], qs], axis=0)
 
 

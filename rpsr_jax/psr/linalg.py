@@ -1,10 +1,12 @@
-"""Small SPD solves in plain JAX (no LAPACK custom calls).
+"""Small SPD solves, in plain JAX except one unbatched LAPACK path.
 
-Why: on this 2-core CPU, jaxlib 0.10.2's batched LAPACK triangular solve
-(the path `vmap(cho_solve)` takes) deadlocks in its thread pool when two such
-custom calls run concurrently (seen in `fit`, gdb: two threads waiting in
+Why plain JAX: on this 2-core CPU, jaxlib 0.10.2's batched LAPACK triangular
+solve (the path `vmap(cho_solve)` takes) deadlocks in its thread pool when two
+such custom calls run concurrently (seen in `fit`, gdb: two threads waiting in
 TriMatrixEquationSolver). A Cholesky written with lax loops batches under
-vmap as ordinary dense ops and cannot deadlock.
+vmap as ordinary dense ops and cannot deadlock. `spd_solve_lapack` calls
+LAPACK only on one matrix at a time (never batched: under ``vmap`` it takes the
+sweep below), as the per-seed 2SR fit already does on every CPU device.
 """
 
 from __future__ import annotations
@@ -50,6 +52,21 @@ def spd_solve_sweep(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) ->
     Args / Returns: as `spd_solve`.
     """
     return _solve_with(_spd_solve_inv, g, rhs, unroll)
+
+
+def spd_solve_lapack(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
+    """`spd_solve_sweep` with g^{-1} from LAPACK on the CPU, one matrix at a time.
+
+    g^{-1} = L^{-T} L^{-1} from LAPACK's Cholesky factor L (``potrf``) and one
+    triangular solve (``trsm``): two calls instead of n loop steps, faster on
+    this CPU at n = 20 (`python -m benchmarks.refine_variants`). The same VJP as
+    `spd_solve_sweep` (no loop). Never a batched LAPACK call: under ``vmap``
+    (``jax.custom_batching.custom_vmap``) and on other platforms
+    (``lax.platform_dependent``) g^{-1} comes from the sweep, the same maths.
+
+    Args / Returns: as `spd_solve` (``unroll``: the sweep's, where it is used).
+    """
+    return _solve_with(_spd_solve_lapack, g, rhs, unroll)
 
 
 def spd_solve_autodiff(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
@@ -153,3 +170,41 @@ def _spd_solve_inv_bwd(un, res, x_bar):
 
 
 _spd_solve_inv.defvjp(_spd_solve_inv_fwd, _spd_solve_inv_bwd)
+
+
+def _lapack_inverse(g: jax.Array) -> jax.Array:
+    lmat = jax.lax.linalg.cholesky(g, symmetrize_input=False)  # g symmetric: its lower triangle
+    eye = jnp.eye(g.shape[0], dtype=g.dtype)
+    linv = jax.lax.linalg.triangular_solve(lmat, eye, left_side=True, lower=True)
+    return linv.T @ linv
+
+
+@functools.lru_cache(maxsize=None)
+def _unbatched_inverse(un: int):
+    """g -> g^{-1}: LAPACK on the CPU for one matrix, else (other platforms, under vmap) the sweep."""
+    sweep = lambda g: _sweep_inverse(g, un)
+
+    @jax.custom_batching.custom_vmap
+    def inverse(g):
+        return jax.lax.platform_dependent(g, cpu=_lapack_inverse, default=sweep)
+
+    @inverse.def_vmap
+    def _batched(axis_size, in_batched, g):
+        del axis_size
+        return (jax.vmap(sweep)(g) if in_batched[0] else sweep(g)), in_batched[0]
+
+    return inverse
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def _spd_solve_lapack(g: jax.Array, b: jax.Array, un: int) -> jax.Array:
+    return _unbatched_inverse(un)(g) @ b
+
+
+def _spd_solve_lapack_fwd(g, b, un):
+    g_inv = _unbatched_inverse(un)(g)
+    x = g_inv @ b
+    return x, (g_inv, x)
+
+
+_spd_solve_lapack.defvjp(_spd_solve_lapack_fwd, _spd_solve_inv_bwd)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from typing import NamedTuple
 
 import chex
@@ -49,25 +50,27 @@ class RefineConfig:
     # states all lie past the trajectory's last valid t (mask 0: padding after
     # the episode ended) are skipped (`skip` below): the same loss and gradient,
     # without the work on padding (CartPole's random episodes last ~26 of their
-    # 200 padded steps). 0: one scan over all steps. 10: with the prefix skip
-    # on the CPU, faster than 25 on CartPole (2026-12-18, one process).
-    chunk: int = 10
+    # 200 padded steps). 0: one scan over all steps.
+    chunk: int = 5
     # How those chunks are skipped:
     # "prefix": each training step unrolls only a prefix of the padded steps,
-    #   the shortest of chunk, 2 chunk, 4 chunk, ..., T that holds every valid
-    #   state (lax.switch over those lengths, each branch its own value and
-    #   gradient). A real skip where seeds are lax.map-ped (the CPU,
-    #   train.loop.over_seeds); under vmap the switch becomes a select and every
-    #   branch runs (the prefix lengths add up to under 3x one full unroll).
+    #   the shortest of the lengths `prefix_steps(T, chunk, growth)` (chunk, then
+    #   each about `growth` times the last, in multiples of chunk, ending at T)
+    #   that holds every valid state (lax.switch over those lengths, each branch
+    #   its own value and gradient). A real skip where seeds are lax.map-ped (the
+    #   CPU, train.loop.over_seeds); under vmap the switch becomes a select and
+    #   every branch runs.
     # "chunks": one scan over all chunks, each behind a lax.cond (a real skip
     #   under lax.map; under vmap a select: about the work of one full unroll).
-    # On this project's 2-core CPU "prefix" with chunk 10 refines CartPole much
-    # faster than "chunks" with 25; on Reacher (full-length episodes, nothing to
-    # skip) the two are within this machine's run-to-run noise of each other
-    # (`python -m benchmarks.refine_variants`, benchmarks/RESULTS.md, "Refinement
-    # variants"). rpsr_dqn.refine_config picks "chunks" where the preparation
-    # runs vmapped (an accelerator).
+    # On this project's 2-core CPU "prefix" refines CartPole much faster than
+    # "chunks"; chunk 5 with growth 1.25 unrolls fewer padded steps than chunk 10
+    # with growth 2 (more branches to compile); on Reacher (full-length
+    # episodes, nothing to skip) the skips are within this machine's run-to-run
+    # noise of each other (`python -m benchmarks.refine_variants`,
+    # benchmarks/RESULTS.md, "Refinement variants"). rpsr_dqn.refine_config
+    # picks "chunks" where the preparation runs vmapped (an accelerator).
     skip: str = "prefix"
+    growth: float = 1.25
 
     def __post_init__(self):
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 0:
@@ -82,6 +85,8 @@ class RefineConfig:
         for name in ("b1", "b2"):
             if not 0.0 <= float(getattr(self, name)) < 1.0:
                 raise ValueError(f"RefineConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+        if isinstance(self.growth, bool) or not float(self.growth) > 1.0:
+            raise ValueError(f"RefineConfig.growth must be > 1, got {self.growth!r}")
         if self.skip not in _SKIPS:
             raise ValueError(f"RefineConfig.skip must be one of {list(_SKIPS)}, got {self.skip!r}")
         if self.scan not in _SCANS:
@@ -214,18 +219,21 @@ def refine_skips() -> tuple[str, ...]:
     return _SKIPS
 
 
-def prefix_steps(t: int, chunk: int) -> tuple[int, ...]:
-    """The unroll lengths of ``RefineConfig.skip="prefix"``: chunk, 2 chunk, 4 chunk, ... below T, then T.
+def prefix_steps(t: int, chunk: int, growth: float = 2.0) -> tuple[int, ...]:
+    """The unroll lengths of ``RefineConfig.skip="prefix"``, increasing, the last T.
 
-    ``chunk`` 0 or >= T: ``(T,)``.
+    ``chunk``, then each the larger of (the last + chunk) and (the last times
+    ``growth``, rounded up to a multiple of chunk), while below T; then T.
+    ``chunk`` 0 or >= T: ``(T,)``. ``growth`` 2: chunk, 2 chunk, 4 chunk, ...
     """
     if chunk <= 0 or chunk >= t:
         return (t,)
-    out, m = [], 1
-    while m * chunk < t:
-        out.append(m * chunk)
-        m *= 2
-    return tuple(out) + (t,)
+    out = [chunk]
+    while True:
+        nxt = max(out[-1] + chunk, -(-math.ceil(out[-1] * growth - 1e-9) // chunk) * chunk)
+        if nxt >= t:
+            return tuple(out) + (t,)
+        out.append(nxt)
 
 
 def _prefix(d: TrajData, steps: int) -> TrajData:
@@ -236,11 +244,12 @@ def _prefix(d: TrajData, steps: int) -> TrajData:
 
 
 def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwise",
-                       chunk: int = 0, skip: str = "prefix") -> tuple[jax.Array, Trainable]:
+                       chunk: int = 0, skip: str = "prefix",
+                       growth: float = 2.0) -> tuple[jax.Array, Trainable]:
     """Value and gradient (w.r.t. ``tp``) of one trajectory's horizon loss, unrolling only what counts.
 
     ``skip`` "prefix": ``lax.switch`` over the unroll lengths of
-    :func:`prefix_steps` (the shortest holding the valid states q_0 ..
+    :func:`prefix_steps` (``growth`` its; the shortest holding the valid states q_0 ..
     q_{n-1}, that is ``steps >= n - 1``), plus a branch of zeros for a
     trajectory with no valid state; "chunks": one chunked unroll with skips
     (``states_upto``). The same loss and gradient as the full unroll, up to
@@ -248,10 +257,10 @@ def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, scan: str =
     """
     if skip == "chunks":
         return jax.value_and_grad(lambda p: _traj_loss(model, p, d, scan, chunk))(tp)
-    steps = prefix_steps(d.obs_feats.shape[0], chunk)
+    steps = prefix_steps(d.obs_feats.shape[0], chunk, growth)
 
     def branch(s):
-        return jax.value_and_grad(lambda p: _traj_loss(model, p, _prefix(d, s), scan, chunk, skip=False))
+        return jax.value_and_grad(lambda p: _traj_loss(model, p, _prefix(d, s), scan, 0, skip=False))
 
     def nothing(p):
         return jnp.zeros((), d.targets.dtype), jax.tree.map(jnp.zeros_like, p)
@@ -301,7 +310,7 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     n_usable = jnp.maximum(jnp.sum(usable), 1)
     adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
     def loss_grad(tp, d):
-        return traj_loss_and_grad(model, tp, d, cfg.scan, cfg.chunk, cfg.skip)
+        return traj_loss_and_grad(model, tp, d, cfg.scan, cfg.chunk, cfg.skip, cfg.growth)
 
     def val_loss(tp):
         return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.scan, cfg.chunk))(val))

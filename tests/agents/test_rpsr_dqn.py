@@ -55,3 +55,21 @@ def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
     assert errors["explore_episodes"] == [300, 300]
     assert errors["explore_env_steps"][0] != errors["explore_env_steps"][1]
 
+
+
+def test_refine_config_skips_padding_only_where_seeds_are_mapped(monkeypatch):
+    """The prefix skip (RefineConfig's defaults) where preparation lax.maps the seeds (the CPU,
+    or train.prepare_on=cpu); one scan over all steps where it vmaps them (an accelerator)."""
+    from rpsr_jax import psr
+    from rpsr_jax.agents import rpsr_dqn
+
+    cfg = resolve(from_dict({"algo": {"psr": {"refine_epochs": 7, "refine_lr": 3e-4}}}))
+    rc = rpsr_dqn.refine_config(cfg)
+    default = psr.RefineConfig()
+    assert (rc.skip, rc.chunk, rc.growth) == (default.skip, default.chunk, default.growth) == ("prefix", 5, 1.25)
+    assert (rc.max_epochs, rc.lr) == (7, 3e-4)
+    monkeypatch.setattr(rpsr_dqn.jax, "default_backend", lambda: "gpu")
+    rc = rpsr_dqn.refine_config(cfg)
+    assert (rc.skip, rc.chunk, rc.max_epochs) == ("chunks", 0, 7)
+    on_host = resolve(from_dict({"train": {"prepare_on": "cpu"}}))
+    assert rpsr_dqn.refine_config(on_host).skip == "prefix"

@@ -265,11 +265,12 @@ def test_nonfinite_state_is_reported_with_its_step():
         psr.checkify_filter_scan(P, q0, po_bad, pa)
 
 
-@pytest.mark.parametrize("solve_name,unroll", [("spd_solve", 4), ("spd_solve_sweep", 1), ("spd_solve_sweep", True)])
+@pytest.mark.parametrize("solve_name,unroll", [("spd_solve", 4), ("spd_solve_sweep", 1), ("spd_solve_sweep", True),
+                                               ("spd_solve_lapack", 1)])
 @pytest.mark.parametrize("n,m", [(5, 0), (12, 3), (20, 1)])
 def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unroll):
-    """linalg.spd_solve's and spd_solve_sweep's own VJPs against the derivative of
-    jnp.linalg.solve, for g = C^T C + lam I."""
+    """linalg.spd_solve's, spd_solve_sweep's and spd_solve_lapack's own VJPs against the
+    derivative of jnp.linalg.solve, for g = C^T C + lam I."""
     from rpsr_jax.psr import linalg
 
     solve = getattr(linalg, solve_name)
@@ -294,26 +295,45 @@ def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unr
         c.T @ c + jnp.eye(n)))
 
 
-def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient():
-    """filter_scan(bptt=True) (the sweep solve) against the default (the Cholesky solve).
+def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted):
+    """filter_scan(bptt=True) (refinement's solve, `filter.bptt_spd_solve`) against the
+    default (the Cholesky solve): states and gradient over 200 steps of 2SR-fitted filters.
 
-    W_s2ex x 3 keeps the states from collapsing to 0, but makes these random filters
-    chaotic: any two float32 solves' rounding differences grow about 10x every 3 steps
-    (2e-6 after 3 steps, 3e-4 after 6), so 5 steps are compared."""
+    On the streams where the filter forgets perturbations (growth below 1,
+    `_perturbation_growth`) two float32 solves' rounding differences do not grow, so
+    whole scans are compared; on a chaotic random filter (W_s2ex x 3: rounding
+    differences grow about 10x every 3 steps), one step from each of its states."""
+    compared = 0
+    for f in fitted[:2]:
+        P, q0 = f["params"], f["q0"]
+        for s in range(NUM_STREAMS):
+            po, pa = f["obs_feats"][s], f["act_feats"][s]
+            if _perturbation_growth(P, q0, po, pa)[1] >= 1.0:
+                continue
+            out = {}
+            for bptt in (False, True):
+                def loss(p, bptt=bptt):
+                    return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa, bptt=bptt)))
+                out[bptt] = (jax.jit(lambda p, bptt=bptt: psr.filter_scan(p, q0, po, pa, bptt=bptt))(P),
+                             jax.jit(jax.grad(loss))(P))
+            got, want = np.asarray(out[True][0]), np.asarray(out[False][0])
+            assert np.linalg.norm(want, axis=1).min() > 0.1
+            # relative to each state's largest entry, as against the float64 reference above
+            assert (np.abs(got - want).max(1) / np.abs(want).max(1)).max() < 1e-4
+            for name in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
+                got, want = getattr(out[True][1], name), getattr(out[False][1], name)
+                assert float(jnp.abs(want).max()) > 0, name
+                np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()),
+                                           err_msg=name)
+            compared += 1
+    assert compared >= 4, compared
     params, q0 = random_params(8)
     params = params._replace(W_s2ex=params.W_s2ex * 3)
     po, pa = random_feats(8, 5, 5, 4)
-    out = {}
-    for bptt in (False, True):
-        def loss(p):
-            return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa, bptt=bptt)))
-        out[bptt] = (psr.filter_scan(params, q0, po, pa, bptt=bptt), jax.jit(jax.grad(loss))(params))
-    assert float(jnp.linalg.norm(out[False][0], axis=1).min()) > 0.1
-    np.testing.assert_allclose(out[True][0], out[False][0], rtol=1e-4, atol=1e-6)
-    for f in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
-        got, want = getattr(out[True][1], f), getattr(out[False][1], f)
-        assert float(jnp.abs(want).max()) > 0, f
-        np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()), err_msg=f)
+    states = psr.filter_scan(params, q0, po, pa)
+    assert float(jnp.linalg.norm(states, axis=1).min()) > 0.1
+    one = jax.jit(jax.vmap(lambda q, o, a: psr.filter_update(params, q, o, a, bptt=True)))(states[:-1], po, pa)
+    np.testing.assert_allclose(one, states[1:], rtol=1e-4, atol=1e-6)
 
 
 def test_spd_solve_sweep_solves_like_cholesky_on_filter_like_matrices():
@@ -322,7 +342,7 @@ def test_spd_solve_sweep_solves_like_cholesky_on_filter_like_matrices():
     from rpsr_jax.psr import linalg
 
     rng = np.random.default_rng(3)
-    worst = {"sweep": 0.0, "cholesky": 0.0}
+    worst = {"sweep": 0.0, "cholesky": 0.0, "lapack": 0.0}
     for _ in range(20):
         a = rng.normal(size=(20, 20))
         c = (a + a.T) * rng.uniform(0.05, 2.0)
@@ -330,18 +350,47 @@ def test_spd_solve_sweep_solves_like_cholesky_on_filter_like_matrices():
         r = rng.normal(size=20)
         want = np.linalg.solve(g, r)
         scale = np.abs(want).max()
-        for name, f in (("sweep", linalg.spd_solve_sweep), ("cholesky", linalg.spd_solve)):
+        for name, f in (("sweep", linalg.spd_solve_sweep), ("cholesky", linalg.spd_solve),
+                        ("lapack", linalg.spd_solve_lapack)):
             got = np.asarray(jax.jit(f)(jnp.asarray(g, jnp.float32), jnp.asarray(r, jnp.float32)), np.float64)
             worst[name] = max(worst[name], np.abs(got - want).max() / scale)
-    # float32 solves of matrices with condition numbers up to ~1e4-1e6: both well within 1e-2 of
-    # the float64 solution, and the sweep no worse than 10x the Cholesky solve's error
-    assert worst["sweep"] < 1e-2 and worst["cholesky"] < 1e-2, worst
+    # float32 solves of matrices with condition numbers up to ~1e4-1e6: all well within 1e-2 of
+    # the float64 solution, and the sweep's and LAPACK's inverses no worse than 10x the Cholesky
+    # solve's error
+    assert max(worst.values()) < 1e-2, worst
     assert worst["sweep"] <= 10 * worst["cholesky"] + 1e-6, worst
+    assert worst["lapack"] <= 10 * worst["cholesky"] + 1e-6, worst
+
+
+def test_spd_solve_lapack_calls_lapack_only_unbatched():
+    """One matrix: LAPACK's Cholesky and triangular solve on the CPU; under vmap (a batch)
+    no LAPACK call at all (the sweep: jaxlib 0.10.2's batched LAPACK kernels deadlock this
+    CPU's pool), with the same solutions as matrix by matrix."""
+    from rpsr_jax.psr import linalg
+
+    rng = np.random.default_rng(5)
+    c = rng.normal(size=(3, 12, 12)) / np.sqrt(12)
+    g = jnp.asarray(np.einsum("bji,bjk->bik", c, c) + 0.01 * np.eye(12), jnp.float32)
+    r = jnp.asarray(rng.normal(size=(3, 12)), jnp.float32)
+    one = jax.jit(linalg.spd_solve_lapack).lower(g[0], r[0]).as_text()
+    assert "lapack_spotrf" in one and "lapack_strsm" in one
+    grad_one = jax.jit(jax.grad(lambda g, r: jnp.sum(linalg.spd_solve_lapack(g, r)))).lower(g[0], r[0]).as_text()
+    assert "lapack_spotrf" in grad_one
+    batched = jax.jit(jax.vmap(linalg.spd_solve_lapack))
+    grad_batched = jax.jit(jax.vmap(jax.grad(lambda g, r: jnp.sum(linalg.spd_solve_lapack(g, r)))))
+    for f in (batched, grad_batched):
+        assert "lapack_" not in f.lower(g, r).as_text().replace("spd_solve_lapack", "")
+    got = np.asarray(batched(g, r))
+    for i in range(3):
+        want = np.linalg.solve(np.asarray(g[i], np.float64), np.asarray(r[i], np.float64))
+        np.testing.assert_allclose(got[i], want, rtol=1e-4, atol=1e-5 * np.abs(want).max())
+        np.testing.assert_allclose(np.asarray(jax.jit(linalg.spd_solve_lapack)(g[i], r[i])), want,
+                                   rtol=1e-4, atol=1e-5 * np.abs(want).max())
 
 
 def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
-    """BPTT through the filter: the custom VJPs (Cholesky, sweep) give the gradient of autodiff
-    through the Cholesky loops."""
+    """BPTT through the filter: the custom VJPs (Cholesky, sweep, LAPACK inverse) give the
+    gradient of autodiff through the Cholesky loops."""
     from rpsr_jax.psr import filter as filter_mod
     from rpsr_jax.psr import linalg
 
@@ -353,14 +402,14 @@ def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
 
     grads = {}
     for name, solve in (("vjp", linalg.spd_solve), ("sweep", linalg.spd_solve_sweep),
-                        ("autodiff", linalg.spd_solve_autodiff)):
+                        ("lapack", linalg.spd_solve_lapack), ("autodiff", linalg.spd_solve_autodiff)):
         saved = filter_mod.spd_solve
         filter_mod.spd_solve = solve  # read at trace time
         try:
             grads[name] = jax.jit(jax.grad(loss))(params)
         finally:
             filter_mod.spd_solve = saved
-    for name in ("vjp", "sweep"):
+    for name in ("vjp", "sweep", "lapack"):
         for f in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
             got, want = getattr(grads[name], f), getattr(grads["autodiff"], f)
             assert float(jnp.abs(want).max()) > 0, f

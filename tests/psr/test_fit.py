@@ -177,13 +177,15 @@ def test_refinement_scan_and_chunk_change_only_the_unroll(lg):
     o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
     out = {}
     for scan, chunk, skip in (("stepwise", 0, "prefix"), ("hoisted", 0, "prefix"), ("stepwise", 10, "prefix"),
-                              ("stepwise", 10, "chunks")):
-        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, scan=scan, chunk=chunk, skip=skip)
+                              ("stepwise", 10, "chunks"), ("stepwise", 5, "prefix")):
+        # chunk 5: RefineConfig's default growth (1.25); chunk 10: growth 2
+        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, scan=scan, chunk=chunk, skip=skip,
+                                growth=1.25 if chunk == 5 else 2.0)
         out[scan, chunk, skip] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
     m_0, h_0 = out["stepwise", 0, "prefix"]
     # hoisted: other products, other rounding; chunked: the same steps, skipped padding
     for key, rtol in ((("hoisted", 0, "prefix"), 1e-4), (("stepwise", 10, "prefix"), 1e-5),
-                      (("stepwise", 10, "chunks"), 1e-5)):
+                      (("stepwise", 10, "chunks"), 1e-5), (("stepwise", 5, "prefix"), 1e-5)):
         m, h = out[key]
         np.testing.assert_allclose(h.train_loss[:5], h_0.train_loss[:5], rtol=rtol, err_msg=str(key))
         np.testing.assert_allclose(h.val_init, h_0.val_init, rtol=rtol, err_msg=str(key))
@@ -224,10 +226,14 @@ def test_states_upto_skips_only_states_past_n(scan):
     np.testing.assert_array_equal(states_upto(_SCANS[scan], params, q0, po, pa, 3, 0), full)
 
 
-def test_prefix_steps_double_from_chunk_and_end_at_t():
+def test_prefix_steps_grow_from_chunk_and_end_at_t():
     from rpsr_jax.psr.refine import prefix_steps
 
     assert prefix_steps(191, 10) == (10, 20, 40, 80, 160, 191)
+    # growth 1.25 (RefineConfig's default): each the last x 1.25 rounded up to a multiple
+    # of chunk, at least the last + chunk
+    assert prefix_steps(190, 5, 1.25) == (5, 10, 15, 20, 25, 35, 45, 60, 75, 95, 120, 150, 190)
+    assert prefix_steps(40, 10, 1.5) == (10, 20, 30, 40) and prefix_steps(41, 10, 1.5) == (10, 20, 30, 41)
     assert prefix_steps(40, 10) == (10, 20, 40)
     assert prefix_steps(41, 10) == (10, 20, 40, 41)
     assert prefix_steps(10, 10) == (10,) and prefix_steps(7, 10) == (7,) and prefix_steps(30, 0) == (30,)
@@ -251,16 +257,18 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll(scan):
     # only the filter, q0 and W_h enter the loss
     model = psr.RPSRModel(**{f: None for f in psr.RPSRModel._fields})._replace(filter=params, q0=q0, W_h=w_h)
     tp = Trainable(W_h=w_h, W_s2ex=params.W_s2ex, W_s2oo=params.W_s2oo, q0=q0)
-    assert prefix_steps(t, 5) == (5, 10, 20, 23)
+    assert prefix_steps(t, 5) == (5, 10, 20, 23) and prefix_steps(t, 3, 1.25) == (3, 6, 9, 12, 15, 21, 23)
     f = {s: jax.jit(lambda d, s=s: traj_loss_and_grad(model, tp, d, scan, 5 if s != "full" else 0,
                                                         "chunks" if s == "full" else s))
          for s in ("prefix", "chunks", "full")}
-    for n in (0, 1, 2, 5, 6, 7, 10, 11, 12, 20, 21, 22, 24):
+    # the prefix lengths of growth 1.25 from chunk 3
+    f["prefix-g1.25"] = jax.jit(lambda d: traj_loss_and_grad(model, tp, d, scan, 3, "prefix", 1.25))
+    for n in (0, 1, 2, 4, 5, 6, 7, 10, 11, 12, 13, 16, 17, 20, 21, 22, 23, 24):
         d = TrajData(obs_feats=po, act_feats=pa, fut_act_feats=fut, targets=tgt,
                      mask=(jnp.arange(t + 1) < n).astype(jnp.float32))
         want_l, want_g = f["full"](d)
         assert (float(want_l) > 0) == (n > 0), n
-        for s in ("prefix", "chunks"):
+        for s in ("prefix", "chunks", "prefix-g1.25"):
             got_l, got_g = f[s](d)
             np.testing.assert_allclose(got_l, want_l, rtol=1e-5, err_msg=f"{s} {n}")
             for x, y in zip(jax.tree.leaves(got_g), jax.tree.leaves(want_g)):
@@ -273,6 +281,12 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll(scan):
 def test_refine_config_rejects_unknown_skip():
     with pytest.raises(ValueError, match="RefineConfig.skip"):
         psr.RefineConfig(skip="never")
+
+
+def test_refine_config_rejects_bad_growth():
+    for bad in (1.0, 0.5, -2, True):
+        with pytest.raises(ValueError, match="RefineConfig.growth"):
+            psr.RefineConfig(growth=bad)
 
 
 def test_refine_config_rejects_bad_chunk():
