@@ -2,8 +2,10 @@
 
 For each variant ``<solve>:<unroll>`` (``rpsr_jax.psr.filter.spd_solve`` and
 ``SOLVE_UNROLL``; solve ``cholesky`` = ``linalg.spd_solve``, the library's,
-``sweep`` = ``linalg.spd_solve_sweep``, the library's for BPTT; unroll 1, 4 or
-``full``) and seed count, in one process: the compile-and-first-run time of
+``sweep`` = ``linalg.spd_solve_sweep``; ``lapack`` = ``linalg.spd_solve_lapack``,
+the library's for BPTT (under vmap: the sweep); ``lapackmap``: the same with
+``batched="map"`` (under vmap: LAPACK matrix by matrix in a ``lax.map``);
+unroll 1, 4 or ``full``, of the loops where there are any) and seed count, in one process: the compile-and-first-run time of
 a CartPole RPSR-DQN training chunk (no persistent cache) and its steady rate
 over ``--chunks`` more chunks.
 
@@ -29,7 +31,9 @@ from rpsr_jax.psr import filter as psr_filter
 from rpsr_jax.psr import linalg
 
 SECTION = "## Filter solve in the training step"
-SOLVES = {"sweep": linalg.spd_solve_sweep, "cholesky": linalg.spd_solve}
+SOLVES = {"sweep": linalg.spd_solve_sweep, "cholesky": linalg.spd_solve,
+          "lapack": linalg.spd_solve_lapack,
+          "lapackmap": lambda g, r, unroll=False: linalg.spd_solve_lapack(g, r, unroll, batched="map")}
 # Preparation cut down (it is not what is measured): 40 short exploration episodes, no refinement.
 PREP = {"algo.psr.explore_episodes": 40, "algo.psr.explore_max_len": 60, "algo.psr.refine": False}
 

@@ -54,19 +54,24 @@ def spd_solve_sweep(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) ->
     return _solve_with(_spd_solve_inv, g, rhs, unroll)
 
 
-def spd_solve_lapack(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
+def spd_solve_lapack(g: jax.Array, rhs: jax.Array, unroll: bool | int = False,
+                     batched: str = "sweep") -> jax.Array:
     """`spd_solve_sweep` with g^{-1} from LAPACK on the CPU, one matrix at a time.
 
     g^{-1} = L^{-T} L^{-1} from LAPACK's Cholesky factor L (``potrf``) and one
     triangular solve (``trsm``): two calls instead of n loop steps, faster on
     this CPU at n = 20 (`python -m benchmarks.refine_variants`). The same VJP as
     `spd_solve_sweep` (no loop). Never a batched LAPACK call: under ``vmap``
-    (``jax.custom_batching.custom_vmap``) and on other platforms
-    (``lax.platform_dependent``) g^{-1} comes from the sweep, the same maths.
+    (``jax.custom_batching.custom_vmap``) g^{-1} comes from the sweep
+    (``batched="sweep"``, the same maths) or from LAPACK matrix by matrix in a
+    ``lax.map`` over the batch (``batched="map"``); on other platforms
+    (``lax.platform_dependent``) always from the sweep.
 
     Args / Returns: as `spd_solve` (``unroll``: the sweep's, where it is used).
     """
-    return _solve_with(_spd_solve_lapack, g, rhs, unroll)
+    if batched not in ("sweep", "map"):
+        raise ValueError(f"batched must be 'sweep' or 'map', got {batched!r}")
+    return _solve_with(lambda g, b, un: _spd_solve_lapack(g, b, un, batched), g, rhs, unroll)
 
 
 def spd_solve_autodiff(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
@@ -180,8 +185,8 @@ def _lapack_inverse(g: jax.Array) -> jax.Array:
 
 
 @functools.lru_cache(maxsize=None)
-def _unbatched_inverse(un: int):
-    """g -> g^{-1}: LAPACK on the CPU for one matrix, else (other platforms, under vmap) the sweep."""
+def _unbatched_inverse(un: int, batched: str):
+    """g -> g^{-1}: LAPACK on the CPU for one matrix, else the sweep; under vmap by `batched`."""
     sweep = lambda g: _sweep_inverse(g, un)
 
     @jax.custom_batching.custom_vmap
@@ -191,20 +196,30 @@ def _unbatched_inverse(un: int):
     @inverse.def_vmap
     def _batched(axis_size, in_batched, g):
         del axis_size
-        return (jax.vmap(sweep)(g) if in_batched[0] else sweep(g)), in_batched[0]
+        if not in_batched[0]:
+            return inverse(g), False
+        if batched == "map":  # each matrix through `inverse` again: an outer vmap maps too
+            mapped = lambda gs: jax.lax.map(inverse, gs)
+            return jax.lax.platform_dependent(g, cpu=mapped, default=jax.vmap(sweep)), True
+        return jax.vmap(sweep)(g), True
 
     return inverse
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
-def _spd_solve_lapack(g: jax.Array, b: jax.Array, un: int) -> jax.Array:
-    return _unbatched_inverse(un)(g) @ b
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
+def _spd_solve_lapack(g: jax.Array, b: jax.Array, un: int, batched: str) -> jax.Array:
+    return _unbatched_inverse(un, batched)(g) @ b
 
 
-def _spd_solve_lapack_fwd(g, b, un):
-    g_inv = _unbatched_inverse(un)(g)
+def _spd_solve_lapack_fwd(g, b, un, batched):
+    g_inv = _unbatched_inverse(un, batched)(g)
     x = g_inv @ b
     return x, (g_inv, x)
 
 
-_spd_solve_lapack.defvjp(_spd_solve_lapack_fwd, _spd_solve_inv_bwd)
+def _spd_solve_lapack_bwd(un, batched, res, x_bar):
+    del batched
+    return _spd_solve_inv_bwd(un, res, x_bar)
+
+
+_spd_solve_lapack.defvjp(_spd_solve_lapack_fwd, _spd_solve_lapack_bwd)

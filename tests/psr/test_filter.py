@@ -458,3 +458,29 @@ def test_sharded_scan_matches_batched_on_4_host_devices(fitted, tmp_path):
                          text=True, timeout=300, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
     assert float(out.stdout.split("SHARDED_OK")[1]) > 0.1
+
+
+def test_spd_solve_lapack_mapped_batches_call_lapack_matrix_by_matrix():
+    """batched="map": under (nested) vmap, LAPACK on one matrix at a time in a lax.map, never a
+    batched LAPACK call; the solutions of the unbatched solve. A bad `batched` is refused."""
+    import re
+
+    from rpsr_jax.psr import linalg
+
+    rng = np.random.default_rng(6)
+    c = rng.normal(size=(2, 3, 6, 6)) / np.sqrt(6)
+    g = jnp.asarray(np.einsum("abji,abjk->abik", c, c) + 0.01 * np.eye(6), jnp.float32)
+    r = jnp.asarray(rng.normal(size=(2, 3, 6)), jnp.float32)
+    f = jax.jit(jax.vmap(jax.vmap(lambda g, r: linalg.spd_solve_lapack(g, r, batched="map"))))
+    txt = f.lower(g, r).as_text()
+    calls = [line for line in txt.splitlines() if "@lapack_" in line]
+    assert any("lapack_spotrf" in line for line in calls)
+    batch_dims = {m for line in calls for m in re.findall(r'num_batch_dims = "(\d+)"', line)}
+    assert batch_dims == {"0"}, batch_dims  # LAPACK on single matrices only
+    got = np.asarray(f(g, r))
+    for a in range(2):
+        for b in range(3):
+            want = np.asarray(jax.jit(linalg.spd_solve_lapack)(g[a, b], r[a, b]))
+            np.testing.assert_allclose(got[a, b], want, rtol=1e-5, atol=1e-6 * np.abs(want).max())
+    with pytest.raises(ValueError, match="batched"):
+        linalg.spd_solve_lapack(g[0, 0], r[0, 0], batched="vmap")
