@@ -18,19 +18,24 @@ SHARED = {
 }
 
 def retimed_note() -> str:
-    """RPSR-DQN re-timed after 2026-12-18's refinement speed-up (results/cartpole_cpu_2026-12-18_rpsr)."""
+    """RPSR-DQN re-timed after 2026-12-18's refinement speed-ups: the latest run of
+    results/cartpole_cpu_2026-12-18_rpsr (its make_readme.py's RUNS)."""
+    import importlib.util
     import json
 
-    run = HERE.parent / "cartpole_cpu_2026-12-18_rpsr" / "run_1167098"
+    spec = importlib.util.spec_from_file_location(
+        "cartpole_rpsr_2026_12_18", HERE.parent / "cartpole_cpu_2026-12-18_rpsr" / "make_readme.py")
+    later = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(later)
+    run, _, code = later.RUNS[later.LATEST]
     if not (run / "summary.json").exists():
         return ""
     s = json.loads((run / "summary.json").read_text())
     l25 = s["across_seeds"]["last25_mean"]
-    return (f"RPSR-DQN re-timed with the library of 2026-12-18 (`1167098`: the sweep-operator solve and the "
-            f"prefix skip in refinement), the same command and machine: {s['wall_seconds']:.0f} s, of which preparation "
-            f"{s['prepare_seconds']:.0f} s; last-25 mean {l25['mean']:.4g} ± {l25['half_width']:.4g}. The tables above "
-            f"keep the 2026-12-17 run; `results/cartpole_cpu_2026-12-18_rpsr/README.md` has it beside this one and "
-            f"another 2026-12-18 run.")
+    return (f"RPSR-DQN re-timed ({later.LATEST}) with {code}, the same command and machine: "
+            f"{s['wall_seconds']:.0f} s, of which preparation {s['prepare_seconds']:.0f} s; last-25 mean "
+            f"{l25['mean']:.4g} ± {l25['half_width']:.4g}. The tables above keep the 2026-12-17 run; "
+            f"`results/cartpole_cpu_2026-12-18_rpsr/README.md` has it beside this one and the other 2026-12-18 runs.")
 
 
 if __name__ == "__main__":
