@@ -5,6 +5,8 @@ For each variant ``<solve>:<unroll>`` (``rpsr_jax.psr.filter.spd_solve`` and
 ``sweep`` = ``linalg.spd_solve_sweep``; ``lapack`` = ``linalg.spd_solve_lapack``,
 the library's for BPTT (under vmap: the sweep); ``lapackmap``: the same with
 ``batched="map"`` (under vmap: LAPACK matrix by matrix in a ``lax.map``);
+``planes`` = ``psr.batched_cholesky_solve`` (unrolled, elementwise over the
+batch of seeds; no loop, so its unroll is ignored);
 unroll 1, 4 or ``full``, of the loops where there are any) and seed count, in one process: the compile-and-first-run time of
 a CartPole RPSR-DQN training chunk (no persistent cache) and its steady rate
 over ``--chunks`` more chunks.
@@ -33,7 +35,8 @@ from rpsr_jax.psr import linalg
 SECTION = "## Filter solve in the training step"
 SOLVES = {"sweep": linalg.spd_solve_sweep, "cholesky": linalg.spd_solve,
           "lapack": linalg.spd_solve_lapack,
-          "lapackmap": lambda g, r, unroll=False: linalg.spd_solve_lapack(g, r, unroll, batched="map")}
+          "lapackmap": lambda g, r, unroll=False: linalg.spd_solve_lapack(g, r, unroll, batched="map"),
+          "planes": lambda g, r, unroll=False: psr_filter.batched_cholesky_solve(g[None], r[None])[0]}
 # Preparation cut down (it is not what is measured): 40 short exploration episodes, no refinement.
 PREP = {"algo.psr.explore_episodes": 40, "algo.psr.explore_max_len": 60, "algo.psr.refine": False}
 

@@ -24,7 +24,8 @@ RUNS = {  # label -> (run folder, log, commit of the library)
                              "prefix lengths from chunk 5 growing by 1.25, `filter_scan`'s products arranged for the scan)"),
 }
 # Runs of the same library as the one before them in RUNS (their code did not change what runs).
-for label, commit, t in (("2026-12-18 08:46 UTC", "f2b9ced", "same library as ac6d7ef"),):
+for label, commit, t in (("2026-12-18 08:46 UTC", "f2b9ced", "the library of ac6d7ef: f2b9ced only adds an option "
+                                                               "refinement does not use"),):
     if (HERE / f"run_{commit}" / "summary.json").exists():
         RUNS[label] = (HERE / f"run_{commit}", HERE / "logs" / f"run_{commit}.log", f"`{commit}` ({t})")
 LATEST = list(RUNS)[-1]
@@ -64,7 +65,7 @@ def main():
         "timeout 2400`, on this project's 2-core CPU (2 JAX CPU devices, 4 seeds each), one run at a time, nothing else "
         "of this project running beside the 2026-12-18 runs except `device` calls (packing the working tree; at 05:21 and "
         "05:34 UTC beside the 05:20 run, at 06:14, 06:23, 06:27 and 06:35 UTC beside the 06:16 run, at 08:34 UTC beside "
-        "the 08:21 run, in its training). "
+        "the 08:21 run, in its training; at 08:55 UTC a call refused at once, beside the 08:46 run). "
         f"Issue 4's goal: within {GOAL_S} s, compile included.",
         "",
         "| run | library | wall s (summary.json) | preparation s | training s (wall - preparation) | GNU time elapsed | "
@@ -92,7 +93,12 @@ def main():
         "two were close: benchmarks/RESULTS.md, \"Filter solve in the training step\"), which is why the library uses "
         "it there; these two end-to-end runs, one after the other, do not show that difference. From 08:21 UTC "
         "refinement's solve rounds differently again, so each seed's schedule (SPEC section 5's checks every 5 epochs) "
-        "can stop at another epoch: compare the epochs per seed with the preparation times.",
+        "can stop at another epoch: compare the epochs per seed with the preparation times. "
+        + ("The 08:21 and 08:46 UTC runs ran the same library: their per-episode returns are identical ("
+           + ("`episodes.csv` byte for byte" if (HERE / "run_ac6d7ef" / "episodes.csv").read_bytes()
+              == (HERE / "run_f2b9ced" / "episodes.csv").read_bytes() else "NOT: `episodes.csv` differs")
+           + "), so their wall times differ by this machine's run-to-run noise alone."
+           if (HERE / "run_f2b9ced" / "summary.json").exists() else ""),
         "",
         "The runs are not bit-for-bit the same run: the solves round differently, so the refined filters (2026-12-17 "
         "against 2026-12-18) and the filter states in training, and with them the learning curves, differ (as two float32 "
