@@ -68,8 +68,11 @@ class RefineConfig:
     # episodes, nothing to skip) the skips are within this machine's run-to-run
     # noise of each other (`python -m benchmarks.refine_variants`,
     # benchmarks/RESULTS.md, "Refinement variants"). rpsr_dqn.refine_config
-    # picks "chunks" where the preparation runs vmapped (an accelerator).
+    # unrolls one scan (chunk 0) where the preparation runs vmapped (an
+    # accelerator without train.prepare_on=cpu).
     skip: str = "prefix"
+    # "prefix" only: each prefix length about `growth` times the last (> 1; 2 was
+    # the library's before 2026-12-18 08:00 UTC, with chunk 10).
     growth: float = 1.25
 
     def __post_init__(self):
@@ -249,8 +252,8 @@ def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, scan: str =
     """Value and gradient (w.r.t. ``tp``) of one trajectory's horizon loss, unrolling only what counts.
 
     ``skip`` "prefix": ``lax.switch`` over the unroll lengths of
-    :func:`prefix_steps` (``growth`` its; the shortest holding the valid states q_0 ..
-    q_{n-1}, that is ``steps >= n - 1``), plus a branch of zeros for a
+    :func:`prefix_steps` with ``chunk`` and ``growth`` (the shortest holding the
+    valid states q_0 .. q_{n-1}, that is ``steps >= n - 1``), plus a branch of zeros for a
     trajectory with no valid state; "chunks": one chunked unroll with skips
     (``states_upto``). The same loss and gradient as the full unroll, up to
     rounding.
