@@ -23,11 +23,10 @@ RUNS = {  # label -> (run folder, log, commit of the library)
                              "`ac6d7ef` (refinement: the inverse from LAPACK's Cholesky one matrix at a time, "
                              "prefix lengths from chunk 5 growing by 1.25, `filter_scan`'s products arranged for the scan)"),
 }
-# Runs of the same library as the one before them in RUNS (their code did not change what runs).
-for label, commit, t in (("2026-12-18 08:46 UTC", "f2b9ced", "the library of ac6d7ef: f2b9ced only adds an option "
-                                                               "refinement does not use"),):
-    if (HERE / f"run_{commit}" / "summary.json").exists():
-        RUNS[label] = (HERE / f"run_{commit}", HERE / "logs" / f"run_{commit}.log", f"`{commit}` ({t})")
+if (HERE / "run_f2b9ced" / "summary.json").exists():  # the library of ac6d7ef again
+    RUNS["2026-12-18 08:46 UTC"] = (HERE / "run_f2b9ced", HERE / "logs" / "run_f2b9ced.log",
+                                    "`f2b9ced` (the library of ac6d7ef: f2b9ced only adds an option refinement "
+                                    "does not use)")
 LATEST = list(RUNS)[-1]
 GOAL_S = 900  # issue 4: the paper's CartPole budget, 8 seeds, within 15 minutes on this CPU
 

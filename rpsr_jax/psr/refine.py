@@ -233,7 +233,7 @@ def prefix_steps(t: int, chunk: int, growth: float = 2.0) -> tuple[int, ...]:
         return (t,)
     out = [chunk]
     while True:
-        nxt = max(out[-1] + chunk, -(-math.ceil(out[-1] * growth - 1e-9) // chunk) * chunk)
+        nxt = max(out[-1] + chunk, math.ceil(out[-1] * growth / chunk - 1e-9) * chunk)
         if nxt >= t:
             return tuple(out) + (t,)
         out.append(nxt)
