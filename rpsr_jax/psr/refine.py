@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from rpsr_jax.psr.features import apply_features, kron_rows
+from rpsr_jax.psr.features import apply_features_blocked, kron_rows
 from rpsr_jax.psr.filter import filter_scan, filter_scan_hoisted
 from rpsr_jax.psr.regression import RPSRModel
 
@@ -157,9 +157,11 @@ def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array
     fut_a = act[:, idx].reshape(n, nw, -1)
     fut_o = obs[:, idx].reshape(n, nw, -1)
     mask = (jnp.arange(nw)[None, :] + k <= lengths[:, None]).astype(jnp.float32)
-    return TrajData(obs_feats=apply_features(model.obs_map, obs[:, :t_max - k]),
-                    act_feats=apply_features(model.act_map, act[:, :t_max - k]),
-                    fut_act_feats=apply_features(model.fut_act_map, fut_a), targets=fut_o,
+    # Blocked: the random features of all padded steps at once would be 1.5 GB a map on
+    # CartPole's 1000 x 190 steps (temporaries of 6.9 GB in all before 2026-12-18 11:00 UTC).
+    return TrajData(obs_feats=apply_features_blocked(model.obs_map, obs[:, :t_max - k]),
+                    act_feats=apply_features_blocked(model.act_map, act[:, :t_max - k]),
+                    fut_act_feats=apply_features_blocked(model.fut_act_map, fut_a), targets=fut_o,
                     mask=mask)
 
 

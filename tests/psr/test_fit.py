@@ -201,6 +201,26 @@ def test_refinement_scan_and_chunk_change_only_the_unroll(lg):
     assert int(np.min(d["lengths"][sub])) - 9 <= 40
 
 
+def test_refine_prepare_features_in_blocks_are_the_whole_maps(lg, monkeypatch):
+    """refine.prepare's features, computed a few trajectories at a time, are the unblocked maps'."""
+    import functools
+    import importlib
+
+    refine_mod = importlib.import_module("rpsr_jax.psr.refine")  # psr.refine is the function
+    d = lg
+    o, a, l = (jnp.asarray(x[:30]) for x in (d["obs"], d["act"], d["lengths"]))
+    whole = refine_mod.prepare(d["model"], o, a, l)
+    # 120 input rows a block: 2 or 3 trajectories of about 50 steps, with a remainder block
+    monkeypatch.setattr(refine_mod, "apply_features_blocked",
+                        functools.partial(psr.features.apply_features_blocked, max_rows=120))
+    blocked = jax.jit(refine_mod.prepare)(d["model"], o, a, l)
+    for name in ("obs_feats", "act_feats", "fut_act_feats", "targets", "mask"):
+        np.testing.assert_allclose(getattr(blocked, name), getattr(whole, name), rtol=1e-5, atol=1e-6, err_msg=name)
+    monkeypatch.undo()
+    # the library's default block is what refinement calls
+    assert refine_mod.apply_features_blocked is psr.features.apply_features_blocked
+
+
 @pytest.mark.parametrize("scan", ["stepwise", "hoisted"])
 def test_states_upto_skips_only_states_past_n(scan):
     """The chunked unroll's first n states are the full scan's; the rest are the skipped zeros."""
@@ -263,6 +283,12 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll(scan):
          for s in ("prefix", "chunks", "full")}
     # the prefix lengths of growth 1.25 from chunk 3
     f["prefix-g1.25"] = jax.jit(lambda d: traj_loss_and_grad(model, tp, d, scan, 3, "prefix", 1.25))
+    # stepwise: the same per-step products whatever the length. hoisted: each length's products
+    # in one matrix product of that many rows, rounded differently by the CPU's kernels (the
+    # full unroll's own float32 error at n = 5 is 2.3e-5 of a float64 reference on an AVX-512
+    # CPU, where 1e-5 failed); 1e-4 as for hoisted against stepwise in the refinement test above,
+    # still far below the 3.4e-3 between the losses of 5 and 6 valid states.
+    rtol = 1e-5 if scan == "stepwise" else 1e-4
     for n in (0, 1, 2, 4, 5, 6, 7, 10, 11, 12, 13, 16, 17, 20, 21, 22, 23, 24):
         d = TrajData(obs_feats=po, act_feats=pa, fut_act_feats=fut, targets=tgt,
                      mask=(jnp.arange(t + 1) < n).astype(jnp.float32))
@@ -270,7 +296,7 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll(scan):
         assert (float(want_l) > 0) == (n > 0), n
         for s in ("prefix", "chunks", "prefix-g1.25"):
             got_l, got_g = f[s](d)
-            np.testing.assert_allclose(got_l, want_l, rtol=1e-5, err_msg=f"{s} {n}")
+            np.testing.assert_allclose(got_l, want_l, rtol=rtol, err_msg=f"{s} {n}")
             for x, y in zip(jax.tree.leaves(got_g), jax.tree.leaves(want_g)):
                 np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5 * float(jnp.abs(y).max() + 1e-30),
                                            err_msg=f"{s} {n}")
