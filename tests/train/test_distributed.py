@@ -139,6 +139,74 @@ def test_set_cpu_devices_in_a_fresh_process(requested, xla_count, want_set, want
     assert res["again"] is None and len(res["warned"]) == 1 and "already exist" in res["warned"][0]
 
 
+_AT_LEAST_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import jax
+    from rpsr_jax.train import distributed
+    set_to = distributed.set_cpu_devices(int(sys.argv[1]), at_least=int(sys.argv[2]))
+    mesh = distributed.seed_mesh(4)
+    print(json.dumps({"set_to": set_to, "cpu": len(jax.devices("cpu")),
+                      "compute": [d.id for d in distributed.compute_devices()],
+                      "mesh": [d.id for d in mesh.devices.flat]}))
+""")
+
+
+@pytest.mark.parametrize("requested, at_least, want_cpu", [(1, 3, 3), (2, 4, 4), (2, 1, 2)])
+def test_set_cpu_devices_at_least_makes_devices_only_named_work_uses(requested, at_least, want_cpu):
+    """Devices made beyond train.cpu_devices (for a second preparation stage) are left out of
+    compute_devices and of seed_mesh's default."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), XLA_FLAGS="")
+    env.pop("JAX_NUM_CPU_DEVICES", None)
+    out = subprocess.run([sys.executable, "-c", _AT_LEAST_SCRIPT, str(requested), str(at_least)], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["set_to"] == requested and res["cpu"] == want_cpu
+    assert res["compute"] == list(range(requested))
+    assert res["mesh"] == list(range(requested))  # 4 seeds over the compute devices only
+
+
+_STAGES_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import jax
+    import numpy as np
+    from rpsr_jax.train import distributed, loop
+    from rpsr_jax.train.config import from_dict, resolve
+    assert jax.device_count() == 4, jax.devices()
+    cfg = resolve(from_dict({"algo": {"name": sys.argv[1], "psr": {
+        "explore_episodes": 40, "explore_max_len": 50, "refine_epochs": 10}}, "seeds": 4}))
+    setup = loop.build(cfg)
+    assert setup.spec.prepare_stages is not None
+    keys, _ = loop.seed_keys(0, 4)
+    res, logs = {}, []
+    for first, second in ((2, 4), (1, 4), (2, 1)):
+        one = loop.make_prepare(setup, distributed.seed_mesh(4, first))(keys)  # one program
+        staged = loop.prepare_in_stages(setup, 4, None, distributed.seed_mesh(4, first),
+                                        distributed.seed_mesh(4, second), log=logs.append)(keys)
+        same = [bool(np.array_equal(np.asarray(a), np.asarray(b)))
+                for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(staged), strict=True)]
+        res[f"{first}-{second}"] = {"same": all(same), "leaves": len(same)}
+    print(json.dumps({"res": res, "logs": logs, "epochs": np.asarray(staged[1]["refine_epochs"]).tolist(),
+                      "seeds_differ": bool(np.any(np.asarray(staged[0].W_h[0]) != np.asarray(staged[0].W_h[1])))}))
+""")
+
+
+@pytest.mark.parametrize("algo", ["rpsr_dqn", pytest.param("rpsp", marks=pytest.mark.slow)])
+def test_prepare_in_stages_over_more_devices_equals_one_program(algo):
+    """The fit over 2 (or 1) CPU devices then refinement over 4 (one a seed, or 1) gives, bit for
+    bit, the filters and reports of the one-program preparation over the fit's devices. (Across
+    the fit's device counts, 1 against 2, the filters differ in the 7th digit: how many seeds
+    share a CPU device changes the fit's compiled loop; seen 2026-12-18, before the stages too.)"""
+    out = subprocess.run([sys.executable, "-c", _STAGES_SCRIPT, algo], cwd=ROOT, env=_env(4),
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert all(r["same"] and r["leaves"] > 10 for r in res["res"].values()), res
+    assert "on 2 CPU device(s); refining on 4" in res["logs"][0]
+    assert "on 1 CPU device(s); refining on 4" in res["logs"][1]
+    assert all(e > 0 for e in res["epochs"]) and res["seeds_differ"]
+
+
 # -- several devices (child process with 8 CPU devices) ----------------------
 
 _SCRIPT = textwrap.dedent("""
