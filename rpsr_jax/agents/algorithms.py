@@ -32,10 +32,6 @@ class AlgoSpec(NamedTuple):
     encoder: Encoder
     prepare: Callable[[jax.Array], tuple[Any, Any]]
     agent_factory: Callable | None = None
-    # (first, second) with prepare(key) == second(first(key)), per seed, or None: the
-    # preparation as two programs where it runs on CPU devices (train.loop.prepare_in_stages;
-    # RPSR-DQN and RPSP: exploration and the 2SR fit, then refinement).
-    prepare_stages: tuple[Callable, Callable] | None = None
 
 
 def agent_hyper(cfg) -> AgentHyper:
@@ -65,8 +61,7 @@ def build(cfg, env) -> AlgoSpec:
     if name == "rpsr_dqn":
         from rpsr_jax.agents import rpsr_dqn
 
-        encoder, prepare, stages = rpsr_dqn.make(cfg, env)
-        return AlgoSpec(name, encoder, prepare, prepare_stages=stages)
+        return AlgoSpec(name, *rpsr_dqn.make(cfg, env))
     if name in ("dqn_1frame", "dqn_full"):  # dqn_full: the env is built with the full observation
         return AlgoSpec(name, observation_encoder(), _no_prepare)
     if name == "dqn_kframes":

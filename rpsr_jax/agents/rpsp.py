@@ -304,9 +304,8 @@ def rpsp_hyper(cfg) -> RPSPHyper:
 
 
 def make(cfg, env):
-    """``(encoder, prepare, agent_factory, prepare_stages)`` for ``algorithms.AlgoSpec``:
-    RPSR-DQN's prepare (and its stages), RPSP's agent."""
-    encoder, prepare, stages = rpsr_dqn.make(cfg, env)
+    """``(encoder, prepare, agent_factory)`` for ``algorithms.AlgoSpec``: RPSR-DQN's prepare, RPSP's agent."""
+    encoder, prepare = rpsr_dqn.make(cfg, env)
     rh = rpsp_hyper(cfg)
     fut_len = int(cfg.algo.psr.fut_len)
-    return encoder, prepare, lambda venv, encoder, hp: make_agent(venv, hp, rh, fut_len)[0], stages
+    return encoder, prepare, lambda venv, encoder, hp: make_agent(venv, hp, rh, fut_len)[0]

@@ -126,15 +126,10 @@ def prediction_errors(model: psr.RPSRModel, obs, act, lengths) -> dict:
 
 
 def make(cfg, env):
-    """``(encoder, prepare, stages)`` for RPSR-DQN on ``env`` from a resolved config.
+    """``(encoder, prepare)`` for RPSR-DQN on ``env`` from a resolved config.
 
     ``prepare(key) -> (model, report)`` for one seed; ``report`` holds the
     exploration counts and the prediction errors before/after refinement.
-    ``stages``: ``(explore_and_fit, refine_stage)`` with
-    ``prepare(key) == refine_stage(explore_and_fit(key))``, for a caller that runs
-    them as two programs (``train.loop.prepare_in_stages``: the fit needs GBs a
-    seed, refinement little, and its early stopping ends each seed at its own
-    epoch); ``None`` without refinement.
     """
     pc = cfg.algo.psr
     fit_cfg = psr_config(cfg)
@@ -146,8 +141,7 @@ def make(cfg, env):
     # 50 lifted); they still end at termination (SPEC sec. 2).
     explore_env = env.without_time_limit()
 
-    def explore_and_fit(key):
-        """-> ``(model, data, held, report)``: the 2SR model, the exploration and held-out episodes."""
+    def prepare(key):
         k_explore, k_eval, k_fit = jax.random.split(key, 3)
         data = random_episodes(explore_env, k_explore, n_explore, max_len)
         held = random_episodes(explore_env, k_eval, n_eval, max_len)
@@ -159,21 +153,12 @@ def make(cfg, env):
             "usable_episodes": jnp.sum(data.lengths >= fit_cfg.past_len + fit_cfg.fut_len + 1),
             "before_refine": prediction_errors(model, held.obs, held.act, held.lengths),
         }
-        return model, data, held, report
-
-    def refine_stage(fitted):
-        """``explore_and_fit``'s output -> ``(model, report)``: refined where ``algo.psr.refine``."""
-        model, data, held, report = fitted
         if pc.refine:
             model, hist = psr.refine(model, data.obs, data.act, data.lengths, ref_cfg)
-            report = dict(report)
             report["after_refine"] = prediction_errors(model, held.obs, held.act, held.lengths)
             report["refine_epochs"] = hist.num_epochs
             report["refine_val_init"] = hist.val_init
             report["refine_val_best"] = hist.best_val
         return model, report
 
-    def prepare(key):
-        return refine_stage(explore_and_fit(key))
-
-    return psr_encoder(), prepare, ((explore_and_fit, refine_stage) if pc.refine else None)
+    return psr_encoder(), prepare

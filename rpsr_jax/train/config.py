@@ -119,10 +119,9 @@ BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingPr
 
 # Fields that do not change what a run computes: excluded from config_hash so
 # a run can be resumed from another directory, with progress bars off, or on
-# other devices (train.devices, train.cpu_devices, train.prepare_on, train.prepare_devices:
-# where the work runs).
+# other devices (train.devices, train.cpu_devices, train.prepare_on: where the work runs).
 _HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices", "train.cpu_devices",
-                  "train.prepare_on", "train.prepare_devices")
+                  "train.prepare_on")
 
 
 # --------------------------------------------------------------------------
@@ -391,16 +390,6 @@ class TrainConfig:
     # unless JAX_NUM_CPU_DEVICES or XLA_FLAGS=--xla_force_host_platform_device_count=N
     # already chose. On a CPU-only machine the seeds are then split over them.
     cpu_devices: int | None = None
-    # CPU devices a two-stage preparation's second stage splits the seeds over
-    # (rpsr_dqn and rpsp with algo.psr.refine: exploration and the fit first, on the
-    # cpu_devices; then refinement, in its own program), where the preparation runs
-    # on the CPU (a CPU-only machine, or prepare_on=cpu). Made beside the cpu_devices
-    # as the run starts where there are fewer; they run nothing else. Refinement
-    # needs little memory (the fit needs GBs a seed), and its early stopping ends each
-    # seed at its own epoch: with one device a seed, the OS gives the cores of the
-    # seeds that stopped to those still refining. None: one per seed, at most 4 per
-    # core (the largest count that divides the seeds evenly). Must divide the seeds.
-    prepare_devices: int | None = None
 
     def __post_init__(self) -> None:
         p = self._PATH
@@ -411,7 +400,6 @@ class TrainConfig:
         _int(f"{p}.devices", self.devices, 1, optional=True)
         _choice(f"{p}.prepare_on", self.prepare_on, PREPARE_ON)
         _int(f"{p}.cpu_devices", self.cpu_devices, 1, optional=True)
-        _int(f"{p}.prepare_devices", self.prepare_devices, 1, optional=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -451,9 +439,6 @@ class ExperimentConfig:
         _bool("overwrite", self.overwrite)
         if self.train.devices is not None and self.seeds % self.train.devices:
             _fail("train.devices", self.train.devices,
-                  f"a divisor of seeds ({self.seeds}) so that every device gets as many seeds, or None")
-        if self.train.prepare_devices is not None and self.seeds % self.train.prepare_devices:
-            _fail("train.prepare_devices", self.train.prepare_devices,
                   f"a divisor of seeds ({self.seeds}) so that every device gets as many seeds, or None")
         if self.resume and self.overwrite:
             _fail("overwrite", self.overwrite, "false when resume is true (they exclude each other)")

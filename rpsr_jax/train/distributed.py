@@ -62,13 +62,7 @@ def cpu_devices_chosen(environ: dict[str, str] | None = None) -> bool:
     return bool(env.get(ENV_NUM_CPU_DEVICES)) or _XLA_CPU_COUNT_FLAG in env.get("XLA_FLAGS", "")
 
 
-# How many of jax.devices("cpu") this process computes on (training, a preparation's first
-# stage): set by set_cpu_devices; the CPU devices beyond serve only a second preparation stage
-# (train.loop.prepare_in_stages). None: all of them.
-_compute_cpu_devices: int | None = None
-
-
-def set_cpu_devices(requested: int | None = None, at_least: int | None = None) -> int | None:
+def set_cpu_devices(requested: int | None = None) -> int | None:
     """Splits the host's cores into that many JAX CPU devices (``jax_num_cpu_devices``).
 
     One XLA CPU device runs this project's programs (small matrices, long
@@ -81,44 +75,26 @@ def set_cpu_devices(requested: int | None = None, at_least: int | None = None) -
         requested: the device count (``train.cpu_devices``); ``None``: one per
             core (:func:`host_cores`), unless the environment already chose
             (:func:`cpu_devices_chosen`), which is then left as it is.
-        at_least: makes at least this many CPU devices in all; those beyond
-            ``requested`` run only what asks for them by name (a two-stage
-            preparation's second stage, ``train.prepare_devices``):
-            :func:`compute_devices` and :func:`seed_mesh` leave them out.
     Returns:
-        The count of compute devices set (``requested`` or the cores), or
-        ``None`` where nothing was changed. Only possible before anything
-        touches a device (JAX fixes its devices then): later it changes
-        nothing, and warns if ``requested`` differs from the CPU devices there are.
+        The count set, or ``None`` where nothing was changed. Only possible
+        before anything touches a device (JAX fixes its devices then): later
+        it changes nothing, and warns if ``requested`` differs from the CPU
+        devices there are.
     """
     from jax._src import xla_bridge  # no public test for "devices not created yet"
 
-    global _compute_cpu_devices
     if requested is None and cpu_devices_chosen():
         return None
     if xla_bridge.backends_are_initialized():
-        if requested is not None and requested != len(compute_devices("cpu")):
+        if requested is not None and requested != len(jax.devices("cpu")):
             warnings.warn(
                 f"train.cpu_devices={requested} ignored: JAX's devices already exist in this process "
                 f"({len(jax.devices('cpu'))} CPU device(s)); set it before any JAX work, or set "
                 f"{ENV_NUM_CPU_DEVICES} before starting Python", stacklevel=2)
         return None
     n = host_cores() if requested is None else int(requested)
-    jax.config.update("jax_num_cpu_devices", max(n, int(at_least or 0)))
-    _compute_cpu_devices = n
+    jax.config.update("jax_num_cpu_devices", n)
     return n
-
-
-def compute_devices(backend: str | None = None) -> list:
-    """This process's devices for training and per-seed work (``backend``: JAX's default).
-
-    ``jax.local_devices``, less the CPU devices :func:`set_cpu_devices` made
-    beyond ``train.cpu_devices`` for a second preparation stage.
-    """
-    devs = list(jax.local_devices(backend=backend))
-    if _compute_cpu_devices is not None and devs and devs[0].platform == "cpu":
-        return devs[:_compute_cpu_devices]
-    return devs
 
 
 def _env_int(name: str, environ=None) -> int | None:
@@ -220,8 +196,8 @@ def device_count_for(num_seeds: int, available: int, requested: int | None = Non
 
 
 def seed_mesh(num_seeds: int, requested: int | None = None, devices: Sequence[Any] | None = None) -> Mesh:
-    """A one-axis mesh (``"seed"``) over ``devices`` (default: :func:`compute_devices`) for ``num_seeds`` seeds."""
-    devs = list(compute_devices() if devices is None else devices)
+    """A one-axis mesh (``"seed"``) over this process's devices for ``num_seeds`` seeds."""
+    devs = list(jax.local_devices() if devices is None else devices)
     n = device_count_for(num_seeds, len(devs), requested)
     return Mesh(np.array(devs[:n]), (SEED_AXIS,))
 
@@ -261,7 +237,6 @@ def barrier(name: str) -> None:
 __all__ = [
     "SEED_AXIS",
     "barrier",
-    "compute_devices",
     "device_count_for",
     "initialize",
     "over_devices",

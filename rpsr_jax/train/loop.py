@@ -125,53 +125,11 @@ def prepare_on_cpu(setup: Setup, num_seeds: int, mesh):
     """
     from rpsr_jax.train import distributed
 
-    cpu_mesh = distributed.seed_mesh(num_seeds, None, devices=distributed.compute_devices("cpu"))
+    cpu_mesh = distributed.seed_mesh(num_seeds, None, devices=jax.devices("cpu"))
     run = jax.jit(_spread(over_seeds(setup.spec.prepare, "cpu"), cpu_mesh))
 
     def prepare(keys):
         out = jax.device_get(run(distributed.put(jax.device_get(keys), cpu_mesh)))
-        return jax.device_put(out) if mesh is None else distributed.put(out, mesh)
-
-    return prepare
-
-
-def has_prepare_stages(cfg) -> bool:
-    """Whether ``cfg``'s algorithm prepares in two stages (``AlgoSpec.prepare_stages``), from the
-    config alone (known before any device exists): RPSR-DQN and RPSP with refinement."""
-    return cfg.algo.name in ("rpsr_dqn", "rpsp") and bool(cfg.algo.psr.refine)
-
-
-def prepare_device_count(cfg, num_seeds: int, cores: int) -> int:
-    """The CPU devices of the second preparation stage (``train.prepare_devices``; None: one a
-    seed, at most 4 a core, the largest such count that divides the seeds)."""
-    if cfg.train.prepare_devices is not None:
-        return int(cfg.train.prepare_devices)
-    cap = max(1, min(num_seeds, 4 * cores))
-    return max(d for d in range(1, cap + 1) if num_seeds % d == 0)
-
-
-def prepare_in_stages(setup: Setup, num_seeds: int, mesh, first_mesh, second_mesh, log=print):
-    """``prepare`` as two programs on CPU devices, results put on ``mesh`` (``None``: the default device).
-
-    ``setup.spec.prepare_stages = (first, second)``: ``first`` (RPSR-DQN: exploration and
-    the 2SR fit, GBs of temporaries a seed) with the seeds split over ``first_mesh`` (the
-    cores' devices); its output copied to ``second_mesh``; ``second`` (refinement: little
-    memory, each seed stopping early at its own epoch) split over that mesh's devices,
-    one a seed by default (``train.prepare_devices``), so the seeds that stopped leave
-    the cores to those still refining. The same per-seed results as ``prepare``.
-    """
-    from rpsr_jax.train import distributed
-
-    first, second = setup.spec.prepare_stages
-    run_first = jax.jit(_spread(over_seeds(first, "cpu"), first_mesh))
-    run_second = jax.jit(_spread(over_seeds(second, "cpu"), second_mesh))
-
-    def prepare(keys):
-        t0 = time.time()
-        mid = jax.device_get(run_first(distributed.put(jax.device_get(keys), first_mesh)))
-        log(f"  exploration and fit: {time.time() - t0:.1f} s on {first_mesh.size} CPU device(s); "
-            f"refining on {second_mesh.size}")
-        out = jax.device_get(run_second(distributed.put(mid, second_mesh)))
         return jax.device_put(out) if mesh is None else distributed.put(out, mesh)
 
     return prepare
@@ -246,10 +204,7 @@ def train(cfg, run_dir) -> dict:
 
     cfg = resolve(cfg)
     run_dir = pathlib.Path(run_dir)
-    staged = has_prepare_stages(cfg)
-    # before anything below touches a device; a two-stage preparation's second stage may get more
-    distributed.set_cpu_devices(cfg.train.cpu_devices, at_least=prepare_device_count(
-        cfg, cfg.seeds, distributed.host_cores()) if staged else None)
+    distributed.set_cpu_devices(cfg.train.cpu_devices)  # before anything below touches a device
     nproc, pid = jax.process_count(), jax.process_index()
     # This process's seeds (global indices) and the mesh that splits them over its devices.
     seeds = distributed.process_seeds(cfg.seeds) if nproc > 1 else np.arange(cfg.seeds)
@@ -267,18 +222,7 @@ def train(cfg, run_dir) -> dict:
     k_prep, k_agent = distributed.put(seed_keys(cfg.seed, cfg.seeds, seeds), mesh)
     prepare, init = make_prepare(setup, mesh), make_init(setup, mesh)
     # `prepare` also gives the checkpoint's shapes on resume; `run_prepare` does the work.
-    on_cpu = cfg.train.prepare_on == "cpu" or jax.default_backend() == "cpu"
-    if staged and on_cpu and setup.spec.prepare_stages is not None:
-        cpu = jax.local_devices(backend="cpu")
-        first_mesh = mesh if jax.default_backend() == "cpu" else distributed.seed_mesh(
-            num_seeds, None, devices=distributed.compute_devices("cpu"))
-        n_second = min(prepare_device_count(cfg, num_seeds, distributed.host_cores()), len(cpu))
-        second_mesh = distributed.seed_mesh(num_seeds, n_second if num_seeds % n_second == 0 else None, devices=cpu)
-        run_prepare = prepare_in_stages(setup, num_seeds, mesh, first_mesh, second_mesh)
-    elif cfg.train.prepare_on == "cpu":
-        run_prepare = prepare_on_cpu(setup, num_seeds, mesh)
-    else:
-        run_prepare = prepare
+    run_prepare = prepare_on_cpu(setup, num_seeds, mesh) if cfg.train.prepare_on == "cpu" else prepare
     chunk = make_chunk(setup, chunk_steps, mesh)
     t_start = time.time()
 
@@ -302,7 +246,7 @@ def train(cfg, run_dir) -> dict:
         print(f"resumed {run_dir} at chunk {chunks_done} ({min(counts)} episodes on the slowest seed)", flush=True)
     else:
         t0 = time.time()
-        print(f"preparing {num_seeds} seed(s): exploration, encoder fit and refinement", flush=True)
+        print(f"preparing {num_seeds} seed(s): exploration, encoder fit and refinement (one compiled program)", flush=True)
         enc_params, report = run_prepare(k_prep)
         state = init(k_agent, enc_params)
         jax.block_until_ready(state)
