@@ -37,6 +37,9 @@ if (HERE / "run_3944980" / "summary.json").exists():
 if (HERE / "run_b40621a" / "summary.json").exists():  # the library of 564403c again (after the revert)
     RUNS["2026-12-18 11:57 UTC"] = (HERE / "run_b40621a", HERE / "logs" / "run_b40621a.log",
                                     "`b40621a` (the library of 564403c: 3944980 reverted in 7331442)")
+if (HERE / "run_0bcc754" / "summary.json").exists():  # the library of 564403c a third time
+    RUNS["2026-12-18 12:28 UTC"] = (HERE / "run_0bcc754", HERE / "logs" / "run_0bcc754.log",
+                                    "`0bcc754` (the library of 564403c: since then comments, results and a benchmark)")
 REVERTED = {"2026-12-18 11:23 UTC"}  # runs of a library change that was reverted (7331442)
 LATEST = [k for k in RUNS if k not in REVERTED][-1]  # the latest run of the library as it stands
 GOAL_S = 900  # issue 4: the paper's CartPole budget, 8 seeds, within 15 minutes on this CPU
@@ -78,7 +81,8 @@ def main():
         "of this project running beside the 2026-12-18 runs except `device` calls (packing the working tree; at 05:21 and "
         "05:34 UTC beside the 05:20 run, at 06:14, 06:23, 06:27 and 06:35 UTC beside the 06:16 run, at 08:34 UTC beside "
         "the 08:21 run, in its training; at 08:55 UTC a call refused at once, beside the 08:46 run; none beside the 11:01 "
-        "and 11:23 UTC runs; at 11:57 and 12:00 UTC two calls refused at once, beside the 11:57 run in its preparation). "
+        "and 11:23 UTC runs; at 11:57 and 12:00 UTC two calls refused at once, beside the 11:57 run in its preparation; "
+        "at 12:36 UTC one, beside the 12:28 run in its training). "
         f"Issue 4's goal: within {GOAL_S} s, compile included.",
         "",
         "| run | library | wall s (summary.json) | preparation s | training s (wall - preparation) | GNU time elapsed | "
@@ -113,11 +117,12 @@ def main():
            + "), so their wall times differ by this machine's run-to-run noise alone."
            if (HERE / "run_f2b9ced" / "summary.json").exists() else ""),
         "",
-        ("The 11:01 and 11:57 UTC runs ran the same library: their per-episode returns are identical ("
-         + ("`episodes.csv` byte for byte" if (HERE / "run_564403c" / "episodes.csv").read_bytes()
-            == (HERE / "run_b40621a" / "episodes.csv").read_bytes() else "NOT: `episodes.csv` differs")
-         + "), so their wall times differ by this machine's run-to-run noise alone: one is within the goal, one not."
-         if (HERE / "run_b40621a" / "summary.json").exists() else ""),
+        ("The 11:01, 11:57 and 12:28 UTC runs ran the same library: their per-episode returns are "
+         + ("identical (`episodes.csv` byte for byte)" if len({(HERE / f"run_{c}" / "episodes.csv").read_bytes()
+                                                          for c in ("564403c", "b40621a", "0bcc754")}) == 1
+            else "NOT identical (`episodes.csv` differs)")
+         + ", so their wall times differ by this machine's run-to-run noise alone."
+         if (HERE / "run_0bcc754" / "summary.json").exists() else ""),
         "",
         "The 11:23 UTC run tried the preparation in two programs (commit 3944980, reverted in 7331442): refinement, one "
         "seed a CPU device over 8 devices on the 2 cores, so that the seeds still refining get the cores of those that "
