@@ -6,6 +6,7 @@ so that fitting is jittable and vmappable over seeds.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Sequence
 
 import chex
@@ -60,9 +61,10 @@ def apply_features_blocked(fmap: FeatureMap, x: jax.Array, max_rows: int = FEATU
     1.5 GB of features per map otherwise).
     """
     chex.assert_axis_dimension(x, -1, fmap.V.shape[0])
-    per = int(np.prod(x.shape[1:-1], dtype=np.int64)) if x.ndim > 1 else 1
-    block = max(1, max_rows // max(per, 1))
-    if x.ndim < 2 or block >= x.shape[0]:
+    if x.ndim < 2:
+        return apply_features(fmap, x)
+    block = max(1, max_rows // max(math.prod(x.shape[1:-1]), 1))  # leading-axis entries a block
+    if block >= x.shape[0]:
         return apply_features(fmap, x)
     return jax.lax.map(lambda xi: apply_features(fmap, xi), x, batch_size=block)
 
