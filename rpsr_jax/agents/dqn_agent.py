@@ -77,6 +77,13 @@ class AgentHyper(NamedTuple):
 # The name of the seed axis of the training loop's vmap (``train.loop.make_chunk``).
 SEED_AXIS_NAME = "seeds"
 
+# Read when a step is traced (tests and benchmarks switch them off for the plain step):
+# compute the encoder's episode-start states only on steps where some environment reset,
+# and use the encoder's action embedding (``Encoder.embed_action``) as a table over the
+# discrete actions. Either way the same values.
+SKIP_IDLE_RESETS = True
+EMBED_ACTIONS = True
+
 
 def any_over_seeds(flag: jax.Array) -> jax.Array:
     """``flag`` or-ed over the seeds of the loop's vmap (unbatched), else ``flag`` itself.
@@ -120,6 +127,19 @@ def make_agent(venv, encoder: Encoder, hp: AgentHyper) -> Agent:
     enc_init = jax.vmap(encoder.init, in_axes=(None, 0))
     enc_update = jax.vmap(encoder.update, in_axes=(None, 0, 0, 0))
     enc_feat = jax.vmap(encoder.features, in_axes=(None, 0))
+    if encoder.update_embedded is not None:
+        enc_update_embedded = jax.vmap(encoder.update_embedded, in_axes=(None, 0, 0, 0))
+
+    def encode_step(enc_params, enc_state, actions, ctrl, obs):
+        """The encoder's update for every environment; with an action embedding, the
+        embedding of each of the discrete actions once (``lax.map``: each with the
+        shapes of one action, so the same values as ``encoder.update``'s), then
+        looked up. It depends on the frozen encoder parameters only, so XLA
+        computes it once, outside the training scan."""
+        if not (EMBED_ACTIONS and encoder.embed_action is not None and encoder.update_embedded is not None):
+            return enc_update(enc_params, enc_state, ctrl, obs)
+        table = jax.lax.map(lambda a: encoder.embed_action(enc_params, a), action_values.astype(ctrl.dtype))
+        return enc_update_embedded(enc_params, enc_state, jax.tree.map(lambda t: t[actions], table), obs)
 
     def init(key: jax.Array, enc_params: Any) -> AgentState:
         k_env, k_net, k_run = jax.random.split(key, 3)
@@ -168,7 +188,7 @@ def make_agent(venv, encoder: Encoder, hp: AgentHyper) -> Agent:
         ctrl = action_values[actions].astype(x.dtype)
         # The transition's next state conditions on the observation the action produced,
         # which after an auto-reset is the finished episode's last observation.
-        s_next = enc_update(state.enc_params, state.enc_state, ctrl, info["terminal_obs"])
+        s_next = encode_step(state.enc_params, state.enc_state, actions, ctrl, info["terminal_obs"])
         x_next = enc_feat(state.enc_params, s_next)
         done = env_state.done > 0
         terminal = info["terminated"].astype(x.dtype)
@@ -176,8 +196,15 @@ def make_agent(venv, encoder: Encoder, hp: AgentHyper) -> Agent:
             state.replay,
             Transition(x, actions, env_state.reward.astype(x.dtype), x_next, terminal),
         )
-        # Where an episode ended, the next agent state starts the new episode.
-        s_reset = enc_init(state.enc_params, env_state.obs)
+        # Where an episode ended, the next agent state starts the new episode. It is computed
+        # only on steps where an environment of some seed reset (a real cond over the loop's
+        # seeds: most steps of long episodes skip the encoder's episode start, for RPSR-DQN
+        # a second filter update).
+        s_reset = jax.lax.cond(
+            any_over_seeds(jnp.any(done)) | (not SKIP_IDLE_RESETS),
+            lambda: enc_init(state.enc_params, env_state.obs),
+            lambda: s_next,
+        )
         enc_state = jax.tree.map(
             lambda r, n: jnp.where(done.reshape((-1,) + (1,) * (n.ndim - 1)), r, n), s_reset, s_next
         )

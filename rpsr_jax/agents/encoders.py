@@ -9,6 +9,12 @@ may be empty) and a per-stream state:
   section 2's time indexing);
 * ``features(params, s) -> x``: the Q-network's input ``[d]``.
 
+Optionally, an encoder splits ``update`` in two, ``update(params, s, a, o) ==
+update_embedded(params, s, embed_action(params, a), o)``: ``embed_action``
+is the part that depends on the action alone, which an agent with a discrete
+action set computes once for each action (a table, outside its step loop)
+instead of at every step (RPSR-DQN: the action's random features, ``phi_a``).
+
 RPSR-DQN's encoder is the predictive state filter (SPEC section 6); the
 baselines of SPEC section 9 encode the current observation or a window of the
 last k observations and actions.
@@ -27,6 +33,8 @@ class Encoder(NamedTuple):
     init: Callable[[Any, jnp.ndarray], Any]
     update: Callable[[Any, Any, jnp.ndarray, jnp.ndarray], Any]
     features: Callable[[Any, Any], jnp.ndarray]
+    embed_action: Callable[[Any, jnp.ndarray], Any] | None = None  # (params, a) -> e; with update_embedded
+    update_embedded: Callable[[Any, Any, Any, jnp.ndarray], Any] | None = None  # (params, s, e, o) -> s'
 
 
 def observation_encoder() -> Encoder:
@@ -64,4 +72,6 @@ def psr_encoder() -> Encoder:
         init=lambda model, o0: psr.initial_state(model, o0),
         update=lambda model, q, a, o: psr.model_update(model, q, o, a),
         features=lambda model, q: q,
+        embed_action=lambda model, a: psr.act_features(model, a),
+        update_embedded=lambda model, q, e, o: psr.filter_update(model.filter, q, psr.obs_features(model, o), e),
     )

@@ -1,0 +1,69 @@
+"""The DQN agent's step: its two shortcuts (the encoder's action embedding as a table over the
+discrete actions, episode starts computed only on steps with a reset) give the plain step's values."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rpsr_jax.agents import dqn_agent
+from rpsr_jax.train import loop
+from rpsr_jax.train.config import from_dict, resolve
+
+SMALL = {
+    "seeds": 2,
+    "algo": {"psr": {"explore_episodes": 40, "explore_max_len": 60, "refine": False},
+             "dqn": {"learning_starts_episodes": 5}},
+    "train": {"chunk_steps": 300, "progress": False},
+}
+
+
+@pytest.fixture(scope="module")
+def prepared():
+    cfg = resolve(from_dict(SMALL))
+    setup = loop.build(cfg)
+    k_prep, k_agent = loop.seed_keys(cfg.seed, cfg.seeds)
+    enc, _ = loop.make_prepare(setup)(k_prep)
+    return cfg, setup, k_agent, enc
+
+
+def test_psr_encoder_embedded_update_is_its_update(prepared):
+    _, setup, _, enc = prepared
+    e = setup.spec.encoder
+    model = jax.tree.map(lambda x: x[0], enc)
+    q = e.init(model, jnp.array([0.01, -0.02]))
+    for a in (jnp.array([10.0]), jnp.array([-10.0])):
+        o = jnp.array([0.03, 0.05])
+        want = jax.jit(e.update)(model, q, a, o)
+        got = jax.jit(lambda m, q, a, o: e.update_embedded(m, q, e.embed_action(m, a), o))(model, q, a, o)
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+def _chunks(setup, cfg, k_agent, enc, n, embed, skip, monkeypatch):
+    monkeypatch.setattr(dqn_agent, "EMBED_ACTIONS", embed)
+    monkeypatch.setattr(dqn_agent, "SKIP_IDLE_RESETS", skip)
+    from rpsr_jax.agents import algorithms
+
+    agent = dqn_agent.make_agent(setup.venv, setup.spec.encoder, algorithms.agent_hyper(cfg))
+    s = setup._replace(agent=agent)
+    state = loop.make_init(s)(k_agent, enc)
+    chunk = loop.make_chunk(s, cfg.train.chunk_steps)  # traced here, under the switches above
+    dones = []
+    for _ in range(n):
+        state, m = chunk(state)
+        dones.append(np.asarray(m.done))
+    return state, np.concatenate(dones, axis=1)
+
+
+def test_step_shortcuts_give_the_plain_steps_values(prepared, monkeypatch):
+    cfg, setup, k_agent, enc = prepared
+    plain, done_plain = _chunks(setup, cfg, k_agent, enc, 3, False, False, monkeypatch)
+    fast, done_fast = _chunks(setup, cfg, k_agent, enc, 3, True, True, monkeypatch)
+    # Resets happened (CartPole's random-ish episodes last tens of steps), on some steps only,
+    # and learning started: every shortcut was exercised.
+    any_reset = done_plain.any(axis=(0, 2))
+    assert 10 < any_reset.sum() < 0.8 * any_reset.size
+    assert int(np.asarray(plain.dqn.updates).min()) > 0
+    np.testing.assert_array_equal(done_fast, done_plain)
+    for a, b in zip(jax.tree.leaves(fast), jax.tree.leaves(plain)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
