@@ -12,11 +12,18 @@
   against all at once (``features.apply_features``, before 2026-12-18 11:00
   UTC); also the compiled temporaries of each. The two must give the same
   validation losses.
+* ``obsproj``: the same refinement with the filter's observation step
+  (``psr.filter._condition_on_obs``) as the library has it (U_efo's axes
+  transposed by ``jnp.transpose`` before its product with v, which XLA hoists
+  out of the scan) against the ``einsum`` over U_efo's middle axis it replaced on
+  2026-12-18 15:00 UTC (XLA then copied the transposed basis at every step of
+  the scan and of its backward pass). The same validation losses up to float32
+  rounding (rtol 1e-5).
 
 Every variant is compiled first and then run ``--rounds`` times, interleaved
 (A, B, A, B, ...), on one CPU device; the table gives each round's seconds.
 
-    python -m benchmarks.prepare_parts [--rounds 3] [--epochs 5] [--rows 10000] [--record]
+    python -m benchmarks.prepare_parts [--parts bandwidth,refine,obsproj] [--rounds 3] [--epochs 5] [--rows 10000] [--record]
 
 Prints a table, writes JSON (``--out``) and, with ``--record``, the
 "## Preparation parts" section of benchmarks/RESULTS.md.
@@ -67,6 +74,22 @@ def _bisection_order_stats(vals, valid, rank):
     return jax.lax.bitcast_convert_type(jnp.stack([lo, hi]), jnp.float32)
 
 
+def _condition_on_obs_einsum(params, c_efo_fa, c_oo, obs_feat, bptt=False):
+    """The peer: ``filter._condition_on_obs`` as it was before 2026-12-18 15:00 UTC (U_efo
+    contracted over its middle axis by ``einsum``: XLA transposed the basis, a copy, at every
+    step of a scan and of its backward pass)."""
+    from rpsr_jax.psr import filter as pf
+
+    k_o = obs_feat.shape[0]
+    k_efo = params.U_efo.shape[1]
+    k_fo = params.U_efo.shape[0] // k_o
+    g = c_oo.T @ c_oo + params.reg * jnp.eye(k_o, dtype=c_oo.dtype)
+    rhs = obs_feat @ c_oo
+    v = pf.bptt_spd_solve(g, rhs, unroll=pf.BPTT_SOLVE_UNROLL) if bptt else pf.spd_solve(g, rhs, unroll=pf.SOLVE_UNROLL)
+    a = jnp.einsum("jir,i->jr", params.U_efo.reshape(k_fo, k_o, k_efo), v)
+    return (a @ c_efo_fa).reshape(-1) @ params.U_st
+
+
 def _compile(fn, *args):
     c = jax.jit(fn).lower(*args).compile()
     return c, c.memory_analysis().temp_size_in_bytes
@@ -88,7 +111,7 @@ def bandwidth_variants(rows: int):
     return out
 
 
-def refine_variants(epochs: int):
+def refine_variants(epochs: int, part: str = "refine"):
     import dataclasses
 
     from rpsr_jax import psr
@@ -112,11 +135,27 @@ def refine_variants(epochs: int):
     model, data = jax.block_until_ready(jax.jit(explore_fit)(key))
     args = (model, data.obs, data.act, data.lengths)
     out = {}
+
+    def run(m, o, a, ln):  # a new function for each variant: jax.jit caches traces by function
+        return psr.refine(m, o, a, ln, rcfg)[1]
+    if part == "obsproj":
+        from rpsr_jax.psr import filter as pf
+
+        lib = pf._condition_on_obs
+        for name, cond in (("basis transposed outside the scan (library)", lib),
+                           ("einsum over the middle axis (peer)", _condition_on_obs_einsum)):
+            pf._condition_on_obs = cond  # read at trace time
+            try:
+                c, temp = _compile(lambda *a: run(*a), *args)
+            finally:
+                pf._condition_on_obs = lib
+            out[name] = (c, args, temp)
+        return out
     for name, feats in (("features in blocks (library)", features.apply_features_blocked),
                         ("features all at once (peer)", features.apply_features)):
         refine_mod.apply_features_blocked = feats  # read at trace time
         try:
-            c, temp = _compile(lambda m, o, a, ln: psr.refine(m, o, a, ln, rcfg)[1], *args)
+            c, temp = _compile(lambda *a: run(*a), *args)
         finally:
             refine_mod.apply_features_blocked = features.apply_features_blocked
         out[name] = (c, args, temp)
@@ -151,7 +190,7 @@ def _same_refinement(res):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--parts", default="bandwidth,refine")
+    ap.add_argument("--parts", default="bandwidth,refine,obsproj")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--epochs", type=int, default=5, help="refinement epochs a call")
     ap.add_argument("--rows", type=int, default=10000, help="bandwidth subsample (max_bandwidth_rows)")
@@ -159,8 +198,8 @@ def main(argv=None):
     ap.add_argument("--record", action="store_true", help="also write the RESULTS.md section")
     args = ap.parse_args(argv)
     parts = args.parts.split(",")
-    if any(p not in ("bandwidth", "refine") for p in parts) or args.rounds < 1 or args.epochs < 1:
-        ap.error("--parts from bandwidth,refine; --rounds and --epochs >= 1")
+    if any(p not in ("bandwidth", "refine", "obsproj") for p in parts) or args.rounds < 1 or args.epochs < 1:
+        ap.error("--parts from bandwidth,refine,obsproj; --rounds and --epochs >= 1")
     jax.config.update("jax_enable_compilation_cache", False)
     rows = []
     if "bandwidth" in parts:
@@ -169,6 +208,9 @@ def main(argv=None):
     if "refine" in parts:
         for r in run_rounds(refine_variants(args.epochs), args.rounds, _same_refinement):
             rows.append({"part": f"refine, CartPole, 1 seed, {args.epochs} epochs", **r})
+    if "obsproj" in parts:
+        for r in run_rounds(refine_variants(args.epochs, "obsproj"), args.rounds, _same_refinement):
+            rows.append({"part": f"refine's observation step, CartPole, 1 seed, {args.epochs} epochs", **r})
     meta = {"command": "python -m benchmarks.prepare_parts " + " ".join(argv if argv is not None else sys.argv[1:]),
             "date": datetime.datetime.now().isoformat(timespec="seconds"), "devices": [str(d) for d in jax.devices()],
             "cpu_count": os.cpu_count(), "jax": jax.__version__}
@@ -189,7 +231,9 @@ def main(argv=None):
             f"Command: `{meta['command']}`; devices {meta['devices']}, {meta['cpu_count']} CPU cores, jax {meta['jax']}; "
             f"date {meta['date']}. Generated from `{args.out}`. Each part's variants compiled first, then run in "
             "interleaved rounds in one process (compile cache off); the peers are the library's code before "
-            "2026-12-18 11:00 UTC; each part checks that its variants give the same result first.", "", *table])
+            "2026-12-18 11:00 UTC (bandwidth, refine's features) and before 15:00 UTC (refine's observation "
+            "step: `filter._condition_on_obs`); each part checks that its variants give the same result first "
+            "(refinement: validation losses within rtol 1e-5, the same epochs).", "", *table])
 
 
 if __name__ == "__main__":
