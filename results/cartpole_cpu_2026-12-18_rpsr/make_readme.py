@@ -45,6 +45,10 @@ if (HERE / "run_ee8378d" / "summary.json").exists():  # the training step's shor
                                     "`ee8378d` (the library of 564403c with the DQN step's shortcuts: the action's "
                                     "random features a table over the two actions, episode starts only on steps with "
                                     "a reset; the same values)")
+if (HERE / "run_9b12585" / "summary.json").exists():  # the filter's observation step without the copy
+    RUNS["2026-12-18 15:04 UTC"] = (HERE / "run_9b12585", HERE / "logs" / "run_9b12585.log",
+                                    "`9b12585` (the library of ee8378d with the filter's observation step as the "
+                                    "transposed basis times v: no copy of the basis at every step)")
 REVERTED = {"2026-12-18 11:23 UTC"}  # runs of a library change that was reverted (7331442)
 LATEST = [k for k in RUNS if k not in REVERTED][-1]  # the latest run of the library as it stands
 GOAL_S = 900  # issue 4: the paper's CartPole budget, 8 seeds, within 15 minutes on this CPU
@@ -87,7 +91,7 @@ def main():
         "05:34 UTC beside the 05:20 run, at 06:14, 06:23, 06:27 and 06:35 UTC beside the 06:16 run, at 08:34 UTC beside "
         "the 08:21 run, in its training; at 08:55 UTC a call refused at once, beside the 08:46 run; none beside the 11:01 "
         "and 11:23 UTC runs; at 11:57 and 12:00 UTC two calls refused at once, beside the 11:57 run in its preparation; "
-        "at 12:36 UTC one, beside the 12:28 run in its training; none beside the 14:06 UTC run). "
+        "at 12:36 UTC one, beside the 12:28 run in its training; none beside the 14:06 and 15:04 UTC runs). "
         f"Issue 4's goal: within {GOAL_S} s, compile included.",
         "",
         "| run | library | wall s (summary.json) | preparation s | training s (wall - preparation) | GNU time elapsed | "
@@ -138,6 +142,16 @@ def main():
          + ", so the difference of its training time is the step's. The step side by side with the plain one in one "
          "process: benchmarks/RESULTS.md, \"Training step\"."
          if (HERE / "run_ee8378d" / "summary.json").exists() else ""),
+        "",
+        ("The 15:04 UTC run's filter contracts v with U_efo's middle axis as U_efo's axes transposed (hoisted out of "
+         "the scans by XLA) times v, where the einsum it replaced made XLA copy the transposed basis at every step of "
+         "refinement's scans, forward and backward (the training step's compiled program still copies it at every "
+         "step: XLA does not hoist the transpose there); its per-episode returns and filter errors are " + ("identical to the 14:06 UTC run's (`episodes.csv` and `filter_errors.json` byte for byte)"
+                          if all((HERE / "run_9b12585" / f).read_bytes() == (HERE / "run_ee8378d" / f).read_bytes()
+                                 for f in ("episodes.csv", "filter_errors.json"))
+                          else "NOT those of the 14:06 UTC run")
+         + ". The refinement side by side with the einsum in one process: benchmarks/RESULTS.md, \"Preparation parts\"."
+         if (HERE / "run_9b12585" / "summary.json").exists() else ""),
         "",
         "The 11:23 UTC run tried the preparation in two programs (commit 3944980, reverted in 7331442): refinement, one "
         "seed a CPU device over 8 devices on the 2 cores, so that the seeds still refining get the cores of those that "

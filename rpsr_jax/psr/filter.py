@@ -121,10 +121,11 @@ def _condition_on_obs(params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array
     else:
         v = spd_solve(g, rhs, unroll=SOLVE_UNROLL)
     # 5.-6. project the shifted future and read the new state.
-    # v contracted with U_efo's middle axis, as U_efo's axes transposed (an HLO transpose that
-    # XLA hoists out of a scan when U_efo is loop-invariant) times v. The einsum over the
-    # middle axis it replaced made XLA copy the transposed basis at every step of a scan and
-    # of its backward pass (refinement 1.3x slower: benchmarks/RESULTS.md, "Preparation parts").
+    # v contracted with U_efo's middle axis, as U_efo's axes transposed times v: XLA hoists
+    # the transpose out of refinement's scans (U_efo is frozen there), where the einsum over
+    # the middle axis it replaced made XLA copy the transposed basis at every step, forward
+    # and backward (benchmarks/RESULTS.md, "Preparation parts", part obsproj). The training
+    # step's scan (the agent's, vmapped over seeds) still copies it at every step.
     u_t = jnp.transpose(params.U_efo.reshape(k_fo, k_o, k_efo), (0, 2, 1))  # [K_fo, K_efo, K_o]
     a = u_t @ v  # [K_fo, K_efo]
     return (a @ c_efo_fa).reshape(-1) @ params.U_st
