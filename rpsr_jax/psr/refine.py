@@ -159,8 +159,8 @@ def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array
     mask = (jnp.arange(nw)[None, :] + k <= lengths[:, None]).astype(jnp.float32)
     # Blocked: the random features of all padded steps at once would be 1.5 GB a map on
     # CartPole's 1000 x 190 steps (temporaries of 6.9 GB in all before 2026-12-18 11:00 UTC,
-    # 0.27 GB since; a 5-epoch refinement call of one seed on this project's CPU took 1.9
-    # times as long then: `python -m benchmarks.prepare_parts`, RESULTS.md "Preparation parts").
+    # 0.27 GB since; a refinement call of one seed on this project's CPU took longer then, by
+    # the figures of `python -m benchmarks.prepare_parts`, RESULTS.md "Preparation parts").
     return TrajData(obs_feats=apply_features_blocked(model.obs_map, obs[:, :t_max - k]),
                     act_feats=apply_features_blocked(model.act_map, act[:, :t_max - k]),
                     fut_act_feats=apply_features_blocked(model.fut_act_map, fut_a), targets=fut_o,
