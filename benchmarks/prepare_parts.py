@@ -136,8 +136,8 @@ def refine_variants(epochs: int, part: str = "refine"):
     args = (model, data.obs, data.act, data.lengths)
     out = {}
 
-    def run(m, o, a, ln):  # a new function for each variant: jax.jit caches traces by function
-        return psr.refine(m, o, a, ln, rcfg)[1]
+    def run(m, o, a, ln):  # each variant compiles its own `lambda *a: run(*a)`: jax.jit caches
+        return psr.refine(m, o, a, ln, rcfg)[1]  # traces by function, and the patches act at trace time
     if part == "obsproj":
         from rpsr_jax.psr import filter as pf
 
