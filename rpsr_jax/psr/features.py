@@ -69,54 +69,134 @@ def apply_features_blocked(fmap: FeatureMap, x: jax.Array, max_rows: int = FEATU
     return jax.lax.map(lambda xi: apply_features(fmap, xi), x, batch_size=block)
 
 
+# Rows a stage of the fit holds at once by default (``PSRConfig.block_rows``):
+# 1024 rows of 2 x 1000 random features are 8 MiB in float32.
+BLOCK_ROWS = 1024
+
+
+def _blocks(tree, block_rows: int):
+    """Each leaf's leading axis M cut into [ceil(M / b), b, ...] blocks, zero-padded at the end."""
+    m = jax.tree.leaves(tree)[0].shape[0]
+    nb = -(-m // block_rows)
+
+    def cut(x):
+        x = jnp.pad(x, [(0, nb * block_rows - m)] + [(0, 0)] * (x.ndim - 1))
+        return x.reshape(nb, block_rows, *x.shape[1:])
+
+    return jax.tree.map(cut, tree), m
+
+
+def map_row_blocks(fn, tree, block_rows: int):
+    """``fn(tree)`` computed ``block_rows`` rows at a time (``lax.map`` over blocks).
+
+    ``fn`` maps a pytree of [b, ...] leaves to an array [b, ...]; padded rows
+    are zeros and are cut from the result [M, ...].
+    """
+    m = jax.tree.leaves(tree)[0].shape[0]
+    if block_rows >= m:
+        return fn(tree)
+    blocks, m = _blocks(tree, block_rows)
+    out = jax.lax.map(fn, blocks)
+    return out.reshape(-1, *out.shape[2:])[:m]
+
+
+def sum_row_blocks(fn, tree, block_rows: int):
+    """``sum over row blocks of fn(block)``, ``block_rows`` rows at a time (``lax.scan``).
+
+    For products such as X^T Z where fn's output is additive over rows. Padded
+    rows are zeros: ``fn`` must give zero for them (a zero mask, a zero row of Z).
+    """
+    m = jax.tree.leaves(tree)[0].shape[0]
+    if block_rows >= m:
+        return fn(tree)
+    blocks, _ = _blocks(tree, block_rows)
+    first = jax.tree.map(lambda x: x[0], blocks)
+    rest = jax.tree.map(lambda x: x[1:], blocks)
+    total, _ = jax.lax.scan(lambda acc, blk: (acc + fn(blk), None), fn(first), rest)
+    return total
+
+
 # ----------------------------------------------------------------------------
 # Bandwidth: exact percentile of masked pairwise squared distances.
 
 
-def _masked_order_stats(vals: jax.Array, valid: jax.Array, rank: jax.Array) -> jax.Array:
-    """Exact order statistics `rank` and `rank + 1` (0-based) of the valid entries.
+_INF_BITS = 0x7F800000  # float32 +inf's bit pattern: invalid entries sort last
+
+
+def _order_bits(vals: jax.Array, valid: jax.Array) -> jax.Array:
+    """Flat int32 bit patterns of non-negative float32 ``vals`` (monotone); invalid -> +inf."""
+    bits = jax.lax.bitcast_convert_type(vals.astype(jnp.float32), jnp.int32)
+    # -0.0 (sign bit set, a negative int) as +0.0.
+    return jnp.where(valid, jnp.maximum(bits, 0), jnp.int32(_INF_BITS)).reshape(-1)
+
+
+def masked_order_stats_blocked(block, num_blocks: int, rank: jax.Array) -> jax.Array:
+    """Exact order statistics ``rank`` and ``rank + 1`` (0-based) of values made block by block.
 
     Radix selection over float32 bit patterns (monotone for non-negative
-    floats): a histogram of the high 16 bits picks the bucket holding rank,
-    a histogram of the low 16 bits within that bucket picks the value; then
-    one count and one masked minimum give the next order statistic. Four
-    passes over the values (`jnp.bincount`, `jnp.sum`, `jnp.min`) instead of a
-    sort of n^2/2 values. Before 2026-12-18 a bisection of 33 counting passes
-    gave the same values, 2.5 to 3 times slower on 10,000 rows' distances
-    (`percentile_bandwidth`'s default subsample).
+    floats), in two passes over the blocks: a histogram of the high 16 bits
+    picks the bucket holding ``rank``; a histogram of the low 16 bits within
+    that bucket, and the least value above it, give the value and the next
+    one. Only one block of values exists at a time, so the memory is set by
+    the block, not by the number of values.
 
     Args:
-      vals: [...] non-negative float32 values (-0.0 counts as 0.0).
-      valid: [...] bool, same shape.
+      block: ``i -> (vals, valid)`` for block ``i`` (traced int32): non-negative
+        float32 values (-0.0 counts as 0.0) and a bool mask of their shape.
+      num_blocks: number of blocks (static).
       rank: [] int32 rank; rank + 1 is clamped to the number of valid entries.
     Returns:
       [2] float32 order statistics (rank, rank + 1).
     """
-    bits = jax.lax.bitcast_convert_type(vals.astype(jnp.float32), jnp.int32)
-    inf = jnp.int32(0x7F800000)
-    # +inf: sorts last; -0.0 (sign bit set, a negative int) as +0.0.
-    flat = jnp.where(valid, jnp.maximum(bits, 0), inf).reshape(-1)
-    high = flat >> 16  # [0, 2^15)
-    c_high = jnp.cumsum(jnp.bincount(high, length=1 << 15))
+    inf = jnp.int32(_INF_BITS)
+
+    def over_blocks(fn, init):
+        return jax.lax.fori_loop(0, num_blocks, lambda i, acc: fn(*block(i), acc), init)
+
+    def high_pass(vals, valid, acc):
+        hist, n_valid = acc
+        flat = _order_bits(vals, valid)
+        return hist + jnp.bincount(flat >> 16, length=1 << 15), n_valid + jnp.sum(valid, dtype=jnp.int32)
+
+    c_high, n_valid = over_blocks(high_pass, (jnp.zeros(1 << 15, jnp.int32), jnp.int32(0)))
+    c_high = jnp.cumsum(c_high)
     bucket = jnp.searchsorted(c_high, rank, side="right").astype(jnp.int32)  # first with count > rank
     below = jnp.where(bucket > 0, c_high[jnp.maximum(bucket - 1, 0)], 0)
-    low = jnp.where(high == bucket, flat & 0xFFFF, 1 << 16)  # others into an extra bin, dropped
-    c_low = jnp.cumsum(jnp.bincount(low, length=(1 << 16) + 1)[: 1 << 16])
-    lo = (bucket << 16) | jnp.searchsorted(c_low, rank - below, side="right").astype(jnp.int32)
-    n_le = jnp.sum(flat <= lo, dtype=jnp.int32)
-    n_valid = jnp.sum(valid, dtype=jnp.int32)
-    nxt = jnp.min(jnp.where(flat > lo, flat, inf))
+
+    def low_pass(vals, valid, acc):
+        hist, above = acc
+        flat = _order_bits(vals, valid)
+        high = flat >> 16
+        low = jnp.where(high == bucket, flat & 0xFFFF, 1 << 16)  # others into an extra bin, dropped
+        above = jnp.minimum(above, jnp.min(jnp.where(high > bucket, flat, inf)))
+        return hist + jnp.bincount(low, length=(1 << 16) + 1)[: 1 << 16], above
+
+    c_low, above = over_blocks(low_pass, (jnp.zeros(1 << 16, jnp.int32), inf))
+    c_low = jnp.cumsum(c_low)
+    lo_low = jnp.searchsorted(c_low, rank - below, side="right").astype(jnp.int32)
+    lo = (bucket << 16) | lo_low
+    n_le = below + c_low[lo_low]
+    # The next value: the next non-empty low bin of the bucket, else the least value above it.
+    nxt_low = jnp.searchsorted(c_low, c_low[lo_low], side="right").astype(jnp.int32)
+    nxt = jnp.where(nxt_low < (1 << 16), (bucket << 16) | nxt_low, above)
     hi = jnp.where((n_le > rank + 1) | (rank + 1 >= n_valid), lo, nxt)
     return jax.lax.bitcast_convert_type(jnp.stack([lo, hi]), jnp.float32)
 
 
+def _masked_order_stats(vals: jax.Array, valid: jax.Array, rank: jax.Array) -> jax.Array:
+    """`masked_order_stats_blocked` of one array: vals, valid [...] -> [2] (rank, rank + 1)."""
+    return masked_order_stats_blocked(lambda i: (vals, valid), 1, rank)
+
+
 def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: float,
-                         max_rows: int) -> jax.Array:
+                         max_rows: int, block_rows: int = BLOCK_ROWS) -> jax.Array:
     """s = sqrt(percentile_kw of pairwise squared distances) (SPEC sec. 2).
 
     Pairs i < j over a random subsample of at most `max_rows` valid rows, drawn
     by a masked permutation (invalid rows are pushed past the valid ones), so
-    the shapes are static. Linear interpolation as numpy.percentile.
+    the shapes are static. Linear interpolation as numpy.percentile. The
+    n x n distances are made ``block_rows`` rows at a time
+    (`masked_order_stats_blocked`), never all at once.
 
     Args:
       key: PRNG key.
@@ -124,6 +204,7 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
       mask: [M] bool, valid rows.
       kw: percentile in [0, 100].
       max_rows: subsample size cap.
+      block_rows: rows of the distance matrix held at once.
     Returns:
       [] bandwidth.
     """
@@ -140,14 +221,27 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
     mu = jnp.sum(xs * w[:, None], 0) / jnp.maximum(jnp.sum(w), 1.0)
     xs = (xs - mu) * w[:, None]
     sq = jnp.sum(xs * xs, axis=1)
-    d2 = jnp.maximum(sq[:, None] + sq[None, :] - 2.0 * (xs @ xs.T), 0.0)
+    b = max(1, min(int(block_rows), n))
+    num_blocks = -(-n // b)
+    pad = num_blocks * b - n  # rows past n: never valid
+    xs_p, sq_p = jnp.pad(xs, ((0, pad), (0, 0))), jnp.pad(sq, (0, pad))
+    ms_p = jnp.pad(ms, (0, pad))
     ii = jnp.arange(n)
-    pair = (ii[:, None] < ii[None, :]) & ms[:, None] & ms[None, :]
+
+    def distances(i):  # rows [i*b, (i+1)*b) of the n x n squared distances, pairs i < j
+        r = i * b
+        xb = jax.lax.dynamic_slice_in_dim(xs_p, r, b)
+        sqb = jax.lax.dynamic_slice_in_dim(sq_p, r, b)
+        mb = jax.lax.dynamic_slice_in_dim(ms_p, r, b)
+        d2 = jnp.maximum(sqb[:, None] + sq[None, :] - 2.0 * (xb @ xs.T), 0.0)
+        pair = ((r + jnp.arange(b))[:, None] < ii[None, :]) & mb[:, None] & ms[None, :]
+        return d2, pair
+
     n_valid = jnp.sum(ms, dtype=jnp.int32)
     n_pairs = jnp.maximum(n_valid * (n_valid - 1) // 2, 1)
     pos = (kw / 100.0) * (n_pairs - 1).astype(jnp.float32)
     lo = jnp.floor(pos).astype(jnp.int32)
-    st = _masked_order_stats(d2, pair, lo)
+    st = masked_order_stats_blocked(distances, num_blocks, lo)
     frac = pos - lo.astype(jnp.float32)
     val = st[0] + frac * (st[1] - st[0])
     # Degenerate data (all rows equal / < 2 rows): fall back to 1.
@@ -158,31 +252,49 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
 # PCA by randomized SVD (Halko et al.), no centering.
 
 
-def randomized_basis(key: jax.Array, x: jax.Array, k: int, power_iters: int = 2,
-                     oversample: int = 20) -> jax.Array:
-    """Top-k left singular vectors of the (F x M) matrix x^T (SPEC sec. 2).
+def randomized_basis(key: jax.Array, x, k: int, power_iters: int = 2, oversample: int = 20, *,
+                     rows_fn=None, block_rows: int | None = None) -> jax.Array:
+    """Top-k left singular vectors of the (F x M) matrix X^T (SPEC sec. 2).
 
-    Rows of x that are masked out must be zero (they then do not contribute).
+    X is ``x`` itself, or, with ``rows_fn``, the matrix whose rows are
+    ``rows_fn(rows of x)``, computed ``block_rows`` rows at a time and never
+    held whole: each product with X or X^T makes X's rows again, block by
+    block (``2 * power_iters + 2`` passes). Rows of X that are masked out must
+    be zero (they then do not contribute).
 
     Args:
       key: PRNG key.
-      x: [M, F] data, one row per sample.
+      x: [M, F] data, one row per sample; with ``rows_fn``, a pytree of
+        [M, ...] arrays.
       k: number of components (<= F).
+      rows_fn: pytree of [b, ...] blocks of ``x`` -> [b, F] rows of X; padded
+        rows of the last block are zeros and must give zero rows.
+      block_rows: rows of X held at once (None: all).
     Returns:
       [F, k] orthonormal basis.
     """
-    chex.assert_rank(x, 2)
-    m, f = x.shape
+    if rows_fn is None:
+        chex.assert_rank(x, 2)
+        rows_fn = lambda xb: xb  # noqa: E731
+    m = jax.tree.leaves(x)[0].shape[0]
+    f = jax.eval_shape(rows_fn, jax.tree.map(lambda a: jax.ShapeDtypeStruct((1, *a.shape[1:]), a.dtype), x)).shape[1]
     if k > f:
         raise ValueError(f"randomized_basis: k={k} exceeds the feature dimension {f}")
+    b = m if block_rows is None else max(1, min(int(block_rows), m))
     ell = min(k + oversample, f, max(m, k))
-    omega = jax.random.normal(key, (m, ell), x.dtype)
-    q, _ = jnp.linalg.qr(x.T @ omega)  # [F, ell]
+
+    def times(q):  # X q: [M, ell]
+        return map_row_blocks(lambda xb: rows_fn(xb) @ q, x, b)
+
+    def t_times(z):  # X^T z: [F, ell]
+        return sum_row_blocks(lambda xz: rows_fn(xz[0]).T @ xz[1], (x, z), b)
+
+    omega = jax.random.normal(key, (m, ell), jnp.float32)
+    q, _ = jnp.linalg.qr(t_times(omega))  # [F, ell]
     for _ in range(power_iters):
-        z, _ = jnp.linalg.qr(x @ q)  # [M, ell]
-        q, _ = jnp.linalg.qr(x.T @ z)  # [F, ell]
-    b = (x @ q).T  # [ell, M]
-    ub, _, _ = jnp.linalg.svd(b, full_matrices=False)
+        z, _ = jnp.linalg.qr(times(q))  # [M, ell]
+        q, _ = jnp.linalg.qr(t_times(z))  # [F, ell]
+    ub, _, _ = jnp.linalg.svd(times(q).T, full_matrices=False)  # [ell, M]
     return q @ ub[:, :k]
 
 
@@ -207,7 +319,8 @@ def block_scales(x: jax.Array, mask: jax.Array, block_sizes: Sequence[int]) -> j
 
 def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, num_rff: int,
                     kw: float, max_rows: int, power_iters: int, oversample: int,
-                    block_sizes: Sequence[int] | None = None) -> FeatureMap:
+                    block_sizes: Sequence[int] | None = None,
+                    block_rows: int = BLOCK_ROWS) -> FeatureMap:
     """Fit one RFF + PCA map on the valid rows (SPEC sec. 2).
 
     Args:
@@ -216,6 +329,8 @@ def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, nu
       mask: [M] bool valid rows.
       k: output dimension K.
       block_sizes: if given, scale each input block before the RFF.
+      block_rows: rows whose pairwise distances or random features are held
+        at once (`percentile_bandwidth`, `randomized_basis`).
     Returns:
       FeatureMap with V [d, num_rff], U [2*num_rff, k].
     """
@@ -227,10 +342,11 @@ def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, nu
     scale = (block_scales(x, mask, block_sizes) if block_sizes is not None
              else jnp.ones((d,), jnp.float32))
     xs = x * scale
-    s = percentile_bandwidth(k_bw, xs, mask, kw, max_rows)
+    s = percentile_bandwidth(k_bw, xs, mask, kw, max_rows, block_rows)
     V = jax.random.normal(k_v, (d, num_rff), jnp.float32) / s * scale[:, None]
-    feats = rff(V, x) * mask[:, None].astype(jnp.float32)
-    U = randomized_basis(k_svd, feats, k, power_iters, oversample)
+    U = randomized_basis(k_svd, (x, mask), k, power_iters, oversample,
+                         rows_fn=lambda xm: rff(V, xm[0]) * xm[1][:, None].astype(jnp.float32),
+                         block_rows=block_rows)
     return FeatureMap(V=V, U=U, bandwidth=s)
 
 

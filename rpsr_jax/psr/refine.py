@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from rpsr_jax.psr.features import apply_features_blocked, kron_rows
+from rpsr_jax.psr.features import BLOCK_ROWS, apply_features_blocked, kron_rows
 from rpsr_jax.psr.filter import filter_scan, filter_scan_hoisted
 from rpsr_jax.psr.regression import RPSRModel
 
@@ -74,11 +74,14 @@ class RefineConfig:
     # "prefix" only: each prefix length about `growth` times the last (> 1; 2 was
     # the library's before 2026-12-18 08:00 UTC, with chunk 10).
     growth: float = 1.25
+    # Padded steps whose random features are made at once when the trajectories' frozen
+    # features are precomputed (`prepare`); sets that step's memory, not its results.
+    block_rows: int = BLOCK_ROWS
 
     def __post_init__(self):
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 0:
             raise ValueError(f"RefineConfig.chunk must be an int >= 0, got {self.chunk!r}")
-        for name in ("max_epochs", "num_val", "check_every"):
+        for name in ("max_epochs", "num_val", "check_every", "block_rows"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"RefineConfig.{name} must be a positive int, got {v!r}")
@@ -143,8 +146,13 @@ def fut_len_of(model: RPSRModel) -> int:
     return model.W_h.shape[1] // model.obs_map.V.shape[0]
 
 
-def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array) -> TrajData:
-    """Precompute the frozen features of padded trajectories [N, T, .]."""
+def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
+            block_rows: int = BLOCK_ROWS) -> TrajData:
+    """Precompute the frozen features of padded trajectories [N, T, .].
+
+    The random features of about ``block_rows`` padded steps exist at once
+    (``features.apply_features_blocked``), not those of all N x T steps.
+    """
     chex.assert_rank([obs, act, lengths], [3, 3, 1])
     k = fut_len_of(model)
     n, t_max, d_o = obs.shape
@@ -157,14 +165,13 @@ def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array
     fut_a = act[:, idx].reshape(n, nw, -1)
     fut_o = obs[:, idx].reshape(n, nw, -1)
     mask = (jnp.arange(nw)[None, :] + k <= lengths[:, None]).astype(jnp.float32)
-    # Blocked: the random features of all padded steps at once would be 1.5 GB a map on
-    # CartPole's 1000 x 190 steps (temporaries of 6.9 GB in all before 2026-12-18 11:00 UTC,
-    # 0.27 GB since; a refinement call of one seed on this project's CPU took longer then, by
-    # the figures of `python -m benchmarks.prepare_parts`, RESULTS.md "Preparation parts").
-    return TrajData(obs_feats=apply_features_blocked(model.obs_map, obs[:, :t_max - k]),
-                    act_feats=apply_features_blocked(model.act_map, act[:, :t_max - k]),
-                    fut_act_feats=apply_features_blocked(model.fut_act_map, fut_a), targets=fut_o,
-                    mask=mask)
+
+    def feats(fmap, x):
+        return apply_features_blocked(fmap, x, block_rows)
+
+    return TrajData(obs_feats=feats(model.obs_map, obs[:, :t_max - k]),
+                    act_feats=feats(model.act_map, act[:, :t_max - k]),
+                    fut_act_feats=feats(model.fut_act_map, fut_a), targets=fut_o, mask=mask)
 
 
 def states_upto(scan_fn, params, q0: jax.Array, obs_feats: jax.Array, act_feats: jax.Array,
@@ -310,7 +317,7 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     if n <= cfg.num_val:
         raise ValueError(f"refine needs more than RefineConfig.num_val={cfg.num_val} "
                          f"trajectories, got {n}")
-    data = prepare(model, obs, act, lengths)
+    data = prepare(model, obs, act, lengths, cfg.block_rows)
     train = jax.tree.map(lambda x: x[:n - cfg.num_val], data)
     val = jax.tree.map(lambda x: x[n - cfg.num_val:], data)
     usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]

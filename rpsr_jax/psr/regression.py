@@ -16,8 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rpsr_jax.psr.features import (FeatureMap, apply_features, extract_windows, fit_feature_map,
-                                   kron_rows, lowertri_index, randomized_basis)
+from rpsr_jax.psr.features import (BLOCK_ROWS, FeatureMap, apply_features_blocked, extract_windows,
+                                   fit_feature_map, kron_rows, lowertri_index, map_row_blocks,
+                                   randomized_basis, sum_row_blocks)
 from rpsr_jax.psr.filter import FilterParams
 from rpsr_jax.psr.linalg import spd_solve
 
@@ -48,6 +49,10 @@ class PSRConfig:
     max_bandwidth_rows: int = 10000
     scale_inputs: bool = False  # scale each input block before the RFF (SPEC sec. 2)
     max_windows: int | None = None  # compact valid windows into this many rows (static)
+    # Rows each stage of the fit holds at once (distances, random features): it sets the
+    # fit's memory, whatever the number of windows; the results do not depend on it beyond
+    # float32 rounding.
+    block_rows: int = BLOCK_ROWS
 
     def __post_init__(self):
         def pos_int(name, allow_none=False):
@@ -57,7 +62,8 @@ class PSRConfig:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"PSRConfig.{name} must be a positive int, got {v!r}")
 
-        for name in ("p", "past_len", "fut_len", "num_rff", "oversample", "max_bandwidth_rows"):
+        for name in ("p", "past_len", "fut_len", "num_rff", "oversample", "max_bandwidth_rows",
+                     "block_rows"):
             pos_int(name)
         if isinstance(self.power_iters, bool) or not isinstance(self.power_iters, int) \
                 or self.power_iters < 0:
@@ -119,17 +125,29 @@ def condop(c_ab: jax.Array, c_bb: jax.Array, lam: float) -> jax.Array:
     return spd_solve(g, x.T).T
 
 
-def _stage1(h, a, b, lam):
+def _stage1(h, a, b, lam, block_rows):
     """Joint stage 1: ridge of [vec(A (x) B), vec(B (x) B)] on h, then per-sample condop.
+
+    The normal equations are summed and the operators made ``block_rows`` rows
+    at a time: the [M, KA*KB + KB*KB] targets are never held whole.
 
     h [M, K_h], a [M, KA], b [M, KB] -> [M, KA, KB].
     """
     ka, kb = a.shape[1], b.shape[1]
-    y = jnp.concatenate([kron_rows(a, b), kron_rows(b, b)], axis=1)
-    pred = h @ ridge(h, y, lam)
-    c_ab = pred[:, :ka * kb].reshape(-1, ka, kb)
-    c_bb = pred[:, ka * kb:].reshape(-1, kb, kb)
-    return jax.vmap(condop, in_axes=(0, 0, None))(c_ab, c_bb, lam)
+
+    def targets(ab):
+        return jnp.concatenate([kron_rows(ab[0], ab[1]), kron_rows(ab[1], ab[1])], axis=1)
+
+    g = h.T @ h + lam * jnp.eye(h.shape[1], dtype=h.dtype)
+    w = spd_solve(g, sum_row_blocks(lambda blk: blk[0].T @ targets(blk[1:]), (h, a, b), block_rows))
+
+    def operators(hb):
+        pred = hb @ w
+        c_ab = pred[:, :ka * kb].reshape(-1, ka, kb)
+        c_bb = pred[:, ka * kb:].reshape(-1, kb, kb)
+        return jax.vmap(condop, in_axes=(0, 0, None))(c_ab, c_bb, lam)
+
+    return map_row_blocks(operators, h, block_rows)
 
 
 def validate_data(obs, act, lengths, config: PSRConfig) -> dict:
@@ -211,7 +229,7 @@ def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     keys = jax.random.split(key, 9)
 
     common = dict(num_rff=cfg.num_rff, kw=cfg.kw, max_rows=cfg.max_bandwidth_rows,
-                  power_iters=cfg.power_iters, oversample=cfg.oversample)
+                  power_iters=cfg.power_iters, oversample=cfg.oversample, block_rows=cfg.block_rows)
 
     def fmap(kk, x, size, blocks):
         return fit_feature_map(kk, x, mask, size, block_sizes=blocks if cfg.scale_inputs else None,
@@ -223,13 +241,16 @@ def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     fo_map = fmap(keys[3], rows.fut_obs, cfg.size("K_fo"), [k * d_o])
     fa_map = fmap(keys[4], rows.fut_act, cfg.size("K_fa"), [k * d_a])
 
-    h = apply_features(past_map, rows.past) * m
-    po = apply_features(obs_map, rows.obs) * m
-    pa = apply_features(act_map, rows.act) * m
-    fo = apply_features(fo_map, rows.fut_obs) * m
-    fa = apply_features(fa_map, rows.fut_act) * m
-    sfo = apply_features(fo_map, rows.sfut_obs) * m
-    sfa = apply_features(fa_map, rows.sfut_act) * m
+    def feats(fm, x):  # [M, K], the [M, 2D] random features never all at once
+        return apply_features_blocked(fm, x, cfg.block_rows) * m
+
+    h = feats(past_map, rows.past)
+    po = feats(obs_map, rows.obs)
+    pa = feats(act_map, rows.act)
+    fo = feats(fo_map, rows.fut_obs)
+    fa = feats(fa_map, rows.fut_act)
+    sfo = feats(fo_map, rows.sfut_obs)
+    sfa = feats(fa_map, rows.sfut_act)
 
     # Derived features, projected again by randomized SVD.
     efo_raw = kron_rows(sfo, po)  # [M, K_fo*K_o], shifted future major
@@ -246,9 +267,10 @@ def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     U_oo = U_lt[expand]  # [K_o^2, K_oo]
 
     # Stage 1 (joint) and per-sample conditional operators.
-    states = _stage1(h, fo, fa, lam) * m[:, :, None]  # [M, K_fo, K_fa]
-    ex_states = _stage1(h, efo, efa, lam) * m[:, :, None]  # [M, K_efo, K_efa]
-    im_states = _stage1(h, oo, pa, lam) * m[:, :, None]  # [M, K_oo, K_a]
+    bl = cfg.block_rows
+    states = _stage1(h, fo, fa, lam, bl) * m[:, :, None]  # [M, K_fo, K_fa]
+    ex_states = _stage1(h, efo, efa, lam, bl) * m[:, :, None]  # [M, K_efo, K_efa]
+    im_states = _stage1(h, oo, pa, lam, bl) * m[:, :, None]  # [M, K_oo, K_a]
 
     # Stage 2.
     st = states.reshape(states.shape[0], -1)

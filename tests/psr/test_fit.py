@@ -201,7 +201,7 @@ def test_refinement_scan_and_chunk_change_only_the_unroll(lg):
     assert int(np.min(d["lengths"][sub])) - 9 <= 40
 
 
-def test_refine_prepare_features_in_blocks_are_the_whole_maps(lg, monkeypatch):
+def test_refine_prepare_features_in_blocks_are_the_whole_maps(lg):
     """refine.prepare's features, computed a few trajectories at a time, are the unblocked maps'."""
     import functools
     import importlib
@@ -209,16 +209,11 @@ def test_refine_prepare_features_in_blocks_are_the_whole_maps(lg, monkeypatch):
     refine_mod = importlib.import_module("rpsr_jax.psr.refine")  # psr.refine is the function
     d = lg
     o, a, l = (jnp.asarray(x[:30]) for x in (d["obs"], d["act"], d["lengths"]))
-    whole = refine_mod.prepare(d["model"], o, a, l)
+    whole = refine_mod.prepare(d["model"], o, a, l, block_rows=10**9)
     # 120 input rows a block: 2 or 3 trajectories of about 50 steps, with a remainder block
-    monkeypatch.setattr(refine_mod, "apply_features_blocked",
-                        functools.partial(psr.features.apply_features_blocked, max_rows=120))
-    blocked = jax.jit(refine_mod.prepare)(d["model"], o, a, l)
+    blocked = jax.jit(functools.partial(refine_mod.prepare, block_rows=120))(d["model"], o, a, l)
     for name in ("obs_feats", "act_feats", "fut_act_feats", "targets", "mask"):
         np.testing.assert_allclose(getattr(blocked, name), getattr(whole, name), rtol=1e-5, atol=1e-6, err_msg=name)
-    monkeypatch.undo()
-    # the library's default block is what refinement calls
-    assert refine_mod.apply_features_blocked is psr.features.apply_features_blocked
 
 
 @pytest.mark.parametrize("scan", ["stepwise", "hoisted"])
