@@ -43,6 +43,7 @@ def psr_config(cfg) -> psr.PSRConfig:
         kw=float(pc.kw),
         reg=float(pc.reg),
         scale_inputs=bool(pc.scale_inputs),
+        block_rows=int(pc.block_rows),
         max_windows=_COMPACT_ROWS if slots > _COMPACT_ABOVE else None,
     )
 
@@ -59,7 +60,8 @@ def refine_config(cfg) -> psr.RefineConfig:
     pc = cfg.algo.psr
     on_cpu = cfg.train.prepare_on == "cpu" or jax.default_backend() == "cpu"
     skip = {} if on_cpu else dict(skip="chunks", chunk=0)
-    return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs), **skip)
+    return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs),
+                            block_rows=int(pc.block_rows), **skip)
 
 
 def num_eval_episodes(cfg) -> int:

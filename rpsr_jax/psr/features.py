@@ -86,34 +86,50 @@ def _blocks(tree, block_rows: int):
     return jax.tree.map(cut, tree), m
 
 
-def map_row_blocks(fn, tree, block_rows: int):
+def rows_in_use(mask: jax.Array) -> jax.Array:
+    """1 + the index of the last valid row (0 if none): rows past it are all masked. [M] -> []."""
+    return jnp.max(jnp.where(mask, jnp.arange(1, mask.shape[0] + 1), 0))
+
+
+def map_row_blocks(fn, tree, block_rows: int, num_rows: jax.Array | None = None):
     """``fn(tree)`` computed ``block_rows`` rows at a time (``lax.map`` over blocks).
 
     ``fn`` maps a pytree of [b, ...] leaves to an array [b, ...]; padded rows
-    are zeros and are cut from the result [M, ...].
+    are zeros and are cut from the result [M, ...]. ``num_rows``: rows at or
+    past it are known to give zeros (masked rows sorted last); blocks that
+    start there are not computed (``lax.cond``: a real skip where seeds are
+    ``lax.map``-ped, a select under ``vmap``) and give zeros.
     """
     m = jax.tree.leaves(tree)[0].shape[0]
-    if block_rows >= m:
+    if block_rows >= m and num_rows is None:
         return fn(tree)
     blocks, m = _blocks(tree, block_rows)
-    out = jax.lax.map(fn, blocks)
+    if num_rows is None:
+        out = jax.lax.map(fn, blocks)
+    else:
+        shape = jax.eval_shape(fn, jax.tree.map(lambda x: x[0], blocks))
+        zeros = lambda blk: jnp.zeros(shape.shape, shape.dtype)  # noqa: E731
+        out = jax.lax.map(lambda ib: jax.lax.cond(ib[0] * block_rows < num_rows, fn, zeros, ib[1]),
+                          (jnp.arange(jax.tree.leaves(blocks)[0].shape[0]), blocks))
     return out.reshape(-1, *out.shape[2:])[:m]
 
 
-def sum_row_blocks(fn, tree, block_rows: int):
-    """``sum over row blocks of fn(block)``, ``block_rows`` rows at a time (``lax.scan``).
+def sum_row_blocks(fn, tree, block_rows: int, num_rows: jax.Array | None = None):
+    """``sum over row blocks of fn(block)``, ``block_rows`` rows at a time.
 
     For products such as X^T Z where fn's output is additive over rows. Padded
-    rows are zeros: ``fn`` must give zero for them (a zero mask, a zero row of Z).
+    rows are zeros: ``fn`` must give zero for them (a zero mask, a zero row of
+    Z). ``num_rows``: rows at or past it are known to give zero; the loop stops
+    at the block that holds the last row before it.
     """
     m = jax.tree.leaves(tree)[0].shape[0]
-    if block_rows >= m:
+    if block_rows >= m and num_rows is None:
         return fn(tree)
     blocks, _ = _blocks(tree, block_rows)
-    first = jax.tree.map(lambda x: x[0], blocks)
-    rest = jax.tree.map(lambda x: x[1:], blocks)
-    total, _ = jax.lax.scan(lambda acc, blk: (acc + fn(blk), None), fn(first), rest)
-    return total
+    nb = jax.tree.leaves(blocks)[0].shape[0]
+    used = nb if num_rows is None else jnp.clip((num_rows + block_rows - 1) // block_rows, 1, nb)
+    block = lambda i: jax.tree.map(lambda x: x[i], blocks)  # noqa: E731
+    return jax.lax.fori_loop(1, used, lambda i, acc: acc + fn(block(i)), fn(block(0)))
 
 
 # ----------------------------------------------------------------------------
@@ -130,7 +146,7 @@ def _order_bits(vals: jax.Array, valid: jax.Array) -> jax.Array:
     return jnp.where(valid, jnp.maximum(bits, 0), jnp.int32(_INF_BITS)).reshape(-1)
 
 
-def masked_order_stats_blocked(block, num_blocks: int, rank: jax.Array) -> jax.Array:
+def masked_order_stats_blocked(block, num_blocks, rank: jax.Array) -> jax.Array:
     """Exact order statistics ``rank`` and ``rank + 1`` (0-based) of values made block by block.
 
     Radix selection over float32 bit patterns (monotone for non-negative
@@ -143,7 +159,8 @@ def masked_order_stats_blocked(block, num_blocks: int, rank: jax.Array) -> jax.A
     Args:
       block: ``i -> (vals, valid)`` for block ``i`` (traced int32): non-negative
         float32 values (-0.0 counts as 0.0) and a bool mask of their shape.
-      num_blocks: number of blocks (static).
+      num_blocks: number of blocks (an int, or a traced int32: blocks past it
+        hold no valid value and are not made).
       rank: [] int32 rank; rank + 1 is clamped to the number of valid entries.
     Returns:
       [2] float32 order statistics (rank, rank + 1).
@@ -195,8 +212,9 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
     Pairs i < j over a random subsample of at most `max_rows` valid rows, drawn
     by a masked permutation (invalid rows are pushed past the valid ones), so
     the shapes are static. Linear interpolation as numpy.percentile. The
-    n x n distances are made ``block_rows`` rows at a time
-    (`masked_order_stats_blocked`), never all at once.
+    distances are made a ``block_rows`` x ``block_rows`` tile of the upper
+    triangle at a time (`masked_order_stats_blocked`), never all at once, and
+    tiles of rows past the valid ones are not made.
 
     Args:
       key: PRNG key.
@@ -204,7 +222,7 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
       mask: [M] bool, valid rows.
       kw: percentile in [0, 100].
       max_rows: subsample size cap.
-      block_rows: rows of the distance matrix held at once.
+      block_rows: the side of a tile of the distance matrix.
     Returns:
       [] bandwidth.
     """
@@ -222,26 +240,30 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
     xs = (xs - mu) * w[:, None]
     sq = jnp.sum(xs * xs, axis=1)
     b = max(1, min(int(block_rows), n))
-    num_blocks = -(-n // b)
-    pad = num_blocks * b - n  # rows past n: never valid
-    xs_p, sq_p = jnp.pad(xs, ((0, pad), (0, 0))), jnp.pad(sq, (0, pad))
-    ms_p = jnp.pad(ms, (0, pad))
-    ii = jnp.arange(n)
+    nb = -(-n // b)
+    pad = nb * b - n  # rows past n: never valid
+    xs, sq, ms = jnp.pad(xs, ((0, pad), (0, 0))), jnp.pad(sq, (0, pad)), jnp.pad(ms, (0, pad))
+    # Tiles (i, j), i <= j, of b x b distances, by column of tiles: those of the first u
+    # row blocks are the first u (u + 1) / 2.
+    tj, ti = np.nonzero(np.tril(np.ones((nb, nb), bool)))
+    ti, tj = jnp.asarray(ti, jnp.int32), jnp.asarray(tj, jnp.int32)
 
-    def distances(i):  # rows [i*b, (i+1)*b) of the n x n squared distances, pairs i < j
-        r = i * b
-        xb = jax.lax.dynamic_slice_in_dim(xs_p, r, b)
-        sqb = jax.lax.dynamic_slice_in_dim(sq_p, r, b)
-        mb = jax.lax.dynamic_slice_in_dim(ms_p, r, b)
-        d2 = jnp.maximum(sqb[:, None] + sq[None, :] - 2.0 * (xb @ xs.T), 0.0)
-        pair = ((r + jnp.arange(b))[:, None] < ii[None, :]) & mb[:, None] & ms[None, :]
+    def distances(t):  # tile t of the squared distances, pairs i < j
+        ri, rj = ti[t] * b, tj[t] * b
+        xi, xj = (jax.lax.dynamic_slice_in_dim(xs, r, b) for r in (ri, rj))
+        si, sj = (jax.lax.dynamic_slice_in_dim(sq, r, b) for r in (ri, rj))
+        mi, mj = (jax.lax.dynamic_slice_in_dim(ms, r, b) for r in (ri, rj))
+        d2 = jnp.maximum(si[:, None] + sj[None, :] - 2.0 * (xi @ xj.T), 0.0)
+        pair = ((ri + jnp.arange(b))[:, None] < (rj + jnp.arange(b))[None, :]) & mi[:, None] & mj[None, :]
         return d2, pair
 
     n_valid = jnp.sum(ms, dtype=jnp.int32)
     n_pairs = jnp.maximum(n_valid * (n_valid - 1) // 2, 1)
     pos = (kw / 100.0) * (n_pairs - 1).astype(jnp.float32)
     lo = jnp.floor(pos).astype(jnp.int32)
-    st = masked_order_stats_blocked(distances, num_blocks, lo)
+    # The subsample's valid rows come first: tiles past them hold no pair.
+    used = jnp.clip((n_valid + b - 1) // b, 1, nb)
+    st = masked_order_stats_blocked(distances, used * (used + 1) // 2, lo)
     frac = pos - lo.astype(jnp.float32)
     val = st[0] + frac * (st[1] - st[0])
     # Degenerate data (all rows equal / < 2 rows): fall back to 1.
@@ -253,7 +275,8 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
 
 
 def randomized_basis(key: jax.Array, x, k: int, power_iters: int = 2, oversample: int = 20, *,
-                     rows_fn=None, block_rows: int | None = None) -> jax.Array:
+                     rows_fn=None, block_rows: int | None = None,
+                     num_rows: jax.Array | None = None) -> jax.Array:
     """Top-k left singular vectors of the (F x M) matrix X^T (SPEC sec. 2).
 
     X is ``x`` itself, or, with ``rows_fn``, the matrix whose rows are
@@ -270,6 +293,8 @@ def randomized_basis(key: jax.Array, x, k: int, power_iters: int = 2, oversample
       rows_fn: pytree of [b, ...] blocks of ``x`` -> [b, F] rows of X; padded
         rows of the last block are zeros and must give zero rows.
       block_rows: rows of X held at once (None: all).
+      num_rows: rows of X at or past it are zero (masked rows sorted last);
+        their blocks are skipped (`map_row_blocks`, `sum_row_blocks`).
     Returns:
       [F, k] orthonormal basis.
     """
@@ -284,10 +309,10 @@ def randomized_basis(key: jax.Array, x, k: int, power_iters: int = 2, oversample
     ell = min(k + oversample, f, max(m, k))
 
     def times(q):  # X q: [M, ell]
-        return map_row_blocks(lambda xb: rows_fn(xb) @ q, x, b)
+        return map_row_blocks(lambda xb: rows_fn(xb) @ q, x, b, num_rows)
 
     def t_times(z):  # X^T z: [F, ell]
-        return sum_row_blocks(lambda xz: rows_fn(xz[0]).T @ xz[1], (x, z), b)
+        return sum_row_blocks(lambda xz: rows_fn(xz[0]).T @ xz[1], (x, z), b, num_rows)
 
     omega = jax.random.normal(key, (m, ell), jnp.float32)
     q, _ = jnp.linalg.qr(t_times(omega))  # [F, ell]
@@ -346,7 +371,7 @@ def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, nu
     V = jax.random.normal(k_v, (d, num_rff), jnp.float32) / s * scale[:, None]
     U = randomized_basis(k_svd, (x, mask), k, power_iters, oversample,
                          rows_fn=lambda xm: rff(V, xm[0]) * xm[1][:, None].astype(jnp.float32),
-                         block_rows=block_rows)
+                         block_rows=block_rows, num_rows=rows_in_use(mask))
     return FeatureMap(V=V, U=U, bandwidth=s)
 
 

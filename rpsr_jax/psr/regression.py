@@ -16,9 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rpsr_jax.psr.features import (BLOCK_ROWS, FeatureMap, apply_features_blocked, extract_windows,
+from rpsr_jax.psr.features import (BLOCK_ROWS, FeatureMap, apply_features, extract_windows,
                                    fit_feature_map, kron_rows, lowertri_index, map_row_blocks,
-                                   randomized_basis, sum_row_blocks)
+                                   randomized_basis, rows_in_use, sum_row_blocks)
 from rpsr_jax.psr.filter import FilterParams
 from rpsr_jax.psr.linalg import spd_solve
 
@@ -125,11 +125,12 @@ def condop(c_ab: jax.Array, c_bb: jax.Array, lam: float) -> jax.Array:
     return spd_solve(g, x.T).T
 
 
-def _stage1(h, a, b, lam, block_rows):
+def _stage1(h, a, b, lam, block_rows, num_rows):
     """Joint stage 1: ridge of [vec(A (x) B), vec(B (x) B)] on h, then per-sample condop.
 
     The normal equations are summed and the operators made ``block_rows`` rows
-    at a time: the [M, KA*KB + KB*KB] targets are never held whole.
+    at a time: the [M, KA*KB + KB*KB] targets are never held whole. Rows at or
+    past ``num_rows`` are zero and their blocks skipped.
 
     h [M, K_h], a [M, KA], b [M, KB] -> [M, KA, KB].
     """
@@ -139,7 +140,7 @@ def _stage1(h, a, b, lam, block_rows):
         return jnp.concatenate([kron_rows(ab[0], ab[1]), kron_rows(ab[1], ab[1])], axis=1)
 
     g = h.T @ h + lam * jnp.eye(h.shape[1], dtype=h.dtype)
-    w = spd_solve(g, sum_row_blocks(lambda blk: blk[0].T @ targets(blk[1:]), (h, a, b), block_rows))
+    w = spd_solve(g, sum_row_blocks(lambda blk: blk[0].T @ targets(blk[1:]), (h, a, b), block_rows, num_rows))
 
     def operators(hb):
         pred = hb @ w
@@ -147,7 +148,7 @@ def _stage1(h, a, b, lam, block_rows):
         c_bb = pred[:, ka * kb:].reshape(-1, kb, kb)
         return jax.vmap(condop, in_axes=(0, 0, None))(c_ab, c_bb, lam)
 
-    return map_row_blocks(operators, h, block_rows)
+    return map_row_blocks(operators, h, block_rows, num_rows)
 
 
 def validate_data(obs, act, lengths, config: PSRConfig) -> dict:
@@ -221,10 +222,13 @@ def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     d_o, d_a = obs.shape[2], act.shape[2]
     win = extract_windows(obs, act, lengths, L, k)
     rows = jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), win)
+    # Valid windows first, in their order: the blocked stages skip the masked rows after them.
+    idx = jnp.argsort(~rows.mask, stable=True)
     if cfg.max_windows is not None and cfg.max_windows < rows.mask.shape[0]:
-        idx = jnp.argsort(~rows.mask, stable=True)[:cfg.max_windows]
-        rows = jax.tree.map(lambda x: x[idx], rows)
+        idx = idx[:cfg.max_windows]
+    rows = jax.tree.map(lambda x: x[idx], rows)
     mask = rows.mask
+    n_rows = rows_in_use(mask)
     m = mask.astype(jnp.float32)[:, None]
     keys = jax.random.split(key, 9)
 
@@ -242,7 +246,7 @@ def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     fa_map = fmap(keys[4], rows.fut_act, cfg.size("K_fa"), [k * d_a])
 
     def feats(fm, x):  # [M, K], the [M, 2D] random features never all at once
-        return apply_features_blocked(fm, x, cfg.block_rows) * m
+        return map_row_blocks(lambda xb: apply_features(fm, xb), x, cfg.block_rows, n_rows) * m
 
     h = feats(past_map, rows.past)
     po = feats(obs_map, rows.obs)
@@ -253,28 +257,30 @@ def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     sfa = feats(fa_map, rows.sfut_act)
 
     # Derived features, projected again by randomized SVD.
+    svd = dict(power_iters=cfg.power_iters, oversample=cfg.oversample, block_rows=cfg.block_rows,
+               num_rows=n_rows)
     efo_raw = kron_rows(sfo, po)  # [M, K_fo*K_o], shifted future major
-    U_efo = randomized_basis(keys[5], efo_raw, cfg.size("K_efo"), cfg.power_iters, cfg.oversample)
+    U_efo = randomized_basis(keys[5], efo_raw, cfg.size("K_efo"), **svd)
     efo = efo_raw @ U_efo
     efa_raw = kron_rows(pa, sfa)  # [M, K_a*K_fa], current action major
-    U_efa = randomized_basis(keys[6], efa_raw, cfg.size("K_efa"), cfg.power_iters, cfg.oversample)
+    U_efa = randomized_basis(keys[6], efa_raw, cfg.size("K_efa"), **svd)
     efa = efa_raw @ U_efa
     k_o = cfg.size("K_o")
     tr, tc, expand = lowertri_index(k_o)
     oo_lt = po[:, tr] * po[:, tc]  # [M, K_o(K_o+1)/2]
-    U_lt = randomized_basis(keys[7], oo_lt, cfg.size("K_oo"), cfg.power_iters, cfg.oversample)
+    U_lt = randomized_basis(keys[7], oo_lt, cfg.size("K_oo"), **svd)
     oo = oo_lt @ U_lt
     U_oo = U_lt[expand]  # [K_o^2, K_oo]
 
     # Stage 1 (joint) and per-sample conditional operators.
     bl = cfg.block_rows
-    states = _stage1(h, fo, fa, lam, bl) * m[:, :, None]  # [M, K_fo, K_fa]
-    ex_states = _stage1(h, efo, efa, lam, bl) * m[:, :, None]  # [M, K_efo, K_efa]
-    im_states = _stage1(h, oo, pa, lam, bl) * m[:, :, None]  # [M, K_oo, K_a]
+    states = _stage1(h, fo, fa, lam, bl, n_rows) * m[:, :, None]  # [M, K_fo, K_fa]
+    ex_states = _stage1(h, efo, efa, lam, bl, n_rows) * m[:, :, None]  # [M, K_efo, K_efa]
+    im_states = _stage1(h, oo, pa, lam, bl, n_rows) * m[:, :, None]  # [M, K_oo, K_a]
 
     # Stage 2.
     st = states.reshape(states.shape[0], -1)
-    U_st = randomized_basis(keys[8], st, p, cfg.power_iters, cfg.oversample)
+    U_st = randomized_basis(keys[8], st, p, **svd)
     q = st @ U_st  # [M, p], zero on masked rows
     W_s2ex = ridge(q, ex_states.reshape(q.shape[0], -1), lam)
     W_s2oo = ridge(q, im_states.reshape(q.shape[0], -1), lam)

@@ -279,6 +279,9 @@ class PSRConfigSpec:
     refine: bool = True
     refine_epochs: int | None = None  # None = task default (100)
     refine_lr: float = 1e-4
+    # Rows each stage of the fit and of refinement's feature precomputation holds at once:
+    # sets the preparation's memory (not its results, beyond float32 rounding).
+    block_rows: int = 1024
 
     def __post_init__(self) -> None:
         p = self._PATH
@@ -298,6 +301,7 @@ class PSRConfigSpec:
         # fewer epochs than that would silently change nothing.
         _int(f"{p}.refine_epochs", self.refine_epochs, 5, optional=True)
         _set(self, "refine_lr", _float(f"{p}.refine_lr", self.refine_lr, 0.0, lo_open=True))
+        _int(f"{p}.block_rows", self.block_rows, 1)
 
 
 @dataclasses.dataclass(frozen=True)

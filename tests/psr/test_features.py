@@ -80,3 +80,83 @@ def test_apply_features_blocked_never_holds_all_random_features():
     assert temp(lambda x: F.apply_features(fmap, x)) >= all_feats  # what blocking avoids
     assert temp(lambda x: F.apply_features_blocked(fmap, x, max_rows=2000)) < all_feats / 4
 
+
+
+def _numpy_bandwidth(x, mask, kw):
+    xv = x[mask].astype(np.float64)
+    d2 = ((xv[:, None, :] - xv[None, :, :]) ** 2).sum(-1)
+    return np.sqrt(np.percentile(d2[np.triu_indices(len(xv), 1)], kw))
+
+
+@pytest.mark.parametrize("block_rows", [1, 37, 64, 700, 5000])
+def test_percentile_bandwidth_in_tiles_is_numpys_percentile(block_rows):
+    """Tiles of any side (remainder tiles, tiles past the valid rows) give NumPy's percentile."""
+    rng = np.random.default_rng(block_rows)
+    x = (rng.normal(size=(700, 4)) * [1, 2, 3, 0.5] - 1.0).astype(np.float32)
+    mask = rng.random(700) < 0.3  # the subsample's valid rows fill only the first tiles
+    args = (jax.random.PRNGKey(0), jnp.asarray(x), jnp.asarray(mask), 90.0, 1000)
+    s = float(jax.jit(F.percentile_bandwidth, static_argnums=(3, 4, 5))(*args, block_rows))
+    np.testing.assert_allclose(s, _numpy_bandwidth(x, mask, 90.0), rtol=1e-4)
+    assert s == pytest.approx(float(F.percentile_bandwidth(*args, 10_000)), rel=3e-6)
+
+
+@pytest.mark.parametrize("num_blocks", [1, 2, 8])
+def test_masked_order_stats_over_blocks_are_the_whole_arrays(num_blocks):
+    rng = np.random.default_rng(num_blocks)
+    vals = (rng.random((8, 50)) ** 2 * 10).astype(np.float32)
+    vals = np.round(vals * 8) / 8  # ties across blocks
+    valid = rng.random((8, 50)) < 0.7
+    rows = 8 // num_blocks
+    block = lambda i: (jax.lax.dynamic_slice_in_dim(jnp.asarray(vals), i * rows, rows),  # noqa: E731
+                       jax.lax.dynamic_slice_in_dim(jnp.asarray(valid), i * rows, rows))
+    n_valid = int(valid.sum())
+    for rank in (0, 5, n_valid // 2, n_valid - 2, n_valid - 1):
+        got = np.asarray(jax.jit(lambda r: F.masked_order_stats_blocked(block, num_blocks, r))(jnp.int32(rank)))
+        np.testing.assert_array_equal(got, _sorted_stats(vals, valid, rank), err_msg=f"rank {rank}")
+
+
+@pytest.mark.parametrize("num_rows", [None, 0, 1, 130, 257, 400])
+def test_row_blocks_skip_only_rows_past_num_rows(num_rows):
+    x = jax.random.normal(jax.random.PRNGKey(2), (400, 6))
+    keep = jnp.arange(400)[:, None] < (400 if num_rows is None else num_rows)
+    x = jnp.where(keep, x, 0.0)  # rows at or past num_rows are zero, as the callers promise
+    w = jax.random.normal(jax.random.PRNGKey(3), (6, 3))
+    fn = lambda xb: jnp.tanh(xb @ w) + (xb[:, :1] != 0)  # noqa: E731  nonzero only on nonzero rows
+    n = None if num_rows is None else jnp.int32(num_rows)
+    mapped = jax.jit(lambda x: F.map_row_blocks(fn, x, 64, n))(x)
+    np.testing.assert_allclose(np.asarray(mapped), np.asarray(fn(x)), rtol=1e-6, atol=1e-6)
+    summed = jax.jit(lambda x: F.sum_row_blocks(lambda xb: fn(xb).T @ xb, x, 64, n))(x)
+    np.testing.assert_allclose(np.asarray(summed), np.asarray(fn(x).T @ x), rtol=1e-5, atol=1e-5)
+
+
+def test_randomized_basis_of_rows_made_in_blocks_is_the_whole_matrixs():
+    """The blocked SVD (rows of X made block by block, blocks past the valid rows skipped)
+    spans the same top-k subspace as the SVD of the materialised matrix."""
+    key = jax.random.PRNGKey(4)
+    x = jax.random.normal(key, (900, 5))
+    mask = jnp.arange(900) < 610  # valid rows first, as the fit sorts them
+    V = jax.random.normal(jax.random.PRNGKey(5), (5, 60))
+    rows = lambda xm: F.rff(V, xm[0]) * xm[1][:, None]  # noqa: E731
+    whole = F.randomized_basis(key, rows((x, mask)), 6)
+    blocked = jax.jit(lambda x, m: F.randomized_basis(key, (x, m), 6, rows_fn=rows, block_rows=128,
+                                                      num_rows=F.rows_in_use(m)))(x, mask)
+    assert blocked.shape == whole.shape == (120, 6)
+    np.testing.assert_allclose(np.asarray(blocked.T @ blocked), np.eye(6), atol=1e-5)
+    # the same projector onto the top-6 subspace
+    np.testing.assert_allclose(np.asarray(blocked @ blocked.T), np.asarray(whole @ whole.T), atol=2e-4)
+
+
+def test_fit_feature_map_temporaries_are_set_by_the_block_not_the_data():
+    """What the fit holds at once: a tile of distances and a block of random features (XLA's
+    memory_analysis, deterministic); all 20,000 rows' 2,000 random features would be 153 MiB."""
+    x = jnp.zeros((20_000, 30))
+    mask = jnp.ones(20_000, bool)
+
+    def temp(block_rows):
+        fn = lambda k, x, m: F.fit_feature_map(k, x, m, 20, num_rff=1000, kw=90.0, max_rows=10_000,  # noqa: E731
+                                               power_iters=2, oversample=20, block_rows=block_rows)
+        return jax.jit(fn).lower(jax.random.PRNGKey(0), x, mask).compile().memory_analysis().temp_size_in_bytes
+
+    all_feats = 20_000 * 2000 * 4
+    assert temp(20_000) > all_feats  # materialised: every row's features (and 10^8 distances)
+    assert temp(512) < all_feats / 4  # the data-sized [M, k + oversample] products remain

@@ -15,6 +15,7 @@ psr:
   refine: true
   refine_epochs: null     # null = task default (100; 10 under budget=cpu on cartpole)
   refine_lr: 1.0e-4
+  block_rows: 1024        # rows the fit holds at once: sets the preparation's memory
 dqn:
   hidden: null
   lr: null
