@@ -111,10 +111,15 @@ def main(dcfg: DictConfig) -> dict:
         _fail(str(e))
     if multi:  # every process checks the run directory before process 0 writes to it
         distributed.barrier("rpsr_config_checked")
-    print(f"run directory: {cfg.run_dir}", flush=True)
     from rpsr_jax.train.loop import train  # heavy imports only after validation
+    from rpsr_jax.train.memory import InsufficientMemory
 
-    return train(cfg, Path(cfg.run_dir))
+    if not cfg.train.dry_run:
+        print(f"run directory: {cfg.run_dir}", flush=True)
+    try:
+        return train(cfg, Path(cfg.run_dir))
+    except InsufficientMemory as e:
+        _fail(str(e))
 
 
 if __name__ == "__main__":

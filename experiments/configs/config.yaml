@@ -14,6 +14,8 @@ train:
   devices: null          # devices the seeds are split over (must divide seeds); null = as many as divide them
   prepare_on: default    # default | cpu: exploration, fit and refinement on the host CPU devices, then train
   cpu_devices: null      # JAX CPU devices made of the host's cores; null = one per core unless XLA_FLAGS / JAX_NUM_CPU_DEVICES chose
+  dry_run: false         # compile, print the compile time and the estimated peak memory, stop (writes nothing)
+  memory_check: true     # stop before any work if the estimated peak memory exceeds what is available
 
 seeds: 4               # 4 seeds split evenly over 1, 2 or 4 cores (one CPU device each: train.cpu_devices)
 seed: 0

@@ -121,6 +121,7 @@ BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingPr
 # a run can be resumed from another directory, with progress bars off, or on
 # other devices (train.devices, train.cpu_devices, train.prepare_on: where the work runs).
 _HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices", "train.cpu_devices",
+                  "train.dry_run", "train.memory_check",
                   "train.prepare_on")
 
 
@@ -394,6 +395,12 @@ class TrainConfig:
     # unless JAX_NUM_CPU_DEVICES or XLA_FLAGS=--xla_force_host_platform_device_count=N
     # already chose. On a CPU-only machine the seeds are then split over them.
     cpu_devices: int | None = None
+    # Compile every program, print the compile time and the estimated peak memory, and
+    # stop before any work (nothing is written).
+    dry_run: bool = False
+    # Before any work, stop with a message if the estimated peak memory (from the compiled
+    # programs, train.memory) exceeds what the machine has available.
+    memory_check: bool = True
 
     def __post_init__(self) -> None:
         p = self._PATH
@@ -404,6 +411,8 @@ class TrainConfig:
         _int(f"{p}.devices", self.devices, 1, optional=True)
         _choice(f"{p}.prepare_on", self.prepare_on, PREPARE_ON)
         _int(f"{p}.cpu_devices", self.cpu_devices, 1, optional=True)
+        _bool(f"{p}.dry_run", self.dry_run)
+        _bool(f"{p}.memory_check", self.memory_check)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -116,23 +116,81 @@ def make_chunk(setup: Setup, chunk_steps: int, mesh=None):
     return jax.jit(_spread(jax.vmap(run, axis_name=SEED_AXIS_NAME), mesh))
 
 
-def prepare_on_cpu(setup: Setup, num_seeds: int, mesh):
+class prepare_on_cpu:  # noqa: N801  (used as a function: prepare_on_cpu(setup, S, mesh)(keys))
     """``prepare`` run on the host's CPU devices (seeds split over them), results put on ``mesh``
     (``None``: the default device).
 
     ``train.prepare_on=cpu``. The keys come in on ``mesh`` and are copied to
     the CPU devices; the prepared encoder parameters and report are copied back.
+    ``compile(keys)`` compiles the program ahead of time (then used by calls).
     """
-    from rpsr_jax.train import distributed
 
-    cpu_mesh = distributed.seed_mesh(num_seeds, None, devices=jax.devices("cpu"))
-    run = jax.jit(_spread(over_seeds(setup.spec.prepare, "cpu"), cpu_mesh))
+    def __init__(self, setup: Setup, num_seeds: int, mesh):
+        from rpsr_jax.train import distributed
 
-    def prepare(keys):
-        out = jax.device_get(run(distributed.put(jax.device_get(keys), cpu_mesh)))
-        return jax.device_put(out) if mesh is None else distributed.put(out, mesh)
+        self._cpu_mesh = distributed.seed_mesh(num_seeds, None, devices=jax.devices("cpu"))
+        self.devices = self._cpu_mesh.size  # CPU devices the seeds are split over
+        self._mesh = mesh
+        self._run = jax.jit(_spread(over_seeds(setup.spec.prepare, "cpu"), self._cpu_mesh))
 
-    return prepare
+    def _to_cpu(self, keys):
+        from rpsr_jax.train import distributed
+
+        return distributed.put(jax.device_get(keys), self._cpu_mesh)
+
+    def compile(self, keys):
+        self._run = self._run.lower(self._to_cpu(keys)).compile()
+        return self._run
+
+    def __call__(self, keys):
+        from rpsr_jax.train import distributed
+
+        out = jax.device_get(self._run(self._to_cpu(keys)))
+        return jax.device_put(out) if self._mesh is None else distributed.put(out, self._mesh)
+
+
+class Programs(NamedTuple):
+    """A run's programs compiled ahead of time, and what they need of the host's memory."""
+
+    prepare: Any  # keys[S] -> (enc_params, report); None where a resumed run skips it
+    init: Any  # (keys[S], enc_params) -> AgentState
+    chunk: Any  # AgentState -> (AgentState, metrics)
+    estimate: Any  # memory.Estimate
+    seconds: float  # compile time, all programs
+
+
+def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = True) -> Programs:
+    """Compiles ``prepare`` (unless ``with_prepare`` is false), ``init`` and the training chunk
+    for these keys' shapes and placement, then estimates the run's peak memory from them
+    (``train.memory``). Memory the compiler freed is handed back to the system first."""
+    from rpsr_jax.train import memory
+
+    cfg = setup.cfg
+    t0 = time.time()
+    prepare = make_prepare(setup, mesh)
+    enc_info = prepare.lower(k_prep).out_info[0] if not with_prepare else None
+    prep_c = prep_mem = None
+    if with_prepare:
+        if cfg.train.prepare_on == "cpu":
+            on_cpu = prepare_on_cpu(setup, len(k_prep), mesh)
+            prep_mem = memory.ProgramMemory.of(on_cpu.compile(k_prep))
+            prep_c = on_cpu
+            enc_info = prepare.lower(k_prep).out_info[0]
+        else:
+            prep_c = prepare.lower(k_prep).compile()
+            prep_mem = memory.ProgramMemory.of(prep_c)
+            enc_info = prep_c.out_info[0]
+    init_c = make_init(setup, mesh).lower(k_agent, enc_info).compile()
+    chunk_c = make_chunk(setup, cfg.train.chunk_steps, mesh).lower(init_c.out_info).compile()
+    seconds = time.time() - t0
+    memory.release_freed_memory()
+    host = lambda devices: sum(d.platform == "cpu" for d in devices)  # noqa: E731
+    prep_devices = prep_c.devices if isinstance(prep_c, prepare_on_cpu) else host(mesh.devices.flat)
+    est = memory.Estimate(rss_compiled=memory.resident_bytes(), rss_peak_compiling=memory.peak_resident_bytes(),
+                          prepare=prep_mem,
+                          prepare_devices=prep_devices, chunk=memory.ProgramMemory.of(chunk_c),
+                          state=memory.tree_bytes(init_c.out_info), train_devices=host(mesh.devices.flat))
+    return Programs(prep_c, init_c, chunk_c, est, seconds)
 
 
 def _spread(fn, mesh):
@@ -183,6 +241,38 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, unit="ep", desc="episodes (slowest seed)", dynamic_ncols=True)
 
 
+def _compile(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool) -> Programs:
+    """`compile_programs` with progress lines, then the memory preflight (``train.memory_check``)."""
+    from rpsr_jax.train import memory
+
+    print("compiling the run's programs", flush=True)
+    programs = compile_programs(setup, mesh, k_prep, k_agent, with_prepare=with_prepare)
+    print(f"compiled in {programs.seconds:.1f} s; " + "; ".join(programs.estimate.lines()), flush=True)
+    if setup.cfg.train.memory_check:
+        memory.check(programs.estimate, memory.available_bytes(), setup.cfg)
+    return programs
+
+
+def dry_run(cfg) -> dict:
+    """``train.dry_run=true``: compile every program of a fresh run, print the compile time and
+    the memory estimate (``train.memory``), and stop; nothing is written."""
+    from rpsr_jax.train import distributed, memory
+
+    distributed.set_cpu_devices(cfg.train.cpu_devices)
+    seeds = distributed.process_seeds(cfg.seeds) if jax.process_count() > 1 else np.arange(cfg.seeds)
+    mesh = distributed.seed_mesh(len(seeds), cfg.train.devices)
+    setup = build(cfg)
+    k_prep, k_agent = distributed.put(seed_keys(cfg.seed, cfg.seeds, seeds), mesh)
+    programs = compile_programs(setup, mesh, k_prep, k_agent)
+    est, avail = programs.estimate, memory.available_bytes()
+    print(f"dry run: compiled in {programs.seconds:.1f} s", flush=True)
+    for line in est.lines():
+        print(f"  {line}", flush=True)
+    print(f"  available to this process: {'unknown' if avail is None else f'{avail / memory.GB:.2f} GB'}", flush=True)
+    return {"compile_seconds": programs.seconds, "memory_estimate_bytes": est.peak,
+            "memory_available_bytes": avail, "memory": dataclasses.asdict(est)}
+
+
 def train(cfg, run_dir) -> dict:
     """Runs (or resumes) one experiment and writes its run directory.
 
@@ -197,7 +287,7 @@ def train(cfg, run_dir) -> dict:
             message names the seed and the environment step. Everything
             finished before the last checkpoint stays on disk.
     """
-    from rpsr_jax.train import distributed
+    from rpsr_jax.train import distributed, memory
     from rpsr_jax.train.checkpoint import Checkpointer
     from rpsr_jax.train.config import resolve
     from rpsr_jax.train.results import RunDir
@@ -205,6 +295,8 @@ def train(cfg, run_dir) -> dict:
     cfg = resolve(cfg)
     run_dir = pathlib.Path(run_dir)
     distributed.set_cpu_devices(cfg.train.cpu_devices)  # before anything below touches a device
+    if cfg.train.dry_run:
+        return dry_run(cfg)
     nproc, pid = jax.process_count(), jax.process_index()
     # This process's seeds (global indices) and the mesh that splits them over its devices.
     seeds = distributed.process_seeds(cfg.seeds) if nproc > 1 else np.arange(cfg.seeds)
@@ -220,17 +312,16 @@ def train(cfg, run_dir) -> dict:
     num_seeds, num_envs, chunk_steps = len(seeds), cfg.env.num_envs, cfg.train.chunk_steps
     target_episodes = int(cfg.train.episodes)
     k_prep, k_agent = distributed.put(seed_keys(cfg.seed, cfg.seeds, seeds), mesh)
-    prepare, init = make_prepare(setup, mesh), make_init(setup, mesh)
-    # `prepare` also gives the checkpoint's shapes on resume; `run_prepare` does the work.
-    run_prepare = prepare_on_cpu(setup, num_seeds, mesh) if cfg.train.prepare_on == "cpu" else prepare
-    chunk = make_chunk(setup, chunk_steps, mesh)
+    prepare, init = make_prepare(setup, mesh), make_init(setup, mesh)  # traced for shapes on resume
+    latest = ckpt.latest_step() if cfg.resume else None
     t_start = time.time()
+    programs = _compile(setup, mesh, k_prep, k_agent, with_prepare=latest is None)
+    chunk = programs.chunk
 
     def ckpt_meta() -> dict:  # the checkpoint's metadata, read when it is saved
         return {"episodes_per_seed": counts, "prepare_seconds": prep_seconds,
                 "elapsed_seconds": elapsed_before + time.time() - t_start}
 
-    latest = ckpt.latest_step() if cfg.resume else None
     if latest is not None:
         target = jax.eval_shape(lambda kp, ka: (lambda pr: (init(ka, pr[0]), pr[1]))(prepare(kp)), k_prep, k_agent)
         target = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), target)
@@ -246,11 +337,13 @@ def train(cfg, run_dir) -> dict:
         print(f"resumed {run_dir} at chunk {chunks_done} ({min(counts)} episodes on the slowest seed)", flush=True)
     else:
         t0 = time.time()
-        print(f"preparing {num_seeds} seed(s): exploration, encoder fit and refinement (one compiled program)", flush=True)
-        enc_params, report = run_prepare(k_prep)
-        state = init(k_agent, enc_params)
+        print(f"preparing {num_seeds} seed(s): exploration, encoder fit and refinement", flush=True)
+        enc_params, report = programs.prepare(k_prep)
+        state = programs.init(k_agent, enc_params)
         jax.block_until_ready(state)
-        prep_seconds = time.time() - t0
+        del enc_params
+        memory.release_freed_memory()
+        prep_seconds = programs.seconds + time.time() - t0
         print(f"prepared in {prep_seconds:.1f} s, compile included", flush=True)
         chunks_done, counts = 0, [0] * num_seeds
         elapsed_before, resumed_at = 0.0, None
@@ -314,6 +407,8 @@ def train(cfg, run_dir) -> dict:
         "wall_seconds_this_process": wall,
         "resumed_at_chunk": resumed_at,
         "prepare_seconds": prep_seconds,
+        "compile_seconds": programs.seconds,
+        "memory_estimate_bytes": programs.estimate.peak,
         "chunks": chunks_done,
         "env_steps_per_seed_run": chunks_done * chunk_steps * num_envs,
         "devices": [str(d) for d in mesh.devices.flat],
