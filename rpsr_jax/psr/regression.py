@@ -128,11 +128,12 @@ def condop(c_ab: jax.Array, c_bb: jax.Array, lam: float) -> jax.Array:
 def _stage1(h, a, b, lam, block_rows, num_rows):
     """Joint stage 1: ridge of [vec(A (x) B), vec(B (x) B)] on h, then per-sample condop.
 
-    The normal equations are summed and the operators made ``block_rows`` rows
-    at a time: the [M, KA*KB + KB*KB] targets are never held whole. Rows at or
-    past ``num_rows`` are zero and their blocks skipped.
+    The normal equations are summed ``block_rows`` rows at a time: the
+    [M, KA*KB + KB*KB] targets are never held whole. Rows at or past
+    ``num_rows`` are zero and their blocks skipped.
 
-    h [M, K_h], a [M, KA], b [M, KB] -> [M, KA, KB].
+    h [M, K_h], a [M, KA], b [M, KB] -> ``operators(h_rows [n, K_h]) -> [n, KA, KB]``,
+    zero for zero rows of h.
     """
     ka, kb = a.shape[1], b.shape[1]
 
@@ -148,7 +149,14 @@ def _stage1(h, a, b, lam, block_rows, num_rows):
         c_bb = pred[:, ka * kb:].reshape(-1, kb, kb)
         return jax.vmap(condop, in_axes=(0, 0, None))(c_ab, c_bb, lam)
 
-    return map_row_blocks(operators, h, block_rows, num_rows)
+    return operators
+
+
+def _ridge_blocked(q, y_of, inputs, lam, block_rows, num_rows):
+    """``ridge(q, Y, lam)`` where Y's rows are ``y_of(rows of inputs)``, made by blocks. -> [p, m]."""
+    g = q.T @ q + lam * jnp.eye(q.shape[1], dtype=q.dtype)
+    qty = sum_row_blocks(lambda blk: blk[0].T @ y_of(blk[1]), (q, inputs), block_rows, num_rows)
+    return spd_solve(g, qty)
 
 
 def validate_data(obs, act, lengths, config: PSRConfig) -> dict:
@@ -256,34 +264,36 @@ def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     sfo = feats(fo_map, rows.sfut_obs)
     sfa = feats(fa_map, rows.sfut_act)
 
-    # Derived features, projected again by randomized SVD.
+    # Derived features, projected again by randomized SVD, their rows made by blocks.
     svd = dict(power_iters=cfg.power_iters, oversample=cfg.oversample, block_rows=cfg.block_rows,
                num_rows=n_rows)
-    efo_raw = kron_rows(sfo, po)  # [M, K_fo*K_o], shifted future major
-    U_efo = randomized_basis(keys[5], efo_raw, cfg.size("K_efo"), **svd)
-    efo = efo_raw @ U_efo
-    efa_raw = kron_rows(pa, sfa)  # [M, K_a*K_fa], current action major
-    U_efa = randomized_basis(keys[6], efa_raw, cfg.size("K_efa"), **svd)
-    efa = efa_raw @ U_efa
+    bl = cfg.block_rows
+
+    def projected(kk, rows_fn, inputs, size):  # randomized basis of rows_fn's rows, and the rows projected
+        u = randomized_basis(kk, inputs, size, rows_fn=rows_fn, **svd)
+        return u, map_row_blocks(lambda blk: rows_fn(blk) @ u, inputs, bl, n_rows)
+
+    # [M, K_fo*K_o], shifted future major; [M, K_a*K_fa], current action major
+    U_efo, efo = projected(keys[5], lambda x: kron_rows(x[0], x[1]), (sfo, po), cfg.size("K_efo"))
+    U_efa, efa = projected(keys[6], lambda x: kron_rows(x[0], x[1]), (pa, sfa), cfg.size("K_efa"))
     k_o = cfg.size("K_o")
     tr, tc, expand = lowertri_index(k_o)
-    oo_lt = po[:, tr] * po[:, tc]  # [M, K_o(K_o+1)/2]
-    U_lt = randomized_basis(keys[7], oo_lt, cfg.size("K_oo"), **svd)
-    oo = oo_lt @ U_lt
+    U_lt, oo = projected(keys[7], lambda x: x[:, tr] * x[:, tc], po, cfg.size("K_oo"))  # [M, K_o(K_o+1)/2]
     U_oo = U_lt[expand]  # [K_o^2, K_oo]
 
-    # Stage 1 (joint) and per-sample conditional operators.
-    bl = cfg.block_rows
-    states = _stage1(h, fo, fa, lam, bl, n_rows) * m[:, :, None]  # [M, K_fo, K_fa]
-    ex_states = _stage1(h, efo, efa, lam, bl, n_rows) * m[:, :, None]  # [M, K_efo, K_efa]
-    im_states = _stage1(h, oo, pa, lam, bl, n_rows) * m[:, :, None]  # [M, K_oo, K_a]
+    # Stage 1 (joint): per-sample conditional operators of the rows of h (zero on masked rows).
+    states_of = _stage1(h, fo, fa, lam, bl, n_rows)  # -> [n, K_fo, K_fa]
+    ex_states_of = _stage1(h, efo, efa, lam, bl, n_rows)  # -> [n, K_efo, K_efa]
+    im_states_of = _stage1(h, oo, pa, lam, bl, n_rows)  # -> [n, K_oo, K_a]
 
-    # Stage 2.
-    st = states.reshape(states.shape[0], -1)
+    # Stage 2: the states' basis, then the regressions of the extended and observation states on
+    # q, their rows made again by blocks.
+    flat = lambda ops: lambda hb: ops(hb).reshape(hb.shape[0], -1)  # noqa: E731
+    st = map_row_blocks(flat(states_of), h, bl, n_rows)  # [M, K_fo*K_fa]
     U_st = randomized_basis(keys[8], st, p, **svd)
     q = st @ U_st  # [M, p], zero on masked rows
-    W_s2ex = ridge(q, ex_states.reshape(q.shape[0], -1), lam)
-    W_s2oo = ridge(q, im_states.reshape(q.shape[0], -1), lam)
+    W_s2ex = _ridge_blocked(q, flat(ex_states_of), h, lam, bl, n_rows)
+    W_s2oo = _ridge_blocked(q, flat(im_states_of), h, lam, bl, n_rows)
     q0 = jnp.sum(q, 0) / jnp.maximum(jnp.sum(m), 1.0)
 
     # Predictors.

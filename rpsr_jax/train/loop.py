@@ -168,18 +168,15 @@ def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = T
     cfg = setup.cfg
     t0 = time.time()
     prepare = make_prepare(setup, mesh)
-    enc_info = prepare.lower(k_prep).out_info[0] if not with_prepare else None
     prep_c = prep_mem = None
-    if with_prepare:
-        if cfg.train.prepare_on == "cpu":
-            on_cpu = prepare_on_cpu(setup, len(k_prep), mesh)
-            prep_mem = memory.ProgramMemory.of(on_cpu.compile(k_prep))
-            prep_c = on_cpu
-            enc_info = prepare.lower(k_prep).out_info[0]
-        else:
-            prep_c = prepare.lower(k_prep).compile()
-            prep_mem = memory.ProgramMemory.of(prep_c)
-            enc_info = prep_c.out_info[0]
+    if with_prepare and cfg.train.prepare_on == "cpu":
+        prep_c = prepare_on_cpu(setup, len(k_prep), mesh)
+        prep_mem = memory.ProgramMemory.of(prep_c.compile(k_prep))
+    elif with_prepare:
+        prep_c = prepare.lower(k_prep).compile()
+        prep_mem = memory.ProgramMemory.of(prep_c)
+    # the encoder parameters' shapes and placement as init receives them
+    enc_info = (prep_c if isinstance(prep_c, jax.stages.Compiled) else prepare.lower(k_prep)).out_info[0]
     init_c = make_init(setup, mesh).lower(k_agent, enc_info).compile()
     chunk_c = make_chunk(setup, cfg.train.chunk_steps, mesh).lower(init_c.out_info).compile()
     seconds = time.time() - t0
@@ -187,8 +184,7 @@ def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = T
     host = lambda devices: sum(d.platform == "cpu" for d in devices)  # noqa: E731
     prep_devices = prep_c.devices if isinstance(prep_c, prepare_on_cpu) else host(mesh.devices.flat)
     est = memory.Estimate(rss_compiled=memory.resident_bytes(), rss_peak_compiling=memory.peak_resident_bytes(),
-                          prepare=prep_mem,
-                          prepare_devices=prep_devices, chunk=memory.ProgramMemory.of(chunk_c),
+                          prepare=prep_mem, prepare_devices=prep_devices, chunk=memory.ProgramMemory.of(chunk_c),
                           state=memory.tree_bytes(init_c.out_info), train_devices=host(mesh.devices.flat))
     return Programs(prep_c, init_c, chunk_c, est, seconds)
 

@@ -295,15 +295,42 @@ def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unr
         c.T @ c + jnp.eye(n)))
 
 
-def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted):
+_X64_GRAD_SCRIPT = r"""
+import jax, jax.numpy as jnp, numpy as np, sys
+jax.config.update("jax_enable_x64", True)
+sys.path.insert(0, %r)
+from rpsr_jax import psr
+d, out = np.load(%r), {}
+names = psr.FilterParams._fields[:6]
+loss = lambda p, q0, po, pa, bptt: jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa, bptt=bptt)))
+grad = jax.jit(jax.grad(loss), static_argnames="bptt")
+for i in range(int(d["n"])):
+    P = psr.FilterParams(*[d[f"{i}/{n}"] for n in names], reg=float(d[f"{i}/reg"]))
+    assert P.W_s2ex.dtype == np.float64
+    for bptt in (False, True):
+        g = grad(P, d[f"{i}/q0"], d[f"{i}/po"], d[f"{i}/pa"], bptt=bptt)
+        out.update({f"{i}/{int(bptt)}/{n}": np.asarray(getattr(g, n)) for n in names})
+np.savez(%r, **out)
+"""
+
+
+def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_path):
     """filter_scan(bptt=True) (refinement's solve, `filter.bptt_spd_solve`) against the
     default (the Cholesky solve): states and gradient over 200 steps of 2SR-fitted filters.
 
     On the streams where the filter forgets perturbations (growth below 1,
     `_perturbation_growth`) two float32 solves' rounding differences do not grow, so
-    whole scans are compared; on a chaotic random filter (W_s2ex x 3: rounding
-    differences grow about 10x every 3 steps), one step from each of its states."""
-    compared = 0
+    whole scans' states are compared; on a chaotic random filter (W_s2ex x 3: rounding
+    differences grow about 10x every 3 steps), one step from each of its states.
+
+    The gradients against the float64 gradient (x64 in a subprocess): the two solves'
+    gradients the same there (1e-10), and each float32 gradient's error no more than 10x the Cholesky
+    solve's own (+1e-6) and below 1e-3, relative to the largest entry. Not the two
+    float32 gradients against each other: the backward pass over 200 steps can amplify
+    rounding where the states forget it (on one such stream the float64 solves'
+    gradients were 2.4e-13 apart, the Cholesky solve's float32 one 2.1e-4 from them and the
+    bptt solve's 1.6e-5)."""
+    compared, cases = 0, []
     for f in fitted[:2]:
         P, q0 = f["params"], f["q0"]
         for s in range(NUM_STREAMS):
@@ -320,13 +347,28 @@ def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted):
             assert np.linalg.norm(want, axis=1).min() > 0.1
             # relative to each state's largest entry, as against the float64 reference above
             assert (np.abs(got - want).max(1) / np.abs(want).max(1)).max() < 1e-4
-            for name in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
-                got, want = getattr(out[True][1], name), getattr(out[False][1], name)
-                assert float(jnp.abs(want).max()) > 0, name
-                np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()),
-                                           err_msg=name)
+            cases.append((P, q0, po, pa, out[False][1], out[True][1]))
             compared += 1
     assert compared >= 4, compared
+    arrays = {"n": len(cases)}
+    for i, (P, q0, po, pa, _, _) in enumerate(cases):
+        for name in psr.FilterParams._fields[:6]:
+            arrays[f"{i}/{name}"] = _f64(getattr(P, name))
+        arrays.update({f"{i}/reg": _f64(P.reg), f"{i}/q0": _f64(q0), f"{i}/po": _f64(po), f"{i}/pa": _f64(pa)})
+    np.savez(tmp_path / "cases.npz", **arrays)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    code = _X64_GRAD_SCRIPT % (root, str(tmp_path / "cases.npz"), str(tmp_path / "grads.npz"))
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    g64 = np.load(tmp_path / "grads.npz")
+    for i, (*_, chol, bptt) in enumerate(cases):
+        for name in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
+            want = g64[f"{i}/0/{name}"]
+            scale = np.abs(want).max()
+            assert want.dtype == np.float64 and scale > 0, name
+            assert np.abs(g64[f"{i}/1/{name}"] - want).max() / scale < 1e-10, (i, name)
+            err = [np.abs(_f64(getattr(g, name)) - want).max() / scale for g in (chol, bptt)]
+            assert err[1] <= 10 * err[0] + 1e-6 and err[1] < 1e-3, (i, name, err)
     params, q0 = random_params(8)
     params = params._replace(W_s2ex=params.W_s2ex * 3)
     po, pa = random_feats(8, 5, 5, 4)

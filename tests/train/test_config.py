@@ -218,12 +218,13 @@ def test_config_hash_is_stable_and_sensitive():
 def test_config_hash_fixed_value():
     # Pinned so an accidental change of the hashing scheme or of a default
     # (which makes old checkpoints unresumable) is noticed. Update deliberately.
-    assert config_hash(ExperimentConfig()) == "42c22aeaaa170769"
-    # The default seeds went from 3 to 4 on 2026-12-16 (deliberately); the scheme did not
-    # change: a run made with the old default still hashes as it did, and resumes.
-    assert config_hash(from_dict({"seeds": 3})) == "8cc1130df35c0913"
-    # train.cpu_devices (added then) is where the work runs, not what it computes.
-    assert config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1}})) == "8cc1130df35c0913"
+    # algo.psr.block_rows (the fit in row blocks) changes the fitted model at float32 rounding
+    # and above: old checkpoints are deliberately not resumed.
+    assert config_hash(ExperimentConfig()) == "4ef8e7d711eab270"
+    assert config_hash(from_dict({"seeds": 3})) == "407fa1db3d25e3b4"
+    # where the work runs and whether it only compiles or checks memory is not what it computes
+    assert config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True,
+                                                        "memory_check": False}})) == "407fa1db3d25e3b4"
 
 
 def test_unknown_task_without_defaults(monkeypatch):
