@@ -52,7 +52,7 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
     if mesh is not None:
         k_prep, k_agent = distributed.put((k_prep, k_agent), mesh)
     t0 = time.perf_counter()
-    prepare = (loop.prepare_on_cpu(setup, seeds, mesh) if cfg.train.prepare_on == "cpu"
+    prepare = (loop.PrepareOnCPU(setup, seeds, mesh) if cfg.train.prepare_on == "cpu"
                else loop.make_prepare(setup, mesh))
     enc, _ = prepare(k_prep)
     state = loop.make_init(setup, mesh)(k_agent, enc)

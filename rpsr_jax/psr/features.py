@@ -6,7 +6,6 @@ so that fitting is jittable and vmappable over seeds.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple, Sequence
 
 import chex
@@ -47,31 +46,23 @@ def apply_features(fmap: FeatureMap, x: jax.Array) -> jax.Array:
     return rff(fmap.V, x) @ fmap.U
 
 
-# Input rows (x's rows, all axes but the last) whose 2D random features
-# apply_features_blocked holds at once: 8192 x 2000 float32 = 64 MiB.
-FEATURE_BLOCK_ROWS = 8192
-
-
-def apply_features_blocked(fmap: FeatureMap, x: jax.Array, max_rows: int = FEATURE_BLOCK_ROWS) -> jax.Array:
-    """``apply_features`` over x's leading axis in blocks (``lax.map`` with ``batch_size``).
-
-    The same values as ``apply_features(fmap, x)``; only the [..., 2D] random
-    features of about ``max_rows`` input rows exist at once, instead of all of
-    them (refinement's padded trajectories, 1000 x 190 rows on CartPole, make
-    1.5 GB of features per map otherwise).
-    """
-    chex.assert_axis_dimension(x, -1, fmap.V.shape[0])
-    if x.ndim < 2:
-        return apply_features(fmap, x)
-    block = max(1, max_rows // max(math.prod(x.shape[1:-1]), 1))  # leading-axis entries a block
-    if block >= x.shape[0]:
-        return apply_features(fmap, x)
-    return jax.lax.map(lambda xi: apply_features(fmap, xi), x, batch_size=block)
-
-
 # Rows a stage of the fit holds at once by default (``PSRConfig.block_rows``):
 # 1024 rows of 2 x 1000 random features are 8 MiB in float32.
 BLOCK_ROWS = 1024
+
+
+def apply_features_blocked(fmap: FeatureMap, x: jax.Array, max_rows: int = BLOCK_ROWS) -> jax.Array:
+    """``apply_features`` over x's rows (all axes but the last), ``max_rows`` at a time.
+
+    The same values as ``apply_features(fmap, x)``; only the [..., 2D] random
+    features of ``max_rows`` input rows exist at once, instead of all of them
+    (refinement's padded trajectories, 1000 x 190 rows on CartPole, make
+    1.5 GB of features per map otherwise). x: [..., d] -> [..., K].
+    """
+    chex.assert_axis_dimension(x, -1, fmap.V.shape[0])
+    flat = x.reshape(-1, x.shape[-1])
+    out = map_row_blocks(lambda xb: apply_features(fmap, xb), flat, max(1, int(max_rows)))
+    return out.reshape(*x.shape[:-1], out.shape[-1])
 
 
 def _blocks(tree, block_rows: int):

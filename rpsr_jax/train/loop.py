@@ -116,7 +116,7 @@ def make_chunk(setup: Setup, chunk_steps: int, mesh=None):
     return jax.jit(_spread(jax.vmap(run, axis_name=SEED_AXIS_NAME), mesh))
 
 
-class prepare_on_cpu:  # noqa: N801  (used as a function: prepare_on_cpu(setup, S, mesh)(keys))
+class PrepareOnCPU:
     """``prepare`` run on the host's CPU devices (seeds split over them), results put on ``mesh``
     (``None``: the default device).
 
@@ -170,7 +170,7 @@ def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = T
     prepare = make_prepare(setup, mesh)
     prep_c = prep_mem = None
     if with_prepare and cfg.train.prepare_on == "cpu":
-        prep_c = prepare_on_cpu(setup, len(k_prep), mesh)
+        prep_c = PrepareOnCPU(setup, len(k_prep), mesh)
         prep_mem = memory.ProgramMemory.of(prep_c.compile(k_prep))
     elif with_prepare:
         prep_c = prepare.lower(k_prep).compile()
@@ -182,7 +182,7 @@ def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = T
     seconds = time.time() - t0
     memory.release_freed_memory()
     host = lambda devices: sum(d.platform == "cpu" for d in devices)  # noqa: E731
-    prep_devices = prep_c.devices if isinstance(prep_c, prepare_on_cpu) else host(mesh.devices.flat)
+    prep_devices = prep_c.devices if isinstance(prep_c, PrepareOnCPU) else host(mesh.devices.flat)
     est = memory.Estimate(rss_compiled=memory.resident_bytes(), rss_peak_compiling=memory.peak_resident_bytes(),
                           prepare=prep_mem, prepare_devices=prep_devices, chunk=memory.ProgramMemory.of(chunk_c),
                           state=memory.tree_bytes(init_c.out_info), train_devices=host(mesh.devices.flat))
