@@ -140,8 +140,8 @@ def _gb(b) -> str:
 def table(cases: dict) -> list[str]:
     rows = ["| case | overrides | preparation temp / args / outputs per device (GB) | chunk temp (GB) | "
             "estimated peak (GB) | peak RSS (GB): compile / preparation / training | peak RSS (GB) | "
-            "training episodes | date, commit |",
-            "|---|---|---|---|---|---|---|---|---|"]
+            "wall s (preparation s, of it compiling s) | training episodes | date, commit |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for name, c in cases.items():
         a, r = c.get("analysis"), c.get("run")
         prep = a["memory"]["prepare"] if a else None
@@ -152,11 +152,13 @@ def table(cases: dict) -> list[str]:
             st = r["peak_rss_by_stage"]
             by = " / ".join(_gb(st.get(k)) for k in ("compile", "preparation", "training"))
             peak = _gb(r["peak_rss_bytes"])
+            wall = (f"{r['summary_wall_seconds']:.0f} ({r['prepare_seconds']:.0f}, {r['compile_seconds']:.0f})"
+                    if r.get("summary_wall_seconds") is not None else "-")
         else:
-            by = peak = "-"
+            by = peak = wall = "-"
         eps = c.get("train_episodes") or "all"
         rows.append(f"| {name} | `{' '.join(c['overrides']) or '(none)'}` | {prep_s} | {chunk_s} | {est} | {by} | "
-                    f"{peak} | {eps} | {c['date']}, {c['commit']} |")
+                    f"{peak} | {wall} | {eps} | {c['date']}, {c['commit']} |")
     return rows
 
 
@@ -209,7 +211,8 @@ def main(argv=None):
             + "; ".join(f"`{c}`" for c in commands) + f"; machine: {'; '.join(machines)}.",
             "Preparation and chunk bytes: XLA's `memory_analysis()` of the compiled programs, per device "
             "(`train.dry_run=true`); estimated peak: the run's preflight estimate (rpsr_jax/train/memory.py). "
-            "Peak RSS: the run's child process sampled every 0.2 s, by the stage its output was in. "
+            "Peak RSS: the run's child process sampled every 0.2 s, by the stage its output was in; wall, "
+            "preparation (compile included) and compile seconds from its summary.json. "
             "'training episodes': the training cut to that many episodes a seed (the replay buffers are "
             "allocated whole at its start), or the budget's.",
             "",
