@@ -5,11 +5,14 @@
     python -m experiments.run train.episodes=100 algo.dqn.lr=3e-4
     python -m experiments.run run_dir=runs/x resume=true       # continue from the last checkpoint
     python -m experiments.run --multirun seeds=1,2             # one run dir per job
+    python -m experiments.run train.dry_run=true               # compile, print the memory estimate, stop
 
 Thin by design (STYLE habit 7): the composed Hydra config is converted to
 the typed ``ExperimentConfig`` (``from_dict``: unknown keys, wrong types and
 bad values are refused here, before any work, with exit status 2), the run
-directory is checked, and ``rpsr_jax.train.loop.train`` does the rest.
+directory is checked, and ``rpsr_jax.train.loop.train`` does the rest. A run whose
+estimated peak memory exceeds what the machine has is refused before any work
+(``train.memory_check``), also with exit status 2.
 
 Directories: a single run writes only to ``run_dir`` (default
 ``runs/<env>-<algo>-<timestamp>``); Hydra neither changes the working
