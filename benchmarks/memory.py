@@ -34,6 +34,8 @@ import sys
 import threading
 import time
 
+from rpsr_jax.train import memory
+
 SECTION = "## Memory"
 OUT = "benchmarks/results/memory_cpu.json"
 
@@ -62,17 +64,6 @@ def _machine() -> str:
     except (OSError, StopIteration):
         pass
     return f"{model}, {os.cpu_count()} cores"
-
-
-def _rss(pid: int) -> int | None:
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        return None
-    return None
 
 
 def analysis(overrides: list[str]) -> dict:
@@ -117,7 +108,7 @@ def run(overrides: list[str], run_dir: str, interval: float = 0.2) -> dict:
     seconds: dict[str, float] = {}
     last = time.time()
     while p.poll() is None:
-        rss = _rss(p.pid)
+        rss = memory.resident_bytes(p.pid)
         now = time.time()
         if rss is not None:
             peaks[stage[0]] = max(peaks.get(stage[0], 0), rss)

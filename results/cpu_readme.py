@@ -89,6 +89,8 @@ def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, li
         steps = [int(v) for v in s["env_steps_per_seed"].values()]
         eps = json.loads((d / "config.json").read_text())["config"]["train"]["episodes"]
         cmd = re.sub(r"^timeout \d+ ", "", t.get("command", "?"))  # the runs' own time limits
+        # the run directory as this folder holds it, not the path of the machine it ran on
+        cmd = re.sub(r"run_dir=\S+", f"run_dir=runs/{task}-{algo}", cmd)
         rows.append(f"| {task}-{algo} | {eps} | {span(steps)} | {wall(here, task, algo, s)} | "
                     f"{t.get('rss_gib', float('nan')):.1f} GiB | `{cmd}` |")
         found.append(algo)

@@ -268,7 +268,7 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
 def randomized_basis(key: jax.Array, x, k: int, power_iters: int = 2, oversample: int = 20, *,
                      rows_fn=None, block_rows: int | None = None,
                      num_rows: jax.Array | None = None) -> jax.Array:
-    """Top-k left singular vectors of the (F x M) matrix X^T (SPEC sec. 2).
+    """Top-k left singular vectors of the (F x M) matrix X^T, by randomized SVD.
 
     X is ``x`` itself, or, with ``rows_fn``, the matrix whose rows are
     ``rows_fn(rows of x)``, computed ``block_rows`` rows at a time and never

@@ -125,6 +125,13 @@ def condop(c_ab: jax.Array, c_bb: jax.Array, lam: float) -> jax.Array:
     return spd_solve(g, x.T).T
 
 
+def _ridge_blocked(q, y_of, inputs, lam, block_rows, num_rows):
+    """``ridge(q, Y, lam)`` where Y's rows are ``y_of(rows of inputs)``, made by blocks. -> [p, m]."""
+    g = q.T @ q + lam * jnp.eye(q.shape[1], dtype=q.dtype)
+    qty = sum_row_blocks(lambda blk: blk[0].T @ y_of(blk[1]), (q, inputs), block_rows, num_rows)
+    return spd_solve(g, qty)
+
+
 def _stage1(h, a, b, lam, block_rows, num_rows):
     """Joint stage 1: ridge of [vec(A (x) B), vec(B (x) B)] on h, then per-sample condop.
 
@@ -140,8 +147,7 @@ def _stage1(h, a, b, lam, block_rows, num_rows):
     def targets(ab):
         return jnp.concatenate([kron_rows(ab[0], ab[1]), kron_rows(ab[1], ab[1])], axis=1)
 
-    g = h.T @ h + lam * jnp.eye(h.shape[1], dtype=h.dtype)
-    w = spd_solve(g, sum_row_blocks(lambda blk: blk[0].T @ targets(blk[1:]), (h, a, b), block_rows, num_rows))
+    w = _ridge_blocked(h, targets, (a, b), lam, block_rows, num_rows)
 
     def operators(hb):
         pred = hb @ w
@@ -150,13 +156,6 @@ def _stage1(h, a, b, lam, block_rows, num_rows):
         return jax.vmap(condop, in_axes=(0, 0, None))(c_ab, c_bb, lam)
 
     return operators
-
-
-def _ridge_blocked(q, y_of, inputs, lam, block_rows, num_rows):
-    """``ridge(q, Y, lam)`` where Y's rows are ``y_of(rows of inputs)``, made by blocks. -> [p, m]."""
-    g = q.T @ q + lam * jnp.eye(q.shape[1], dtype=q.dtype)
-    qty = sum_row_blocks(lambda blk: blk[0].T @ y_of(blk[1]), (q, inputs), block_rows, num_rows)
-    return spd_solve(g, qty)
 
 
 def validate_data(obs, act, lengths, config: PSRConfig) -> dict:

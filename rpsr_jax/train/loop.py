@@ -249,17 +249,30 @@ def _compile(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool) -> Program
     return programs
 
 
+def _seeds_and_mesh(cfg):
+    """This process's seeds (global indices) and the mesh that splits them over its devices."""
+    from rpsr_jax.train import distributed
+
+    seeds = distributed.process_seeds(cfg.seeds) if jax.process_count() > 1 else np.arange(cfg.seeds)
+    return seeds, distributed.seed_mesh(len(seeds), cfg.train.devices)
+
+
+def _keys(cfg, seeds, mesh):
+    """The preparation's and the agent's keys of these seeds, placed on ``mesh``."""
+    from rpsr_jax.train import distributed
+
+    return distributed.put(seed_keys(cfg.seed, cfg.seeds, seeds), mesh)
+
+
 def dry_run(cfg) -> dict:
     """``train.dry_run=true``: compile every program of a fresh run, print the compile time and
     the memory estimate (``train.memory``), and stop; nothing is written."""
     from rpsr_jax.train import distributed, memory
 
     distributed.set_cpu_devices(cfg.train.cpu_devices)
-    seeds = distributed.process_seeds(cfg.seeds) if jax.process_count() > 1 else np.arange(cfg.seeds)
-    mesh = distributed.seed_mesh(len(seeds), cfg.train.devices)
+    seeds, mesh = _seeds_and_mesh(cfg)
     setup = build(cfg)
-    k_prep, k_agent = distributed.put(seed_keys(cfg.seed, cfg.seeds, seeds), mesh)
-    programs = compile_programs(setup, mesh, k_prep, k_agent)
+    programs = compile_programs(setup, mesh, *_keys(cfg, seeds, mesh))
     est, avail = programs.estimate, memory.available_bytes()
     print(f"dry run: compiled in {programs.seconds:.1f} s", flush=True)
     for line in est.lines():
@@ -290,13 +303,11 @@ def train(cfg, run_dir) -> dict:
 
     cfg = resolve(cfg)
     run_dir = pathlib.Path(run_dir)
-    distributed.set_cpu_devices(cfg.train.cpu_devices)  # before anything below touches a device
     if cfg.train.dry_run:
         return dry_run(cfg)
+    distributed.set_cpu_devices(cfg.train.cpu_devices)  # before anything below touches a device
     nproc, pid = jax.process_count(), jax.process_index()
-    # This process's seeds (global indices) and the mesh that splits them over its devices.
-    seeds = distributed.process_seeds(cfg.seeds) if nproc > 1 else np.arange(cfg.seeds)
-    mesh = distributed.seed_mesh(len(seeds), cfg.train.devices)
+    seeds, mesh = _seeds_and_mesh(cfg)
     if nproc > 1:  # process 0 owns run_dir; process i writes its seeds under run_dir/process_<i>
         top = RunDir.create(run_dir, cfg) if pid == 0 else None
         distributed.barrier("rpsr_run_dir")
@@ -307,7 +318,7 @@ def train(cfg, run_dir) -> dict:
     setup = build(cfg)
     num_seeds, num_envs, chunk_steps = len(seeds), cfg.env.num_envs, cfg.train.chunk_steps
     target_episodes = int(cfg.train.episodes)
-    k_prep, k_agent = distributed.put(seed_keys(cfg.seed, cfg.seeds, seeds), mesh)
+    k_prep, k_agent = _keys(cfg, seeds, mesh)
     prepare, init = make_prepare(setup, mesh), make_init(setup, mesh)  # traced for shapes on resume
     latest = ckpt.latest_step() if cfg.resume else None
     t_start = time.time()

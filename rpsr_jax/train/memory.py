@@ -90,15 +90,24 @@ def tree_bytes(tree: Any) -> int:
     return int(sum(np.prod(x.shape, dtype=np.int64) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree)))
 
 
-def _status_bytes(field: str) -> int | None:
+def _read(path: str) -> str | None:
+    """A file's text, or None where it cannot be read (not Linux, no cgroup v2)."""
     try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith(field + ":"):
-                    return int(line.split()[1]) * 1024
+        with open(path) as f:
+            return f.read()
     except OSError:
-        pass
-    return None
+        return None
+
+
+def _fields(text: str | None) -> dict[str, int]:
+    """``Name: value kB`` lines (/proc/self/status, /proc/meminfo) -> {name: bytes}."""
+    out = {}
+    for line in (text or "").splitlines():
+        name, _, rest = line.partition(":")
+        parts = rest.split()
+        if parts and parts[0].isdigit():
+            out[name] = int(parts[0]) * (1024 if parts[1:] == ["kB"] else 1)
+    return out
 
 
 def _peak_rusage() -> int:
@@ -108,10 +117,11 @@ def _peak_rusage() -> int:
     return int(peak if os.uname().sysname == "Darwin" else peak * 1024)  # bytes on macOS, KiB elsewhere
 
 
-def resident_bytes() -> int:
-    """This process's resident set size now (Linux ``/proc``; elsewhere its peak so far)."""
-    now = _status_bytes("VmRSS")
-    return _peak_rusage() if now is None else now
+def resident_bytes(pid: int | None = None) -> int | None:
+    """A process's resident set size now (Linux ``/proc``). This process (``pid=None``):
+    elsewhere its peak so far; another process: None where it cannot be read."""
+    now = _fields(_read(f"/proc/{'self' if pid is None else pid}/status")).get("VmRSS")
+    return _peak_rusage() if now is None and pid is None else now
 
 
 def peak_resident_bytes() -> int:
@@ -123,23 +133,14 @@ def available_bytes() -> int | None:
     """Memory this process can still take: the least of the system's available memory and
     its cgroup's limit less its use; ``None`` where neither can be read."""
     limits = []
-    try:
-        with open("/proc/meminfo") as f:
-            info = {ln.split(":")[0]: int(ln.split()[1]) * 1024 for ln in f if ln.split()}
-        limits.append(info["MemAvailable"])
-    except (OSError, KeyError, ValueError):
-        try:
-            limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-        except (ValueError, OSError, AttributeError):
-            pass
-    try:
-        with open("/sys/fs/cgroup/memory.max") as f:
-            cap = f.read().strip()
-        if cap != "max":
-            with open("/sys/fs/cgroup/memory.current") as f:
-                limits.append(int(cap) - int(f.read().strip()))
-    except (OSError, ValueError):
-        pass
+    meminfo = _fields(_read("/proc/meminfo"))
+    if "MemAvailable" in meminfo:
+        limits.append(meminfo["MemAvailable"])
+    elif hasattr(os, "sysconf") and "SC_PHYS_PAGES" in os.sysconf_names:
+        limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    cap, used = _read("/sys/fs/cgroup/memory.max"), _read("/sys/fs/cgroup/memory.current")
+    if cap is not None and used is not None and cap.strip().isdigit():
+        limits.append(int(cap) - int(used))
     # what the process already holds counts as available to it
     return min(limits) + resident_bytes() if limits else None
 
