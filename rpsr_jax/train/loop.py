@@ -298,8 +298,8 @@ def train(cfg, run_dir) -> dict:
     """
     from rpsr_jax.train import distributed, memory
     from rpsr_jax.train.checkpoint import Checkpointer
-    from rpsr_jax.train.config import resolve
-    from rpsr_jax.train.results import RunDir
+    from rpsr_jax.train.config import config_hash, resolve
+    from rpsr_jax.train.results import RunDir, check_run_dir
 
     cfg = resolve(cfg)
     run_dir = pathlib.Path(run_dir)
@@ -308,22 +308,29 @@ def train(cfg, run_dir) -> dict:
     distributed.set_cpu_devices(cfg.train.cpu_devices)  # before anything below touches a device
     nproc, pid = jax.process_count(), jax.process_index()
     seeds, mesh = _seeds_and_mesh(cfg)
-    if nproc > 1:  # process 0 owns run_dir; process i writes its seeds under run_dir/process_<i>
-        top = RunDir.create(run_dir, cfg) if pid == 0 else None
-        distributed.barrier("rpsr_run_dir")
-        rd = RunDir.create(run_dir / f"process_{pid}", cfg)
-    else:
-        top = rd = RunDir.create(run_dir, cfg)
-    ckpt = Checkpointer(rd.checkpoint_dir, rd.config_hash)
+    # process 0 owns run_dir; with several processes, process i writes its seeds under run_dir/process_<i>
+    rd_path = run_dir / f"process_{pid}" if nproc > 1 else run_dir
+    if pid == 0:
+        check_run_dir(run_dir, cfg)
+    check_run_dir(rd_path, cfg)  # refused before compiling; nothing is written until the preflight passes
+    ckpt = Checkpointer(RunDir(rd_path, cfg).checkpoint_dir, config_hash(cfg)) if cfg.resume else None
+    latest = ckpt.latest_step() if ckpt is not None else None
     setup = build(cfg)
     num_seeds, num_envs, chunk_steps = len(seeds), cfg.env.num_envs, cfg.train.chunk_steps
     target_episodes = int(cfg.train.episodes)
     k_prep, k_agent = _keys(cfg, seeds, mesh)
     prepare, init = make_prepare(setup, mesh), make_init(setup, mesh)  # traced for shapes on resume
-    latest = ckpt.latest_step() if cfg.resume else None
     t_start = time.time()
     programs = _compile(setup, mesh, k_prep, k_agent, with_prepare=latest is None)
     chunk = programs.chunk
+    if nproc > 1:
+        top = RunDir.create(run_dir, cfg) if pid == 0 else None
+        distributed.barrier("rpsr_run_dir")
+        rd = RunDir.create(rd_path, cfg)
+    else:
+        top = rd = RunDir.create(run_dir, cfg)
+    if ckpt is None:
+        ckpt = Checkpointer(rd.checkpoint_dir, rd.config_hash)
 
     def ckpt_meta() -> dict:  # the checkpoint's metadata, read when it is saved
         return {"episodes_per_seed": counts, "prepare_seconds": prep_seconds,

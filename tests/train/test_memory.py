@@ -21,15 +21,25 @@ def test_default_preparation_temporaries_are_bounded():
     assert out["compile_seconds"] > 0
 
 
+SMALL_PSR = {"explore_episodes": 60, "explore_max_len": 60, "refine": False, "num_rff": 400}
+
+
 def test_block_rows_sets_the_fits_temporaries():
     """Fewer rows a block, less memory: the fit's temporaries follow algo.psr.block_rows."""
-    small = {"algo": {"psr": {"explore_episodes": 60, "explore_max_len": 60, "refine": False,
-                              "num_rff": 400}}, "seeds": 1}
     temps = {}
     for rows in (64, 4096):
-        cfg = resolve(from_dict({**small, "algo": {"psr": {**small["algo"]["psr"], "block_rows": rows}}}))
+        cfg = resolve(from_dict({"algo": {"psr": {**SMALL_PSR, "block_rows": rows}}, "seeds": 1}))
         temps[rows] = loop.dry_run(cfg)["memory"]["prepare"]["temp"]
     assert temps[64] < temps[4096] / 2, temps
+
+
+def test_refused_run_writes_nothing(tmp_path, monkeypatch):
+    """The preflight runs before the run directory is made: a refused run leaves no trace."""
+    monkeypatch.setattr(memory, "available_bytes", lambda: 2**20)
+    cfg = resolve(from_dict({"algo": {"psr": SMALL_PSR}, "seeds": 1}))
+    with pytest.raises(memory.InsufficientMemory, match="needs about"):
+        loop.train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 def _estimate(**kw):
