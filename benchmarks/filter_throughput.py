@@ -28,6 +28,7 @@ jax.config.update("jax_compilation_cache_dir",
                                ".jax_cache"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
+from benchmarks import filter_peers as peers  # noqa: E402
 from rpsr_jax import psr  # noqa: E402
 from rpsr_jax.psr import reference as ref  # noqa: E402
 from rpsr_jax.psr.features import lowertri_index  # noqa: E402
@@ -59,9 +60,8 @@ W_SCALE = 100.0
 MATMUL_REPS = 20
 
 
-# Streams a block for the blocked path (`psr.filter_scan_batched(..., block=BLOCK)`): the
-# best block size at p = 20, B = 4096 on the 2-core CPU (2026-12-16; `python -m
-# benchmarks.filter_blocks`, RESULTS.md "Filter blocks").
+# Streams a block for the blocked path (`peers.filter_scan_batched(..., block=BLOCK)`): the
+# best block size at p = 20, B = 4096 in benchmarks/RESULTS.md, "Filter blocks".
 BLOCK = 16
 
 
@@ -140,7 +140,7 @@ def fit_child(n_episodes, refine_epochs):
 
 def sharded_child(batches, steps, rounds):
     """Runs under XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (set by the parent):
-    psr.filter_scan_sharded across the host devices, with the default solve unblocked and with
+    peers.filter_scan_sharded across the host devices, with the default solve unblocked and with
     blocks of BLOCK and the LAPACK solve, and this process's float32 matmul rate, all timed
     `rounds` times interleaved (best kept), so that each figure is a ratio to the matmul rate
     of the same minutes. Prints one JSON line of rows. Inputs are fresh draws of the parent's
@@ -160,7 +160,7 @@ def sharded_child(batches, steps, rounds):
             q0 = jnp.asarray(rng.normal(size=(B, p)) / np.sqrt(p), jnp.float32)
             row = dict(p=p, batch=B)
             for name, kw in (("unrolled", {}), ("blocked_lapack", dict(solver="lapack", block=BLOCK))):
-                f = jax.jit(lambda q, o, a, P=P, kw=kw: psr.filter_scan_sharded(P, q, o, a, **kw))
+                f = jax.jit(lambda q, o, a, P=P, kw=kw: peers.filter_scan_sharded(P, q, o, a, **kw))
                 row["state_norm_" + name] = state_norm(f(q0, po, pa), f"p={p} B={B} sharded {name}")  # compiles
                 row[name] = 0.0
                 runs.append((row, name, f, (q0, po, pa)))
@@ -230,11 +230,11 @@ def main():
             vm = jax.jit(lambda q, o, a: jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, o, a)[:, -1])
             res["jax_vmap_scan"] = B * T / timeit(vm, q0, po, pa, reps=reps)
             for solver in ("unrolled", "lapack"):
-                fb = jax.jit(lambda q, o, a, s=solver: psr.filter_scan_batched(P, q, o, a, solver=s))
+                fb = jax.jit(lambda q, o, a, s=solver: peers.filter_scan_batched(P, q, o, a, solver=s))
                 res[f"jax_batched_{solver}"] = B * T / timeit(fb, q0, po, pa, reps=reps)
                 res[f"state_norm_{solver}"] = state_norm(fb(q0, po, pa), f"p={p} B={B} {solver}")
             if B > BLOCK:  # the streams in blocks of BLOCK, LAPACK solve (filter_scan_batched's block)
-                fb = jax.jit(lambda q, o, a: psr.filter_scan_batched(P, q, o, a, solver="lapack", block=BLOCK))
+                fb = jax.jit(lambda q, o, a: peers.filter_scan_batched(P, q, o, a, solver="lapack", block=BLOCK))
                 res["jax_blocked_lapack"] = B * T / timeit(fb, q0, po, pa, reps=reps)
                 res["state_norm_blocked_lapack"] = state_norm(fb(q0, po, pa), f"p={p} B={B} blocked")
             # NumPy: one stream at a time (authors' way), few streams/steps, normalised per update
@@ -262,7 +262,7 @@ def main():
 
                 def with_feats(q, o, a):
                     def step(q, xs):
-                        return psr.filter_update_batched(P, q, psr.apply_features(fo, xs[0]), psr.apply_features(fa, xs[1])), None
+                        return peers.filter_update_batched(P, q, psr.apply_features(fo, xs[0]), psr.apply_features(fa, xs[1])), None
                     return jax.lax.scan(step, q, (o, a))[0]
                 wf = jax.jit(with_feats)
                 res["jax_batched_with_features"] = B * T / timeit(wf, q0, ro, ra, reps=reps)
@@ -344,10 +344,10 @@ def record(out, path):
              f"run(s) after a warm-up call); machine: {out['cpus']}-core {out['machine']} CPU, jax {out['jax']}; "
              f"date {out['date']}. Generated from {path}.",
              f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s (best of {MATMUL_REPS} calls, timed before every row and at the end, the best kept; the fractions of the parent's paths are of it). Peak RSS of the parent (getrusage): "
-             f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `psr.filter_scan_batched` (scalar-plane "
+             f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `peers.filter_scan_batched` (scalar-plane "
              "Cholesky since 2026-12-16; the variants tried: section 'Filter variants'); blocked: the same with "
              f"block={BLOCK}, solver='lapack' (its streams scanned {BLOCK} at a time, one block after another); "
-             "sharded: `psr.filter_scan_sharded` across one host device per core, unblocked with the default "
+             "sharded: `peers.filter_scan_sharded` across one host device per core, unblocked with the default "
              f"(unrolled) solve and in blocks of {BLOCK} with the LAPACK solve, in a child process started with "
              "XLA_FLAGS=--xla_force_host_platform_device_count=<cores> (a CPU is one JAX device otherwise, and "
              "the scan runs mostly on one core); its inputs are fresh draws of the same distribution, and its "

@@ -77,14 +77,6 @@ class AgentHyper(NamedTuple):
 # The name of the seed axis of the training loop's vmap (``train.loop.make_chunk``).
 SEED_AXIS_NAME = "seeds"
 
-# Read when a step is traced (tests and benchmarks switch them off for the plain step):
-# compute the encoder's episode-start states only on steps where some environment reset,
-# and use the encoder's action embedding (``Encoder.embed_action``) as a table over the
-# discrete actions. Either way the same values.
-SKIP_IDLE_RESETS = True
-EMBED_ACTIONS = True
-
-
 def any_over_seeds(flag: jax.Array) -> jax.Array:
     """``flag`` or-ed over the seeds of the loop's vmap (unbatched), else ``flag`` itself.
 
@@ -106,7 +98,8 @@ class Agent(NamedTuple):
     q_values: Callable[[Any, jnp.ndarray], jnp.ndarray]
 
 
-def make_agent(venv, encoder: Encoder, hp: AgentHyper) -> Agent:
+def make_agent(venv, encoder: Encoder, hp: AgentHyper, *, embed_actions: bool = True,
+               skip_idle_resets: bool = True) -> Agent:
     """Builds ``init(key, enc_params)`` and ``step(state)`` for one seed.
 
     Args:
@@ -114,7 +107,13 @@ def make_agent(venv, encoder: Encoder, hp: AgentHyper) -> Agent:
             with ``reset(key)``, ``step(state, actions[E])``, ``num_envs`` and the
             wrapped env's ``action_values [A, act_dim]``.
         encoder: the agent-state encoder.
-        hp: hyperparameters (SPEC section 6).
+        hp: hyperparameters (docs/method.md#q-learning).
+        embed_actions: use the encoder's action embedding (``Encoder.embed_action``)
+            as a table over the discrete actions, computed once outside the training
+            scan; False: the encoder's plain update at every step. The same values.
+        skip_idle_resets: compute the encoder's episode-start states only on steps
+            where some environment of some seed reset; False: at every step. The
+            same values.
     """
     env = venv.env
     action_values = jnp.asarray(env.action_values)
@@ -136,7 +135,7 @@ def make_agent(venv, encoder: Encoder, hp: AgentHyper) -> Agent:
         shapes of one action, so the same values as ``encoder.update``'s), then
         looked up. It depends on the frozen encoder parameters only, so XLA
         computes it once, outside the training scan."""
-        if not (EMBED_ACTIONS and encoder.embed_action is not None and encoder.update_embedded is not None):
+        if not (embed_actions and encoder.embed_action is not None and encoder.update_embedded is not None):
             return enc_update(enc_params, enc_state, ctrl, obs)
         table = jax.lax.map(lambda a: encoder.embed_action(enc_params, a), action_values.astype(ctrl.dtype))
         return enc_update_embedded(enc_params, enc_state, jax.tree.map(lambda t: t[actions], table), obs)
@@ -201,7 +200,7 @@ def make_agent(venv, encoder: Encoder, hp: AgentHyper) -> Agent:
         # seeds: most steps of long episodes skip the encoder's episode start, for RPSR-DQN
         # a second filter update).
         s_reset = jax.lax.cond(
-            any_over_seeds(jnp.any(done)) | (not SKIP_IDLE_RESETS),
+            any_over_seeds(jnp.any(done)) | (not skip_idle_resets),
             lambda: enc_init(state.enc_params, env_state.obs),
             lambda: s_next,
         )

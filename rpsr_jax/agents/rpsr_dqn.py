@@ -52,14 +52,14 @@ def refine_config(cfg) -> psr.RefineConfig:
     """The refinement settings; the skip of padding by where the preparation runs.
 
     Seeds are ``lax.map``-ped on the CPU (``train.loop.over_seeds``), where
-    ``skip="prefix"`` is a real skip (RefineConfig's default chunk and growth),
-    and ``vmap``-ped on an accelerator, where any skip becomes a select that runs
-    every branch: there one scan over all steps (``skip="chunks"`` with
-    ``chunk=0``: no skip, no per-chunk overhead; ``psr.RefineConfig``).
+    skipping padding is real (RefineConfig's default chunk and growth), and
+    ``vmap``-ped on an accelerator, where any skip becomes a select that runs
+    every branch: there one scan over all steps (``chunk=0``: no skip, no
+    per-chunk overhead; ``psr.RefineConfig``).
     """
     pc = cfg.algo.psr
     on_cpu = cfg.train.prepare_on == "cpu" or jax.default_backend() == "cpu"
-    skip = {} if on_cpu else dict(skip="chunks", chunk=0)
+    skip = {} if on_cpu else dict(chunk=0)
     return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs),
                             block_rows=int(pc.block_rows), **skip)
 

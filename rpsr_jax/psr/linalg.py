@@ -60,7 +60,7 @@ def spd_solve_lapack(g: jax.Array, rhs: jax.Array, unroll: bool | int = False,
 
     g^{-1} = L^{-T} L^{-1} from LAPACK's Cholesky factor L (``potrf``) and one
     triangular solve (``trsm``): two calls instead of n loop steps, faster on
-    this CPU at n = 20 (`python -m benchmarks.refine_variants`). The same VJP as
+    a 2-core CPU at n = 20 (benchmarks/RESULTS.md, "Refinement variants"). The same VJP as
     `spd_solve_sweep` (no loop). Never a batched LAPACK call: under ``vmap``
     (``jax.custom_batching.custom_vmap``) g^{-1} comes from the sweep
     (``batched="sweep"``, the same maths) or from LAPACK matrix by matrix in a
@@ -72,12 +72,6 @@ def spd_solve_lapack(g: jax.Array, rhs: jax.Array, unroll: bool | int = False,
     if batched not in ("sweep", "map"):
         raise ValueError(f"batched must be 'sweep' or 'map', got {batched!r}")
     return _solve_with(lambda g, b, un: _spd_solve_lapack(g, b, un, batched), g, rhs, unroll)
-
-
-def spd_solve_autodiff(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) -> jax.Array:
-    """`spd_solve` without its VJP: reverse mode through every loop step (the
-    library's derivative before 2026-12-16; kept for benchmarks and tests)."""
-    return _solve_with(lambda g, b, un: _cho_solve(_cholesky(g, un), b, un), g, rhs, unroll)
 
 
 def _solve_with(solve, g, rhs, unroll):

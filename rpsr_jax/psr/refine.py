@@ -20,12 +20,9 @@ import jax.numpy as jnp
 import optax
 
 from rpsr_jax.psr.features import BLOCK_ROWS, apply_features_blocked, kron_rows
-from rpsr_jax.psr.filter import filter_scan, filter_scan_hoisted
+from rpsr_jax.psr.filter import filter_scan
 from rpsr_jax.psr.regression import RPSRModel
 
-
-_SCANS = {"hoisted": filter_scan_hoisted, "stepwise": filter_scan}
-_SKIPS = ("prefix", "chunks")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,40 +37,19 @@ class RefineConfig:
     check_every: int = 5  # epochs between validation checks
     tol: float = 1e-3  # 0.1 %: rise -> halve & revert; change below -> stop
     min_lr: float = 1e-5  # floor: stop when halving would go below it
-    # How the filter is unrolled in the loss (the same maths either way):
-    # "stepwise" = filter_scan; "hoisted" = filter_scan_hoisted (the
-    # state-independent products outside the scan: fewer operations in
-    # sequence, more work in parallel). On this project's 2-core CPU stepwise
-    # is the faster (`python -m benchmarks.refine_variants`, RESULTS.md).
-    scan: str = "stepwise"
-    # The filter is unrolled in chunks of `chunk` steps, and the chunks whose
-    # states all lie past the trajectory's last valid t (mask 0: padding after
-    # the episode ended) are skipped (`skip` below): the same loss and gradient,
-    # without the work on padding (CartPole's random episodes last ~26 of their
-    # 200 padded steps). 0: one scan over all steps.
+    # The filter is unrolled in chunks of `chunk` steps, and the work on padding after
+    # the episode ended (mask 0; CartPole's random episodes last ~26 of their 200 padded
+    # steps) is skipped: the same loss and gradient. A training step unrolls only a
+    # prefix of the padded steps, the shortest of the lengths `prefix_steps(T, chunk,
+    # growth)` (chunk, then each about `growth` times the last, in multiples of chunk,
+    # ending at T) that holds every valid state (lax.switch over those lengths, each
+    # branch its own value and gradient); validation skips whole chunks past the last
+    # valid state (lax.cond). These are real skips where seeds are lax.map-ped (the CPU,
+    # train.loop.over_seeds); under vmap a switch or cond becomes a select and every
+    # branch runs, so there `chunk=0` unrolls one scan over all steps, with no skip.
+    # benchmarks/RESULTS.md, "Refinement variants", compares the schedules.
     chunk: int = 5
-    # How those chunks are skipped:
-    # "prefix": each training step unrolls only a prefix of the padded steps,
-    #   the shortest of the lengths `prefix_steps(T, chunk, growth)` (chunk, then
-    #   each about `growth` times the last, in multiples of chunk, ending at T)
-    #   that holds every valid state (lax.switch over those lengths, each branch
-    #   its own value and gradient). A real skip where seeds are lax.map-ped (the
-    #   CPU, train.loop.over_seeds); under vmap the switch becomes a select and
-    #   every branch runs.
-    # "chunks": one scan over all chunks, each behind a lax.cond (a real skip
-    #   under lax.map; under vmap a select: about the work of one full unroll).
-    # On this project's 2-core CPU "prefix" refines CartPole much faster than
-    # "chunks"; chunk 5 with growth 1.25 unrolls fewer padded steps than chunk 10
-    # with growth 2 (more branches to compile); on Reacher (full-length
-    # episodes, nothing to skip) the skips are within this machine's run-to-run
-    # noise of each other (`python -m benchmarks.refine_variants`,
-    # benchmarks/RESULTS.md, "Refinement variants"). rpsr_dqn.refine_config
-    # unrolls one scan (chunk 0) where the preparation runs vmapped (an
-    # accelerator without train.prepare_on=cpu).
-    skip: str = "prefix"
-    # "prefix" only: each prefix length about `growth` times the last (> 1; 2 was
-    # the library's before 2026-12-18 08:00 UTC, with chunk 10).
-    growth: float = 1.25
+    growth: float = 1.25  # > 1
     # Padded steps whose random features are made at once when the trajectories' frozen
     # features are precomputed (`prepare`); sets that step's memory, not its results.
     block_rows: int = BLOCK_ROWS
@@ -93,10 +69,6 @@ class RefineConfig:
                 raise ValueError(f"RefineConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
         if isinstance(self.growth, bool) or not float(self.growth) > 1.0:
             raise ValueError(f"RefineConfig.growth must be > 1, got {self.growth!r}")
-        if self.skip not in _SKIPS:
-            raise ValueError(f"RefineConfig.skip must be one of {list(_SKIPS)}, got {self.skip!r}")
-        if self.scan not in _SCANS:
-            raise ValueError(f"RefineConfig.scan must be one of {sorted(_SCANS)}, got {self.scan!r}")
         if self.min_lr > self.lr:
             raise ValueError(f"RefineConfig.min_lr={self.min_lr} exceeds lr={self.lr}")
 
@@ -211,8 +183,7 @@ def states_upto(scan_fn, params, q0: jax.Array, obs_feats: jax.Array, act_feats:
     return jnp.concatenate([q0[None], qs.reshape(nc * chunk, -1)[:t]], axis=0)
 
 
-def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwise",
-               chunk: int = 0, skip: bool = True) -> jax.Array:
+def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, chunk: int = 0, skip: bool = True) -> jax.Array:
     """sum_t mask_t ||kron(q_t, phi_fa(a_{t..t+k-1})) W_h - o_{t..t+k-1}||^2 for one trajectory.
 
     ``skip``: chunks past the last valid state are skipped (``states_upto``);
@@ -221,20 +192,15 @@ def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwi
     m = _with(model, tp)
     # mask_t = [t + k <= len]: a prefix, so the valid states are q_0 .. q_{n-1}
     n_valid = jnp.sum(d.mask > 0) if skip else None
-    scan_fn = functools.partial(_SCANS[scan], bptt=True)  # refinement's loss: the filter's BPTT solve
+    scan_fn = functools.partial(filter_scan, bptt=True)  # refinement's loss: the filter's BPTT solve
     states = states_upto(scan_fn, m.filter, tp.q0, d.obs_feats, d.act_feats, n_valid, chunk)
     pred = kron_rows(states, d.fut_act_feats) @ tp.W_h
     err = jnp.sum((pred - d.targets) ** 2, axis=-1)
     return jnp.sum(jnp.where(d.mask > 0, err, 0.0))
 
 
-def refine_skips() -> tuple[str, ...]:
-    """The values ``RefineConfig.skip`` accepts."""
-    return _SKIPS
-
-
 def prefix_steps(t: int, chunk: int, growth: float = 2.0) -> tuple[int, ...]:
-    """The unroll lengths of ``RefineConfig.skip="prefix"``, increasing, the last T.
+    """The unroll lengths of refinement's training steps (``RefineConfig.chunk``), increasing, the last T.
 
     ``chunk``, then each the larger of (the last + chunk) and (the last times
     ``growth``, rounded up to a multiple of chunk), while below T; then T.
@@ -257,24 +223,22 @@ def _prefix(d: TrajData, steps: int) -> TrajData:
                     mask=d.mask[:steps + 1])
 
 
-def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, scan: str = "stepwise",
-                       chunk: int = 0, skip: str = "prefix",
+def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, chunk: int = 0,
                        growth: float = 2.0) -> tuple[jax.Array, Trainable]:
     """Value and gradient (w.r.t. ``tp``) of one trajectory's horizon loss, unrolling only what counts.
 
-    ``skip`` "prefix": ``lax.switch`` over the unroll lengths of
-    :func:`prefix_steps` with ``chunk`` and ``growth`` (the shortest holding the
-    valid states q_0 .. q_{n-1}, that is ``steps >= n - 1``), plus a branch of zeros for a
-    trajectory with no valid state; "chunks": one chunked unroll with skips
-    (``states_upto``). The same loss and gradient as the full unroll, up to
-    rounding.
+    ``lax.switch`` over the unroll lengths of :func:`prefix_steps` with ``chunk``
+    and ``growth`` (the shortest holding the valid states q_0 .. q_{n-1}, that is
+    ``steps >= n - 1``), plus a branch of zeros for a trajectory with no valid
+    state. ``chunk`` 0: one unroll over all steps. The same loss and gradient as
+    the full unroll, up to rounding.
     """
-    if skip == "chunks":
-        return jax.value_and_grad(lambda p: _traj_loss(model, p, d, scan, chunk))(tp)
+    if chunk <= 0:
+        return jax.value_and_grad(lambda p: _traj_loss(model, p, d, 0))(tp)
     steps = prefix_steps(d.obs_feats.shape[0], chunk, growth)
 
     def branch(s):
-        return jax.value_and_grad(lambda p: _traj_loss(model, p, _prefix(d, s), scan, 0, skip=False))
+        return jax.value_and_grad(lambda p: _traj_loss(model, p, _prefix(d, s), 0, skip=False))
 
     def nothing(p):
         return jnp.zeros((), d.targets.dtype), jax.tree.map(jnp.zeros_like, p)
@@ -324,10 +288,10 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     n_usable = jnp.maximum(jnp.sum(usable), 1)
     adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
     def loss_grad(tp, d):
-        return traj_loss_and_grad(model, tp, d, cfg.scan, cfg.chunk, cfg.skip, cfg.growth)
+        return traj_loss_and_grad(model, tp, d, cfg.chunk, cfg.growth)
 
     def val_loss(tp):
-        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.scan, cfg.chunk))(val))
+        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.chunk))(val))
 
     def epoch(tp, opt, lr):
         def step(carry, xs):

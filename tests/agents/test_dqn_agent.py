@@ -39,15 +39,14 @@ def test_psr_encoder_embedded_update_is_its_update(prepared):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
 
 
-def _chunks(setup, cfg, k_agent, enc, n, embed, skip, monkeypatch):
-    monkeypatch.setattr(dqn_agent, "EMBED_ACTIONS", embed)
-    monkeypatch.setattr(dqn_agent, "SKIP_IDLE_RESETS", skip)
+def _chunks(setup, cfg, k_agent, enc, n, embed, skip):
     from rpsr_jax.agents import algorithms
 
-    agent = dqn_agent.make_agent(setup.venv, setup.spec.encoder, algorithms.agent_hyper(cfg))
+    agent = dqn_agent.make_agent(setup.venv, setup.spec.encoder, algorithms.agent_hyper(cfg),
+                                 embed_actions=embed, skip_idle_resets=skip)
     s = setup._replace(agent=agent)
     state = loop.make_init(s)(k_agent, enc)
-    chunk = loop.make_chunk(s, cfg.train.chunk_steps)  # traced here, under the switches above
+    chunk = loop.make_chunk(s, cfg.train.chunk_steps)
     dones = []
     for _ in range(n):
         state, m = chunk(state)
@@ -55,10 +54,10 @@ def _chunks(setup, cfg, k_agent, enc, n, embed, skip, monkeypatch):
     return state, np.concatenate(dones, axis=1)
 
 
-def test_step_shortcuts_give_the_plain_steps_values(prepared, monkeypatch):
+def test_step_shortcuts_give_the_plain_steps_values(prepared):
     cfg, setup, k_agent, enc = prepared
-    plain, done_plain = _chunks(setup, cfg, k_agent, enc, 3, False, False, monkeypatch)
-    fast, done_fast = _chunks(setup, cfg, k_agent, enc, 3, True, True, monkeypatch)
+    plain, done_plain = _chunks(setup, cfg, k_agent, enc, 3, False, False)
+    fast, done_fast = _chunks(setup, cfg, k_agent, enc, 3, True, True)
     # Resets happened (CartPole's random-ish episodes last tens of steps), on some steps only,
     # and learning started: every shortcut was exercised.
     any_reset = done_plain.any(axis=(0, 2))

@@ -66,10 +66,10 @@ def test_refine_config_skips_padding_only_where_seeds_are_mapped(monkeypatch):
     cfg = resolve(from_dict({"algo": {"psr": {"refine_epochs": 7, "refine_lr": 3e-4}}}))
     rc = rpsr_dqn.refine_config(cfg)
     default = psr.RefineConfig()
-    assert (rc.skip, rc.chunk, rc.growth) == (default.skip, default.chunk, default.growth) == ("prefix", 5, 1.25)
+    assert (rc.chunk, rc.growth) == (default.chunk, default.growth) == (5, 1.25)
     assert (rc.max_epochs, rc.lr) == (7, 3e-4)
     monkeypatch.setattr(rpsr_dqn.jax, "default_backend", lambda: "gpu")
     rc = rpsr_dqn.refine_config(cfg)
-    assert (rc.skip, rc.chunk, rc.max_epochs) == ("chunks", 0, 7)
+    assert (rc.chunk, rc.max_epochs) == (0, 7)
     on_host = resolve(from_dict({"train": {"prepare_on": "cpu"}}))
-    assert rpsr_dqn.refine_config(on_host).skip == "prefix"
+    assert rpsr_dqn.refine_config(on_host).chunk == 5

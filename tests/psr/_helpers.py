@@ -113,3 +113,11 @@ def fitted_filters(num_keys, t=200, num_streams=4):
         po, pa = feats(m, jnp.asarray(o_te), jnp.asarray(a_te))
         out.append(dict(params=m.filter, q0=m.q0, obs_feats=po, act_feats=pa))
     return out
+
+
+def spd_solve_autodiff(g, rhs, unroll=False):
+    """`linalg.spd_solve` without its VJP: reverse mode through every step of the
+    Cholesky loops, the reference the solves' own VJPs are tested against."""
+    from rpsr_jax.psr import linalg
+
+    return linalg._solve_with(lambda g, b, un: linalg._cho_solve(linalg._cholesky(g, un), b, un), g, rhs, unroll)

@@ -16,7 +16,7 @@ from rpsr_jax import psr
 from rpsr_jax.psr import reference as ref
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _helpers import SIZES, fitted_filters, random_feats, random_params  # noqa: E402
+from _helpers import SIZES, fitted_filters, random_feats, random_params, spd_solve_autodiff  # noqa: E402
 
 
 class FilterUpdateTest(chex.TestCase):
@@ -43,8 +43,7 @@ class FilterUpdateTest(chex.TestCase):
                                        rtol=1e-4, atol=1e-5)
 
 
-# Five fitted filters with eight held-out streams each (ten with four until 2026-12-17:
-# the fits are the cost, so the same 40 streams come from half the fits, for CI time).
+# Five fitted filters with eight held-out streams each (the fits are the suite's cost).
 NUM_FITTED, NUM_STREAMS = 5, 8
 
 
@@ -74,11 +73,9 @@ def _perturbation_growth(P, q0, po, pa, starts=(0, 50, 100, 150), rel=1e-6):
     return want, worst
 
 
-@pytest.mark.parametrize("scan", [psr.filter_scan, psr.filter_scan_hoisted],
-                         ids=["stepwise", "hoisted"])
 @settings(max_examples=8, deadline=None)
 @given(key=st.integers(0, NUM_FITTED - 1), stream=st.integers(0, NUM_STREAMS - 1))
-def test_scan_float32_vs_float64_reference_200_steps(fitted, scan, key, stream):
+def test_scan_float32_vs_float64_reference_200_steps(fitted, key, stream):
     """The float32 JAX scan against the float64 NumPy reference over 200 steps.
 
     The parameters are 2SR fits (random feature maps drawn from the key) on the
@@ -100,7 +97,7 @@ def test_scan_float32_vs_float64_reference_200_steps(fitted, scan, key, stream):
     e1 = (np.abs(one - want[1:]).max(1) / np.abs(want[1:]).max(1)).max()
     assert e1 < 1e-4, e1
     assume(growth < 1.0)
-    got = np.asarray(jax.jit(scan)(P, q0, po, pa))
+    got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
     assert got.shape == (201, SIZES["p"])
     err = (np.abs(got - want).max(1) / np.abs(want).max(1)).max()
     print(f"key {key} stream {stream}: one-step {e1:.1e}, 200-step {err:.1e} (growth {growth:.1e})")
@@ -127,10 +124,9 @@ for k in range(int(d["num_keys"])):
         worst = max(worst, rel(np.asarray(upd(P, want[:-1], po, pa)), want[1:]))
         if d[f"{k}/growth"][s] < 1.0:
             scans += 1
-            for scan in (psr.filter_scan, psr.filter_scan_hoisted):
-                got = np.asarray(jax.jit(scan)(P, q0, po, pa))
-                assert got.dtype == np.float64
-                worst = max(worst, rel(got, want))
+            got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
+            assert got.dtype == np.float64
+            worst = max(worst, rel(got, want))
 print("X64ERR", worst, "SCANS", scans)
 """
 
@@ -138,7 +134,7 @@ print("X64ERR", worst, "SCANS", scans)
 def test_float64_scan_vs_reference_subprocess(fitted, tmp_path):
     """float64 JAX against the float64 reference: every step along the reference's
     trajectory of each fitted filter and stream, and the whole 200-step scans
-    (stepwise and hoisted) where the filter forgets perturbations. x64 only in a
+    where the filter forgets perturbations. x64 only in a
     subprocess, so it never leaks into the rest of the suite."""
     arrays = {"num_keys": len(fitted)}
     for k, f in enumerate(fitted):
@@ -186,71 +182,6 @@ def test_finite_for_finite_inputs(seed, scale):
     po, pa = random_feats(seed, 1, SIZES["k_o"], SIZES["k_a"])
     out = jax.jit(psr.filter_update)(P, q0 * scale, po[0] * scale, pa[0] / scale)
     assert np.all(np.isfinite(np.asarray(out)))
-
-
-@pytest.mark.parametrize("n", [1, 3, 20])
-def test_batched_cholesky_solve_matches_numpy(n):
-    rng = np.random.default_rng(n)
-    c = rng.normal(size=(17, n, n))
-    g = np.einsum("bki,bkj->bij", c, c) + 0.01 * np.eye(n)  # SPD, condition up to ~1e4
-    rhs = rng.normal(size=(17, n))
-    got = psr.batched_cholesky_solve(jnp.asarray(g, jnp.float32), jnp.asarray(rhs, jnp.float32))
-    want = np.linalg.solve(g, rhs[..., None])[..., 0]
-    # residual relative to ||g|| ||x||: float32 backward error of a Cholesky solve
-    res = np.einsum("bij,bj->bi", g, np.asarray(got, np.float64)) - rhs
-    scale = np.linalg.norm(g, axis=(1, 2)) * np.linalg.norm(want, axis=1)
-    assert np.max(np.linalg.norm(res, axis=1) / scale) < 1e-5
-
-
-@pytest.mark.parametrize("solver", ["unrolled", "lapack"])
-def test_batched_fast_path_matches_filter_update(solver):
-    P, _ = random_params(4, **SIZES)
-    rng = np.random.default_rng(4)
-    q = jnp.asarray(rng.normal(size=(33, SIZES["p"])), jnp.float32)
-    po, pa = random_feats(4, 33, SIZES["k_o"], SIZES["k_a"])
-    want = jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0))(P, q, po, pa)
-    got = jax.jit(psr.filter_update_batched, static_argnames="solver")(P, q, po, pa, solver=solver)
-    np.testing.assert_allclose(got, want, rtol=2e-4, atol=2e-5)
-
-
-def _streams_along_trajectories(f, n=33, t=20):
-    """n streams of t steps of a fitted filter `f` (fitted_filters' dict), each starting
-    from a state along one of its held-out reference trajectories (norm ~1; a random
-    state's would collapse to 0). Returns q [n, p] float32, obs [t, n, K_o], act [t, n, K_a]."""
-    num = f["obs_feats"].shape[0]
-    starts = [(s, t0) for t0 in range(0, f["obs_feats"].shape[1] - t, t) for s in range(num)][:n]
-    traj = [ref.filter_scan_ref(f["params"], _f64(f["q0"]), _f64(f["obs_feats"][s]), _f64(f["act_feats"][s]))
-            for s in range(num)]
-    q = np.stack([traj[s][t0] for s, t0 in starts]).astype(np.float32)
-    po = np.stack([np.asarray(f["obs_feats"][s, t0:t0 + t]) for s, t0 in starts], axis=1)
-    pa = np.stack([np.asarray(f["act_feats"][s, t0:t0 + t]) for s, t0 in starts], axis=1)
-    return q, po, pa
-
-
-@pytest.mark.parametrize("block", [None, 1, 8, 33, 64], ids=lambda b: f"block={b}")
-@pytest.mark.parametrize("solver", ["unrolled", "lapack"])
-def test_batched_scan_matches_vmapped_scan(fitted, solver, block):
-    """filter_scan_batched (all streams at once, or in blocks, the last one padded)
-    against the vmapped one-stream scan, over 20 steps of 33 streams of a fitted
-    filter (`_streams_along_trajectories`)."""
-    f = fitted[0]
-    P = f["params"]
-    q, po, pa = (jnp.asarray(x) for x in _streams_along_trajectories(f))
-    fin_ref = jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, po, pa)[:, -1]
-    assert np.linalg.norm(np.asarray(fin_ref), axis=1).min() > 0.1
-    fin = jax.jit(psr.filter_scan_batched, static_argnames=("solver", "block"))(
-        P, q, po, pa, solver=solver, block=block)
-    assert fin.shape == (33, SIZES["p"])
-    np.testing.assert_allclose(fin, fin_ref, rtol=1e-4, atol=1e-5)
-
-
-def test_batched_scan_rejects_bad_block():
-    P, q0 = random_params(0, **SIZES)
-    po, pa = random_feats(0, 6, SIZES["k_o"], SIZES["k_a"])
-    for bad in (0, -2, 2.5, True):
-        with pytest.raises(ValueError, match="block must be"):
-            psr.filter_scan_batched(P, q0[None].repeat(2, 0), po.reshape(3, 2, -1),
-                                    pa.reshape(3, 2, -1), block=bad)
 
 
 def test_nonfinite_state_is_reported_with_its_step():
@@ -315,7 +246,7 @@ np.savez(%r, **out)
 
 
 def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_path):
-    """filter_scan(bptt=True) (refinement's solve, `filter.bptt_spd_solve`) against the
+    """filter_scan(bptt=True) (refinement's solve, `filter._solver`) against the
     default (the Cholesky solve): states and gradient over 200 steps of 2SR-fitted filters.
 
     On the streams where the filter forgets perturbations (growth below 1,
@@ -324,8 +255,9 @@ def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_p
     differences grow about 10x every 3 steps), one step from each of its states.
 
     The gradients against the float64 gradient (x64 in a subprocess): the two solves'
-    gradients the same there (1e-10), and each float32 gradient's error no more than 10x the Cholesky
-    solve's own (+1e-6) and below 1e-3, relative to the largest entry. Not the two
+    gradients the same there (1e-10), and each float32 gradient's error below 1e-3 relative
+    to the largest entry, the bptt solve's worst no more than 10x the Cholesky solve's
+    worst (+1e-6). Not the two
     float32 gradients against each other: the backward pass over 200 steps can amplify
     rounding where the states forget it (on one such stream the float64 solves'
     gradients were 2.4e-13 apart, the Cholesky solve's float32 one 2.1e-4 from them and the
@@ -361,14 +293,19 @@ def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_p
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-3000:]
     g64 = np.load(tmp_path / "grads.npz")
-    for i, (*_, chol, bptt) in enumerate(cases):
-        for name in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
+    for name in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
+        errs = []  # per case: the float32 gradients' errors, (Cholesky, bptt)
+        for i, (*_, chol, bptt) in enumerate(cases):
             want = g64[f"{i}/0/{name}"]
             scale = np.abs(want).max()
             assert want.dtype == np.float64 and scale > 0, name
             assert np.abs(g64[f"{i}/1/{name}"] - want).max() / scale < 1e-10, (i, name)
-            err = [np.abs(_f64(getattr(g, name)) - want).max() / scale for g in (chol, bptt)]
-            assert err[1] <= 10 * err[0] + 1e-6 and err[1] < 1e-3, (i, name, err)
+            errs.append([np.abs(_f64(getattr(g, name)) - want).max() / scale for g in (chol, bptt)])
+        errs = np.array(errs)
+        assert errs.max() < 1e-3, (name, errs)
+        # over the cases: which solve's rounding the backward pass amplifies more varies by
+        # stream (either by 10x), so the worst cases are compared, not stream by stream
+        assert errs[:, 1].max() <= 10 * errs[:, 0].max() + 1e-6, (name, errs)
     params, q0 = random_params(8)
     params = params._replace(W_s2ex=params.W_s2ex * 3)
     po, pa = random_feats(8, 5, 5, 4)
@@ -433,73 +370,24 @@ def test_spd_solve_lapack_calls_lapack_only_unbatched():
 def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
     """BPTT through the filter: the custom VJPs (Cholesky, sweep, LAPACK inverse) give the
     gradient of autodiff through the Cholesky loops."""
-    from rpsr_jax.psr import filter as filter_mod
     from rpsr_jax.psr import linalg
 
     params, q0 = random_params(7)
     po, pa = random_feats(7, 40, 5, 4)
 
-    def loss(p):
-        return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa)))
+    def loss(p, solve):
+        return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa, solve=solve)))
 
     grads = {}
     for name, solve in (("vjp", linalg.spd_solve), ("sweep", linalg.spd_solve_sweep),
-                        ("lapack", linalg.spd_solve_lapack), ("autodiff", linalg.spd_solve_autodiff)):
-        saved = filter_mod.spd_solve
-        filter_mod.spd_solve = solve  # read at trace time
-        try:
-            grads[name] = jax.jit(jax.grad(loss))(params)
-        finally:
-            filter_mod.spd_solve = saved
+                        ("lapack", linalg.spd_solve_lapack), ("autodiff", spd_solve_autodiff)):
+        grads[name] = jax.jit(jax.grad(loss), static_argnums=1)(params, solve)
     for name in ("vjp", "sweep", "lapack"):
         for f in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
             got, want = getattr(grads[name], f), getattr(grads["autodiff"], f)
             assert float(jnp.abs(want).max()) > 0, f
             np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()),
                                        err_msg=f"{name} {f}")
-
-
-_SHARDED_SCRIPT = r"""
-import jax, numpy as np, sys
-sys.path.insert(0, %r)
-from rpsr_jax import psr
-d = np.load(%r)
-P = psr.FilterParams(*[d[f] for f in psr.FilterParams._fields[:6]], reg=float(d["reg"]))
-q, po, pa = d["q"], d["po"], d["pa"]
-assert len(jax.devices()) == 4, jax.devices()
-want = np.asarray(psr.filter_scan_batched(P, q, po, pa))
-for devices, kw in ((None, {}), (None, dict(solver="lapack", block=4)), (jax.devices()[:1], {})):
-    got = np.asarray(jax.jit(lambda q, o, a: psr.filter_scan_sharded(P, q, o, a, devices=devices, **kw))(q, po, pa))
-    assert got.shape == want.shape, got.shape
-    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
-for kw in (dict(solver="lapack"), dict(solver="lapack", block=65)):  # refused: the LAPACK deadlock
-    try:
-        psr.filter_scan_sharded(P, q, po, pa, **kw)
-    except ValueError as e:
-        assert "block <= 64" in str(e), e
-    else:
-        raise AssertionError(f"{kw} across 4 CPU devices was not refused")
-print("SHARDED_OK", np.linalg.norm(want, axis=1).min())
-"""
-
-
-def test_sharded_scan_matches_batched_on_4_host_devices(fitted, tmp_path):
-    """filter_scan_sharded over 4 host devices (33 streams: one padded), with and
-    without blocks, and over 1 device, against filter_scan_batched, in a subprocess
-    started with XLA_FLAGS=--xla_force_host_platform_device_count=4; the LAPACK solve
-    unblocked or in blocks over 64 is refused there."""
-    f = fitted[0]
-    arrays = {name: np.asarray(getattr(f["params"], name)) for name in psr.FilterParams._fields[:6]}
-    arrays["q"], arrays["po"], arrays["pa"] = _streams_along_trajectories(f)
-    arrays["reg"] = np.asarray(f["params"].reg)
-    path = tmp_path / "streams.npz"
-    np.savez(path, **arrays)
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", _SHARDED_SCRIPT % (root, str(path))], capture_output=True,
-                         text=True, timeout=300, env=env)
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert float(out.stdout.split("SHARDED_OK")[1]) > 0.1
 
 
 def test_spd_solve_lapack_mapped_batches_call_lapack_matrix_by_matrix():

@@ -170,22 +170,20 @@ def test_refinement_lowers_heldout_horizon_loss(lg):
     assert np.isfinite(a_) and a_ < b
 
 
-def test_refinement_scan_and_chunk_change_only_the_unroll(lg):
-    """RefineConfig.scan (stepwise/hoisted), .chunk and .skip (skipping padding) give the same refinement."""
+def test_refinement_chunk_changes_only_the_unroll(lg):
+    """RefineConfig.chunk (skipping padding, with its growth) gives the same refinement as one unroll."""
     d = lg
     sub = slice(0, 30)
     o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
     out = {}
-    for scan, chunk, skip in (("stepwise", 0, "prefix"), ("hoisted", 0, "prefix"), ("stepwise", 10, "prefix"),
-                              ("stepwise", 10, "chunks"), ("stepwise", 5, "prefix")):
+    for chunk in (0, 10, 5):
         # chunk 5: RefineConfig's default growth (1.25); chunk 10: growth 2
-        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, scan=scan, chunk=chunk, skip=skip,
+        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, chunk=chunk,
                                 growth=1.25 if chunk == 5 else 2.0)
-        out[scan, chunk, skip] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
-    m_0, h_0 = out["stepwise", 0, "prefix"]
-    # hoisted: other products, other rounding; chunked: the same steps, skipped padding
-    for key, rtol in ((("hoisted", 0, "prefix"), 1e-4), (("stepwise", 10, "prefix"), 1e-5),
-                      (("stepwise", 10, "chunks"), 1e-5), (("stepwise", 5, "prefix"), 1e-5)):
+        out[chunk] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
+    m_0, h_0 = out[0]
+    # chunked: the same steps, skipped padding
+    for key, rtol in ((10, 1e-5), (5, 1e-5)):
         m, h = out[key]
         np.testing.assert_allclose(h.train_loss[:5], h_0.train_loss[:5], rtol=rtol, err_msg=str(key))
         np.testing.assert_allclose(h.val_init, h_0.val_init, rtol=rtol, err_msg=str(key))
@@ -216,20 +214,20 @@ def test_refine_prepare_features_in_blocks_are_the_whole_maps(lg):
         np.testing.assert_allclose(getattr(blocked, name), getattr(whole, name), rtol=1e-5, atol=1e-6, err_msg=name)
 
 
-@pytest.mark.parametrize("scan", ["stepwise", "hoisted"])
-def test_states_upto_skips_only_states_past_n(scan):
+def test_states_upto_skips_only_states_past_n():
     """The chunked unroll's first n states are the full scan's; the rest are the skipped zeros."""
     from _helpers import random_feats, random_params
-    from rpsr_jax.psr.refine import _SCANS, states_upto
+    from rpsr_jax.psr.filter import filter_scan
+    from rpsr_jax.psr.refine import states_upto
 
     params, q0 = random_params(3)
     # W_s2ex x 10: random_params' states collapse to exactly 0 within ~10 steps, which
     # would make "the skipped states are zeros" below hold whether or not they were skipped
     params = params._replace(W_s2ex=params.W_s2ex * 10)
     po, pa = random_feats(3, 23, 5, 4)
-    full = _SCANS[scan](params, q0, po, pa)  # [24, p]
+    full = filter_scan(params, q0, po, pa)  # [24, p]
     assert np.linalg.norm(np.asarray(full), axis=1).min() > 0.1
-    f = jax.jit(lambda n: states_upto(_SCANS[scan], params, q0, po, pa, n, 5))
+    f = jax.jit(lambda n: states_upto(filter_scan, params, q0, po, pa, n, 5))
     for n in (0, 1, 2, 5, 6, 7, 11, 20, 21, 22, 24):
         got = f(jnp.int32(n))
         assert got.shape == full.shape
@@ -238,7 +236,7 @@ def test_states_upto_skips_only_states_past_n(scan):
         first_skipped = 1 + 5 * max(0, -(-(n - 1) // 5)) if n > 1 else 1
         assert np.all(np.asarray(got[first_skipped:]) == 0), n
     # chunk 0 (or >= T) is the plain scan
-    np.testing.assert_array_equal(states_upto(_SCANS[scan], params, q0, po, pa, 3, 0), full)
+    np.testing.assert_array_equal(states_upto(filter_scan, params, q0, po, pa, 3, 0), full)
 
 
 def test_prefix_steps_grow_from_chunk_and_end_at_t():
@@ -254,8 +252,7 @@ def test_prefix_steps_grow_from_chunk_and_end_at_t():
     assert prefix_steps(10, 10) == (10,) and prefix_steps(7, 10) == (7,) and prefix_steps(30, 0) == (30,)
 
 
-@pytest.mark.parametrize("scan", ["stepwise", "hoisted"])
-def test_traj_loss_and_grad_prefix_equals_the_full_unroll(scan):
+def test_traj_loss_and_grad_prefix_equals_the_full_unroll():
     """The prefix skip gives one full unroll's loss and gradient for every number of valid
     states, at and around the prefix lengths, and zeros for a trajectory with none."""
     from _helpers import random_feats, random_params
@@ -273,23 +270,17 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll(scan):
     model = psr.RPSRModel(**{f: None for f in psr.RPSRModel._fields})._replace(filter=params, q0=q0, W_h=w_h)
     tp = Trainable(W_h=w_h, W_s2ex=params.W_s2ex, W_s2oo=params.W_s2oo, q0=q0)
     assert prefix_steps(t, 5) == (5, 10, 20, 23) and prefix_steps(t, 3, 1.25) == (3, 6, 9, 12, 15, 21, 23)
-    f = {s: jax.jit(lambda d, s=s: traj_loss_and_grad(model, tp, d, scan, 5 if s != "full" else 0,
-                                                        "chunks" if s == "full" else s))
-         for s in ("prefix", "chunks", "full")}
-    # the prefix lengths of growth 1.25 from chunk 3
-    f["prefix-g1.25"] = jax.jit(lambda d: traj_loss_and_grad(model, tp, d, scan, 3, "prefix", 1.25))
-    # stepwise: the same per-step products whatever the length. hoisted: each length's products
-    # in one matrix product of that many rows, rounded differently by the CPU's kernels (the
-    # full unroll's own float32 error at n = 5 is 2.3e-5 of a float64 reference on an AVX-512
-    # CPU, where 1e-5 failed); 1e-4 as for hoisted against stepwise in the refinement test above,
-    # still far below the 3.4e-3 between the losses of 5 and 6 valid states.
-    rtol = 1e-5 if scan == "stepwise" else 1e-4
+    f = {"prefix": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 5)),
+         "full": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 0)),
+         # the prefix lengths of growth 1.25 from chunk 3
+         "prefix-g1.25": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 3, 1.25))}
+    rtol = 1e-5  # the same per-step products whatever the length
     for n in (0, 1, 2, 4, 5, 6, 7, 10, 11, 12, 13, 16, 17, 20, 21, 22, 23, 24):
         d = TrajData(obs_feats=po, act_feats=pa, fut_act_feats=fut, targets=tgt,
                      mask=(jnp.arange(t + 1) < n).astype(jnp.float32))
         want_l, want_g = f["full"](d)
         assert (float(want_l) > 0) == (n > 0), n
-        for s in ("prefix", "chunks", "prefix-g1.25"):
+        for s in ("prefix", "prefix-g1.25"):
             got_l, got_g = f[s](d)
             np.testing.assert_allclose(got_l, want_l, rtol=rtol, err_msg=f"{s} {n}")
             for x, y in zip(jax.tree.leaves(got_g), jax.tree.leaves(want_g)):
@@ -297,11 +288,6 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll(scan):
                                            err_msg=f"{s} {n}")
         if n == 0:
             assert all(float(jnp.abs(x).max()) == 0 for x in jax.tree.leaves(f["prefix"](d)[1]))
-
-
-def test_refine_config_rejects_unknown_skip():
-    with pytest.raises(ValueError, match="RefineConfig.skip"):
-        psr.RefineConfig(skip="never")
 
 
 def test_refine_config_rejects_bad_growth():
@@ -315,7 +301,3 @@ def test_refine_config_rejects_bad_chunk():
         with pytest.raises(ValueError, match="RefineConfig.chunk"):
             psr.RefineConfig(chunk=bad)
 
-
-def test_refine_config_rejects_unknown_scan():
-    with pytest.raises(ValueError, match="RefineConfig.scan"):
-        psr.RefineConfig(scan="fast")
