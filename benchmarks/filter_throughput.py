@@ -1,4 +1,4 @@
-"""Filter throughput (SPEC sec. 4) on CPU: JAX scan vs the float64-style NumPy peer.
+"""Filter throughput (docs/method.md#filter) on CPU: JAX scan vs the float64-style NumPy peer.
 
 Run from the repo root: python -m benchmarks.filter_throughput [--quick] [--reps R]
 Default: JAX scans of 200 steps (best of --reps=1 timed runs after a warm-up call), then
@@ -35,7 +35,7 @@ from rpsr_jax.psr.features import lowertri_index  # noqa: E402
 
 
 def flops_core(p, k_o, k_a, k_fo, k_fa, k_efo, k_efa, k_oo):
-    """2 * multiply-adds of SPEC sec. 4, counted from shapes (+ n^3/3 Cholesky, 2 n^2 solves)."""
+    """2 * multiply-adds of docs/method.md#filter, counted from shapes (+ n^3/3 Cholesky, 2 n^2 solves)."""
     mac = (p * k_efo * k_efa + k_a * k_fa * k_efa + k_efo * k_efa * k_fa + p * k_oo * k_a
            + k_oo * k_a + k_o * k_o * k_oo + k_o * k_o + k_o ** 3 + k_fo * k_o * k_efo
            + k_fo * k_efo * k_fa + k_fo * k_fa * p)
@@ -47,16 +47,14 @@ def flops_feats(d_o, d_a, D, k_o, k_a):
 
 
 # Scale of the random W_s2ex and W_s2oo. At 1 the states collapse to exactly 0 within
-# about five steps (the update is quadratic in a small state: SPEC sec. 4's solve is
-# then lam-dominated), and until 2026-12-16 this benchmark timed the filter on zeros;
-# at 100 they keep norms of about 0.1 to 1 over the 200 steps for p = 10 and 20
+# about five steps (the update is quadratic in a small state: docs/method.md#filter solve is
+# then lam-dominated), and a benchmark would time the filter on zeros; at 100 they keep norms of about 0.1 to 1 over the 200 steps for p = 10 and 20
 # (`state_norm`, checked on every batched run and written to the JSON).
 W_SCALE = 100.0
 
 
-# Calls of the 2048^2 matmul per timing, best kept (about 0.03 s each). With 1 to 3 calls
-# the rate read 163 to 228 GFLOP/s where 20 read 256 to 274 (2026-12-16, both with 1 and
-# with 2 host devices), which made the fractions of matmul too high.
+# Calls of the 2048^2 matmul per timing, best kept (about 0.03 s each): with only a few
+# calls the best rate reads low, which makes the fractions of matmul too high.
 MATMUL_REPS = 20
 
 
@@ -325,7 +323,7 @@ def main():
                      f"JAX: full scan of `steps`, best of {reps} timed run(s) after a warm-up call. Rates are filter updates per second. "
                      "peak_rss_mib: this (parent) process. Filter parameters: random, with W_s2ex and W_s2oo at "
                      f"{W_SCALE:g} times the first scale, so that the timed states stay non-trivial (median final state norm "
-                     "over the JAX batched runs from {:.2f} to {:.2f}".format(*norms) + "; before 2026-12-16 evening they collapsed to exactly 0 within about five steps).")
+                     "over the JAX batched runs from {:.2f} to {:.2f}".format(*norms) + ").")
     os.makedirs("benchmarks/results", exist_ok=True)
     with open("benchmarks/results/filter_throughput_cpu.json", "w") as f:
         json.dump(out, f, indent=1)
@@ -345,7 +343,7 @@ def record(out, path):
              f"date {out['date']}. Generated from {path}.",
              f"Measured float32 2048^2 matmul: {out['matmul_gflops']:.1f} GFLOP/s (best of {MATMUL_REPS} calls, timed before every row and at the end, the best kept; the fractions of the parent's paths are of it). Peak RSS of the parent (getrusage): "
              f"{out['peak_rss_mib']:.0f} MiB. {out['notes']} JAX batched: `peers.filter_scan_batched` (scalar-plane "
-             "Cholesky since 2026-12-16; the variants tried: section 'Filter variants'); blocked: the same with "
+             "Cholesky; the variants tried: section 'Filter variants'); blocked: the same with "
              f"block={BLOCK}, solver='lapack' (its streams scanned {BLOCK} at a time, one block after another); "
              "sharded: `peers.filter_scan_sharded` across one host device per core, unblocked with the default "
              f"(unrolled) solve and in blocks of {BLOCK} with the LAPACK solve, in a child process started with "
@@ -382,14 +380,14 @@ def record(out, path):
         lines += ["", f"2SR fit and refinement, CartPole configuration (PO CartPole, {fit['n_episodes']} random-policy "
                       f"episodes: {fit['usable_episodes']} usable, {fit['windows']} windows, T={fit['T']}; p={c['p']}, "
                       f"kw={c['kw']}, D={c['num_rff']}, max_windows={c['max_windows']}, "
-                      f"max_bandwidth_rows={c['max_bandwidth_rows']}; other settings SPEC defaults), in a child process:",
+                      f"max_bandwidth_rows={c['max_bandwidth_rows']}; other settings the paper's defaults), in a child process:",
                   "", "| step | first call (incl. compile) s | warm call s | peak RSS after (MiB) |", "|---|---|---|---|",
                   f"| (before) | - | - | {fit['peak_rss_mib_before_fit']:.0f} |",
                   f"| 2SR fit | {fit['fit_s_first_call']:.1f} | {fit['fit_s']:.1f} | {fit['peak_rss_mib_after_fit']:.0f} |",
                   f"| refinement, {fit['refine_epochs']} epoch(s) on {fit['refine_trajectories']} trajectories | "
                   f"{fit['refine_s_first_call']:.1f} | {fit['refine_s']:.1f} | {fit['peak_rss_mib_after_refine']:.0f} |",
                   "", f"Refinement: {fit['refine_s_per_epoch']:.1f} s per epoch measured (one Adam step per trajectory, "
-                      f"full BPTT over T); SPEC's cap of 100 epochs would take about "
+                      f"full BPTT over T); the paper's cap of 100 epochs would take about "
                       f"{fit['refine_100_epochs_projected_s']:.0f} s (projection from the epoch(s) measured, not a run; "
                       f"the schedule usually stops earlier). Memory: {fit['memory_note']} (the child inherits the parent's "
                       "ru_maxrss at fork on Linux, so the 'before' figure is the parent's peak)."]

@@ -1,4 +1,4 @@
-"""The DQN of SPEC section 6: epsilon-greedy acting, squared TD loss, update, target sync.
+"""The DQN of docs/method.md#q-learning: epsilon-greedy acting, squared TD loss, update, target sync.
 
 Mnih et al. 2015, "Human-level control through deep reinforcement learning".
 The loss is written for one transition and batched with ``jax.vmap``.
@@ -18,7 +18,7 @@ class Transition(NamedTuple):
     """One transition ``(s_tm1, a_tm1, r_t, s_t, terminal_t)`` of the agent's state.
 
     ``terminal_t`` is 1 for a true termination only: a time-limit truncation
-    bootstraps (SPEC section 6).
+    bootstraps (docs/method.md#q-learning).
     """
 
     s_tm1: jnp.ndarray  # [d]

@@ -1,6 +1,6 @@
 """A DQN acting on an encoded agent state in a batch of environments: one jitted step.
 
-One step, for one seed's batch of ``E`` environments (SPEC section 6):
+One step, for one seed's batch of ``E`` environments (docs/method.md#q-learning):
 epsilon-greedy actions from ``Q(features(s_t))``, environment step, encoder
 update with the action's control vector and the observation it produced,
 replay add, ``replay_ratio`` gradient updates once learning has started, target

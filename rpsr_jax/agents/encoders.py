@@ -5,8 +5,8 @@ may be empty) and a per-stream state:
 
 * ``init(params, o_0) -> s_0``: the state at an episode's first observation;
 * ``update(params, s, a_ctrl, o) -> s'``: condition on the control vector
-  ``a_ctrl`` just taken and then on the observation ``o`` it produced (SPEC
-  section 2's time indexing);
+  ``a_ctrl`` just taken and then on the observation ``o`` it produced (the time
+  indexing of docs/method.md#filter);
 * ``features(params, s) -> x``: the Q-network's input ``[d]``.
 
 Optionally, an encoder splits ``update`` in two, ``update(params, s, a, o) ==
@@ -15,8 +15,8 @@ is the part that depends on the action alone, which an agent with a discrete
 action set computes once for each action (a table, outside its step loop)
 instead of at every step (RPSR-DQN: the action's random features, ``phi_a``).
 
-RPSR-DQN's encoder is the predictive state filter (SPEC section 6); the
-baselines of SPEC section 9 encode the current observation or a window of the
+RPSR-DQN's encoder is the predictive state filter (docs/method.md#q-learning); the
+baselines of docs/method.md#baselines encode the current observation or a window of the
 last k observations and actions.
 """
 

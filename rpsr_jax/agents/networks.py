@@ -1,4 +1,4 @@
-"""Q-networks (SPEC section 6): an MLP with ReLU and Glorot-uniform initialisation."""
+"""Q-networks (docs/method.md#q-learning): an MLP with ReLU and Glorot-uniform initialisation."""
 
 from __future__ import annotations
 

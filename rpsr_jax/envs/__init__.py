@@ -1,4 +1,4 @@
-"""rpsr_jax.envs: partially observable CartPole, Swimmer and Reacher (SPEC section 7).
+"""rpsr_jax.envs: partially observable CartPole, Swimmer and Reacher (docs/method.md#tasks).
 
 `make(name, ...)` builds a brax-style env (`rpsr_jax.envs.base.POEnv`) whose
 `step` takes an integer action index; `wrappers.VectorEnv` batches it with
@@ -82,7 +82,7 @@ def make(
 
   Args:
     name: one of ENV_NAMES.
-    obs_mask: "paper" (SPEC section 7 indices), "full", or indices into the
+    obs_mask: "paper" (docs/method.md#tasks indices), "full", or indices into the
       full gymnasium observation.
     actions: "paper" (CartPole +-10 N; Swimmer/Reacher 15-value grid per
       actuator, 225 actions) or "authors" (CartPole +-1 N; Swimmer 64 bit-coded

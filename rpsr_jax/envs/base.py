@@ -1,4 +1,4 @@
-"""Base class of the partially observable tasks (SPEC section 7).
+"""Base class of the partially observable tasks (docs/method.md#tasks).
 
 Every task is a `brax.envs.base.Env`: the env object holds only static data
 (model, action grid, observation mask, time limit) and everything that
@@ -91,8 +91,7 @@ class POEnv(Env, abc.ABC):
   def without_time_limit(self) -> "POEnv":
     """A copy of this env with no time limit (``max_steps = 0``); termination unchanged.
 
-    For exploration, whose episode length is its own budget (SPEC sec. 2 and
-    6: the authors explore Reacher with 500-step episodes, its time limit of
+    For exploration, whose episode length is its own budget (docs/method.md#features to #q-learning: the authors explore Reacher with 500-step episodes, its time limit of
     50 lifted). The copy shares the model and is a different static argument.
     """
     import copy

@@ -1,4 +1,4 @@
-"""Partially observable CartPole (SPEC section 7), pure JAX.
+"""Partially observable CartPole (docs/method.md#tasks), pure JAX.
 
 Gymnasium CartPole-v1's equations with its explicit Euler integrator
 (`classic_control/cartpole.py`), the paper's limits: terminate when

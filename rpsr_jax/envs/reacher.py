@@ -1,4 +1,4 @@
-"""Partially observable Reacher (SPEC section 7): gymnasium Reacher-v5 in MJX.
+"""Partially observable Reacher (docs/method.md#tasks): gymnasium Reacher-v5 in MJX.
 
 Replicates `gymnasium/envs/mujoco/reacher_v5.py` with its defaults:
 frame_skip 2; full observation (10 values) [cos qpos[:2], sin qpos[:2],

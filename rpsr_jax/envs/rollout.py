@@ -1,6 +1,6 @@
-"""Random-policy exploration episodes (SPEC sections 2 and 7).
+"""Random-policy exploration episodes (docs/method.md#features to #tasks).
 
-Time indexing of SPEC section 2: index t holds (a_t, o_t), where a_t is the
+Time indexing of docs/method.md#features: index t holds (a_t, o_t), where a_t is the
 control vector whose outcome is o_t; a_0 = 0 for the first observation.
 Episodes stop at termination or truncation (the env's time limit) or at
 `max_len` observations, and are NEVER stepped past termination: entries

@@ -1,4 +1,4 @@
-"""Partially observable Swimmer (SPEC section 7): gymnasium Swimmer-v5 in MJX.
+"""Partially observable Swimmer (docs/method.md#tasks): gymnasium Swimmer-v5 in MJX.
 
 Replicates `gymnasium/envs/mujoco/swimmer_v5.py` with its defaults:
 frame_skip 4; reset qpos = qpos0 + U(-0.1, 0.1), qvel = U(-0.1, 0.1);

@@ -1,4 +1,4 @@
-"""Random Fourier features + PCA maps and window extraction (SPEC sec. 2).
+"""Random Fourier features + PCA maps and window extraction (docs/method.md#features).
 
 Everything here is pure JAX with static shapes: masks, never boolean indexing,
 so that fitting is jittable and vmappable over seeds.
@@ -15,7 +15,7 @@ import numpy as np
 
 
 class FeatureMap(NamedTuple):
-    """A fitted RFF + PCA map, static after fitting (SPEC sec. 2).
+    """A fitted RFF + PCA map, static after fitting (docs/method.md#features).
 
     phi(x) = [cos(x V), sin(x V)] / sqrt(D) @ U, with the bandwidth (and any
     input-block scaling) folded into V.
@@ -198,7 +198,7 @@ def _masked_order_stats(vals: jax.Array, valid: jax.Array, rank: jax.Array) -> j
 
 def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: float,
                          max_rows: int, block_rows: int = BLOCK_ROWS) -> jax.Array:
-    """s = sqrt(percentile_kw of pairwise squared distances) (SPEC sec. 2).
+    """s = sqrt(percentile_kw of pairwise squared distances) (docs/method.md#features).
 
     Pairs i < j over a random subsample of at most `max_rows` valid rows, drawn
     by a masked permutation (invalid rows are pushed past the valid ones), so
@@ -317,7 +317,7 @@ def randomized_basis(key: jax.Array, x, k: int, power_iters: int = 2, oversample
 def block_scales(x: jax.Array, mask: jax.Array, block_sizes: Sequence[int]) -> jax.Array:
     """Per-coordinate scale giving each input block unit mean coordinate variance.
 
-    The optional input scaling of SPEC sec. 2 (last bullet). Args: x [M, d],
+    The optional input scaling of docs/method.md#features (last bullet). Args: x [M, d],
     mask [M]; block_sizes sum to d. Returns [d].
     """
     w = mask.astype(x.dtype)
@@ -337,7 +337,7 @@ def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, nu
                     kw: float, max_rows: int, power_iters: int, oversample: int,
                     block_sizes: Sequence[int] | None = None,
                     block_rows: int = BLOCK_ROWS) -> FeatureMap:
-    """Fit one RFF + PCA map on the valid rows (SPEC sec. 2).
+    """Fit one RFF + PCA map on the valid rows (docs/method.md#features).
 
     Args:
       key: PRNG key (split here three ways: subsample, frequencies, SVD).
@@ -371,7 +371,7 @@ def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, nu
 
 
 class Windows(NamedTuple):
-    """Windows at t = L + w, w in [0, T - L - k) (SPEC sec. 2), all [N, W, ...]."""
+    """Windows at t = L + w, w in [0, T - L - k) (docs/method.md#features), all [N, W, ...]."""
 
     past: jax.Array  # [N, W, L*(d_o+d_a)]: o_{t-L..t-1} then a_{t-L..t-1}
     obs: jax.Array  # [N, W, d_o]: o_t

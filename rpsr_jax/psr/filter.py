@@ -26,7 +26,7 @@ from rpsr_jax.psr import linalg
 
 
 class FilterParams(NamedTuple):
-    """Parameters of the filter (SPEC sec. 3-4). Sizes: K_efo = K_efa = K_oo = p by default."""
+    """Parameters of the filter (docs/method.md#two-stage-regression to #filter). Sizes: K_efo = K_efa = K_oo = p by default."""
 
     W_s2ex: jax.Array  # [p, K_efo*K_efa]: state -> extended state
     W_s2oo: jax.Array  # [p, K_oo*K_a]: state -> obs second moment given action
@@ -73,7 +73,7 @@ def _solver(bptt: bool, solve: Callable | None) -> Callable:
 
 def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
                   act_feat: jax.Array, bptt: bool = False, solve: Callable | None = None) -> jax.Array:
-    """One filter step for ONE stream, exactly SPEC sec. 4.
+    """One filter step for ONE stream, exactly docs/method.md#filter.
 
     Conditions on the action a_t, then on the observation o_t it produced.
 
@@ -105,7 +105,7 @@ def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
 
 def _condition_on_obs(params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array,
                       obs_feat: jax.Array, solve: Callable) -> jax.Array:
-    """Steps 4-6 of SPEC sec. 4 for one stream: c_efo_fa [K_efo, K_fa], c_oo [K_o, K_o] -> [p]."""
+    """Steps 4-6 of docs/method.md#filter for one stream: c_efo_fa [K_efo, K_fa], c_oo [K_o, K_o] -> [p]."""
     k_o = obs_feat.shape[0]
     k_efo = params.U_efo.shape[1]
     k_fo = params.U_efo.shape[0] // k_o
@@ -232,13 +232,13 @@ def model_update_checked(model, q: jax.Array, o: jax.Array,
 
 
 def initial_state(model, o0: jax.Array) -> jax.Array:
-    """Episode start (SPEC sec. 6): f(q0, phi_o(o_0), phi_a(0)). o0 [d_o] -> [p]."""
+    """Episode start (docs/method.md#q-learning): f(q0, phi_o(o_0), phi_a(0)). o0 [d_o] -> [p]."""
     d_a = model.act_map.V.shape[0]
     return model_update(model, model.q0, o0, jnp.zeros((d_a,), o0.dtype))
 
 
 def predict_one_step(model, q: jax.Array, a: jax.Array) -> jax.Array:
-    """o_hat_t = kron(q_t, phi_a(a_t)) W_1s (SPEC sec. 3). q [p], a [d_a] -> [d_o]."""
+    """o_hat_t = kron(q_t, phi_a(a_t)) W_1s (docs/method.md#two-stage-regression). q [p], a [d_a] -> [d_o]."""
     return kron_rows(q, act_features(model, a)) @ model.W_1s
 
 

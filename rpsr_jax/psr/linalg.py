@@ -1,6 +1,6 @@
 """Small SPD solves, in plain JAX except one unbatched LAPACK path.
 
-Why plain JAX: on this 2-core CPU, jaxlib 0.10.2's batched LAPACK triangular
+Why plain JAX: on a 2-core CPU, jaxlib 0.10.2's batched LAPACK triangular
 solve (the path `vmap(cho_solve)` takes) deadlocks in its thread pool when two
 such custom calls run concurrently (seen in `fit`, gdb: two threads waiting in
 TriMatrixEquationSolver). A Cholesky written with lax loops batches under

@@ -1,4 +1,4 @@
-"""Float64 NumPy reference of the filter (SPEC sec. 4), written from the SPEC.
+"""Float64 NumPy reference of the filter (docs/method.md#filter), written from the maths, not the JAX code.
 
 Independent of the JAX code: explicit index loops / einsum and np.linalg.solve.
 Used by the tests as the oracle and by the benchmark as the peer.

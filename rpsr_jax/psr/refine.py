@@ -1,4 +1,4 @@
-"""Refinement of the 2SR filter by back-propagation through time (SPEC sec. 5).
+"""Refinement of the 2SR filter by back-propagation through time (docs/method.md#refinement).
 
 `refine` is one pure function of fixed-shape arrays: a lax.while_loop over
 epochs, a lax.scan over trajectories inside each epoch, and the schedule
@@ -27,7 +27,7 @@ from rpsr_jax.psr.regression import RPSRModel
 
 @dataclasses.dataclass(frozen=True)
 class RefineConfig:
-    """BPTT settings (SPEC sec. 5 defaults)."""
+    """BPTT settings (docs/method.md#refinement defaults)."""
 
     lr: float = 1e-4  # Adam effective step
     b1: float = 0.9
@@ -74,7 +74,7 @@ class RefineConfig:
 
 
 class Trainable(NamedTuple):
-    """The refined parameters (SPEC sec. 5); everything else stays frozen."""
+    """The refined parameters (docs/method.md#refinement); everything else stays frozen."""
 
     W_h: jax.Array  # [p*K_fa, k*d_o]
     W_s2ex: jax.Array  # [p, K_efo*K_efa]
@@ -249,7 +249,7 @@ def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, chunk: int 
 
 
 def horizon_losses(model: RPSRModel, obs, act, lengths) -> tuple[jax.Array, jax.Array]:
-    """Per-trajectory horizon loss of SPEC sec. 5 and number of valid t. -> ([N], [N])."""
+    """Per-trajectory horizon loss of docs/method.md#refinement and number of valid t. -> ([N], [N])."""
     d = prepare(model, obs, act, lengths)
     tp = _trainable(model)
     losses = jax.vmap(lambda dd: _traj_loss(model, tp, dd))(d)
@@ -262,7 +262,7 @@ def _tree_where(c, a, b):
 
 def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
            config: RefineConfig = RefineConfig()) -> tuple[RPSRModel, RefineHistory]:
-    """BPTT refinement of W_h, W_s2ex, W_s2oo, q0 (SPEC sec. 5).
+    """BPTT refinement of W_h, W_s2ex, W_s2oo, q0 (docs/method.md#refinement).
 
     One Adam step per training trajectory (trajectories without a valid t are
     skipped), validation on the last `num_val` trajectories every

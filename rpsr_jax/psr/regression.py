@@ -1,4 +1,4 @@
-"""Two-stage regression (2SR) of the RFF-PSR (SPEC sec. 3, s1_method='joint').
+"""Two-stage regression (2SR) of the RFF-PSR (docs/method.md#two-stage-regression, s1_method='joint').
 
 `fit` is pure, static-shaped and mask-based: jit it with a static config and
 vmap it over (key, obs, act, lengths) to fit one model per seed at once:
@@ -25,7 +25,7 @@ from rpsr_jax.psr.linalg import spd_solve
 
 @dataclasses.dataclass(frozen=True)
 class PSRConfig:
-    """Static configuration of the RFF-PSR fit (SPEC sec. 2-3).
+    """Static configuration of the RFF-PSR fit (docs/method.md#features to #two-stage-regression).
 
     Every feature size defaults to p (None means "p").
     """
@@ -47,7 +47,7 @@ class PSRConfig:
     power_iters: int = 2
     oversample: int = 20
     max_bandwidth_rows: int = 10000
-    scale_inputs: bool = False  # scale each input block before the RFF (SPEC sec. 2)
+    scale_inputs: bool = False  # scale each input block before the RFF (docs/method.md#features)
     max_windows: int | None = None  # compact valid windows into this many rows (static)
     # Rows each stage of the fit holds at once (distances, random features): it sets the
     # fit's memory, whatever the number of windows; the results do not depend on it beyond
@@ -96,7 +96,7 @@ class PSRConfig:
 
 
 class RPSRModel(NamedTuple):
-    """A fitted RFF-PSR: feature maps, filter and predictors (SPEC sec. 2-3)."""
+    """A fitted RFF-PSR: feature maps, filter and predictors (docs/method.md#features to #two-stage-regression)."""
 
     past_map: FeatureMap  # L*(d_o+d_a) -> K_h
     obs_map: FeatureMap  # d_o -> K_o
@@ -119,7 +119,7 @@ def ridge(x: jax.Array, y: jax.Array, lam: float) -> jax.Array:
 
 
 def condop(c_ab: jax.Array, c_bb: jax.Array, lam: float) -> jax.Array:
-    """C_AB C_BB (C_BB^T C_BB + lam I)^{-1} (SPEC sec. 3). [KA, KB], [KB, KB] -> [KA, KB]."""
+    """C_AB C_BB (C_BB^T C_BB + lam I)^{-1} (docs/method.md#two-stage-regression). [KA, KB], [KB, KB] -> [KA, KB]."""
     g = c_bb.T @ c_bb + lam * jnp.eye(c_bb.shape[0], dtype=c_bb.dtype)
     x = c_ab @ c_bb
     return spd_solve(g, x.T).T
@@ -207,7 +207,7 @@ def validate_data(obs, act, lengths, config: PSRConfig) -> dict:
 
 def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
         config: PSRConfig) -> RPSRModel:
-    """Fit features and the 2SR filter (SPEC sec. 2-3) on padded trajectories.
+    """Fit features and the 2SR filter (docs/method.md#features to #two-stage-regression) on padded trajectories.
 
     Jittable (config static) and vmappable over (key, obs, act, lengths).
 

@@ -1,6 +1,6 @@
 """Cross-run comparison: the paper's Tables 1 and 2, learning speed, claims.
 
-Pure functions over per-seed episode-return arrays (SPEC section 8); the
+Pure functions over per-seed episode-return arrays (docs/method.md#metrics); the
 CLI ``python -m experiments.table`` only reads run directories and writes
 what these functions return. NumPy/SciPy on the host, no JAX.
 
@@ -46,7 +46,7 @@ TASK_ORDER = ("cartpole", "swimmer", "reacher")
 PAPER_NAMES = {"rpsr_dqn": "RPSR-DQN", "drqn": "DRQN", "dqn_1frame": "DQN-1frame", "rpsp": "RPSP"}
 TASK_TITLES = {"cartpole": "CartPole-v1", "swimmer": "Swimmer-v1", "reacher": "Reacher-v1"}
 
-# SPEC sec. 8, Table 1 (best reward) and Table 2 (mean of the last 25).
+# docs/method.md#metrics, Table 1 (best reward) and Table 2 (mean of the last 25).
 PAPER = {
     "best": {
         "drqn": {"cartpole": 200.0, "swimmer": 56.0, "reacher": -1.15},
@@ -119,7 +119,7 @@ def display_name(algo: str) -> str:
 
 
 def per_seed(returns: Sequence[np.ndarray], metric: str) -> np.ndarray:
-    """[S] one value per seed: ``best`` or ``last25_mean`` (SPEC sec. 8)."""
+    """[S] one value per seed: ``best`` or ``last25_mean`` (docs/method.md#metrics)."""
     if metric == "best":
         return np.array([metrics.best_reward(r) for r in returns])
     if metric == "last25_mean":
@@ -188,7 +188,7 @@ def render_markdown(table: Mapping, metric: str) -> str:
     lines += [
         "",
         "'this project': across-seed mean ± half-width of the two-sided 95 % Student-t CI, "
-        "n = seeds pooled over run directories; 'paper': the paper's number (SPEC sec. 8, "
+        "n = seeds pooled over run directories; 'paper': the paper's number (docs/method.md#metrics, "
         "no seeds or CI reported); '—': not in the paper; 'not run': no run directory.",
     ]
     return "\n".join(lines) + "\n"
@@ -218,7 +218,7 @@ def render_latex(table: Mapping, metric: str) -> str:
     sub = " & ".join(["Algorithm"] + ["this project", "paper"] * len(tasks))
     lines = [
         f"% {METRIC_TITLES[metric]}",
-        "% this project: mean $\\pm$ 95 % Student-t CI half-width across seeds (n = seeds); paper: SPEC sec. 8",
+        "% this project: mean $\\pm$ 95 % Student-t CI half-width across seeds (n = seeds); paper: docs/method.md#metrics",
         "\\begin{tabular}{" + cols + "}",
         "\\toprule",
         top + " \\\\",
@@ -557,7 +557,7 @@ def _test_line(w: Mapping, other: str) -> str:
 def render_claims(claims: Sequence[Mapping], tasks_present: Sequence[str]) -> str:
     """claims.md: per claim a summary over tasks, then one line per task."""
     lines = [
-        "# Claims of SPEC sec. 8, tested on these runs",
+        "# Claims of docs/method.md#metrics, tested on these runs",
         "",
         f"Welch's t-test, level {ALPHA:g}, no multiple-comparison correction. 'holds' for a "
         "'beats'/'faster' claim: the one-sided test in the claim's direction has p < 0.05; "

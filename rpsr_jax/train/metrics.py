@@ -1,4 +1,4 @@
-"""Episode-return metrics and confidence intervals (SPEC section 8).
+"""Episode-return metrics and confidence intervals (docs/method.md#metrics).
 
 Pure NumPy on the host. Per seed:
 
@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy import stats
 
-LAST_K = 25  # SPEC sec. 8: the paper's "mean reward" window.
+LAST_K = 25  # docs/method.md#metrics: the paper's "mean reward" window.
 
 
 def authors_window(env_name: str) -> int:
@@ -177,7 +177,7 @@ def band(curves: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.n
 
 
 def seed_metrics(returns: Sequence[float] | np.ndarray, window: int) -> dict[str, float | int]:
-    """The SPEC sec. 8 metrics of one seed's run.
+    """The docs/method.md#metrics metrics of one seed's run.
 
     Args:
       returns: [E] episode returns in order.

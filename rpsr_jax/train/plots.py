@@ -1,4 +1,4 @@
-"""Learning curves: mean and 95 % CI band across seeds (SPEC section 8).
+"""Learning curves: mean and 95 % CI band across seeds (docs/method.md#metrics).
 
 Uses matplotlib's object API with the Agg canvas directly (no pyplot, no
 global backend switch), so it works headless and inside notebooks alike.

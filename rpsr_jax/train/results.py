@@ -5,7 +5,7 @@ Layout of ``run_dir``::
     config.yaml, config.json   the resolved ExperimentConfig (+ its hash)
     episodes.csv               seed,episode,return,length,env_steps_at_end
     checkpoints/               orbax steps (rpsr_jax.train.checkpoint)
-    summary.json               SPEC sec. 8 metrics per seed and across seeds
+    summary.json               docs/method.md#metrics metrics per seed and across seeds
     filter_errors.json         the PSR filter's prediction errors
     curves_episodes.png, curves_steps.png
 
@@ -300,7 +300,7 @@ class RunDir:
         return self.write_json(FILTER_ERRORS_JSON, errors)
 
     def summarize(self) -> dict:
-        """SPEC sec. 8 metrics from episodes.csv (see ``metrics.summarize``)."""
+        """docs/method.md#metrics metrics from episodes.csv (see ``metrics.summarize``)."""
         eps = self.read_episodes()
         if not eps:
             raise RunDirError(f"{self.episodes_csv} holds no finished episode")

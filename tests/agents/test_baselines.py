@@ -1,14 +1,12 @@
-"""Small-budget learning tests of the DQN baselines on CartPole (SPEC sec. 9).
+"""Small-budget learning tests of the DQN baselines on CartPole (docs/method.md#baselines).
 
 Each baseline, 2 seeds, through ``loop.train``, must beat the random policy's
 mean return (measured here, 400 episodes) by a stated factor in the mean of its
 seeds' last 25 episodes. The DQN settings are the DRQN test's (test_drqn.py):
 learning after 10 episodes, epsilon over 5,000 updates, target sync 200.
 
-Measured on this 2-core CPU (`pytest -s tests/agents/test_baselines.py`, random
-policy 24.9): dqn_full 146.4 / 176.6 after 150 episodes (6.5x); dqn_kframes
-(k = 2) 55.0 / 70.8 (2.5x) and dqn_1frame 51.0 / 48.9 (2.0x) after 800
-episodes; 25 s for the three. The 1-frame DQN sees neither velocity, so it is
+`pytest -s tests/agents/test_baselines.py` prints each algorithm's last-25 means
+against the random policy's. The 1-frame DQN sees neither velocity, so it is
 held to the smallest margin; that it learns something at all comes from the
 pole angle alone being informative near the upright.
 """

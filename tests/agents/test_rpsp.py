@@ -90,11 +90,8 @@ LEARN = {
 }
 
 
-# In the default suite since the filter's Cholesky unrolls by 4 (it took ~350 s
-# before): `python -m pytest -n 0 -s tests/agents/test_rpsp.py -k learns` on this
-# 2-core CPU, 2026-12-13: 91 s, last-25 mean 58.8 over both seeds vs random 24.9
-# (2.4x); 2026-12-16, with the segment update a real cond under the loop's vmap:
-# 39 s (18 s with a warm compilation cache), last-25 mean 57.8 vs random 24.9.
+# `python -m pytest -s tests/agents/test_rpsp.py -k learns` prints the last-25 mean
+# against the random policy's.
 def test_rpsp_learns_partially_observed_cartpole(tmp_path):
     cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path)}))
     loop.train(cfg, tmp_path)
@@ -132,8 +129,8 @@ def test_update_is_a_real_cond_under_the_loops_vmap(setup):
     assert batched_preds(plain) == []  # without the axis name it is a select
 
 
-# Opt-in (-m slow) since 2026-12-17 for CI time (two compiles of the vmapped step, about
-# 50 s); the learning test above runs the named-vmap cond through the training loop.
+# Opt-in (-m slow): two compiles of the vmapped step; the learning test above runs the
+# named-vmap cond through the training loop.
 @pytest.mark.slow
 def test_cond_and_select_steps_give_the_same_results(setup):
     """The named vmap's cond and the plain vmap's select step alike, past one update."""

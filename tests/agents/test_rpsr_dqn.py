@@ -11,7 +11,7 @@ from rpsr_jax.envs.rollout import random_episodes
 from rpsr_jax.train import loop
 from rpsr_jax.train.config import from_dict, resolve
 
-# A few minutes on a 2-core CPU: a small exploration budget (SPEC section 2:
+# A few minutes on a 2-core CPU: a small exploration budget (docs/method.md#features:
 # stated in episodes; random CartPole episodes last ~25 steps, so 100 observations
 # cut almost none), 5 epochs of BPTT (one validation check: refinement returns the
 # best-validated parameters, so fewer epochs than RefineConfig.check_every change

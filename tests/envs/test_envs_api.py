@@ -315,7 +315,7 @@ def test_random_episodes_mujoco(name):
   assert (ep.obs[:, 7:] == 0).all() and np.abs(ep.obs[:, :7]).sum(-1).min() > 0
   np.testing.assert_array_equal(ep.act[:, 0], 0.0)
   assert ep.act.shape == (3, 10, 2) and ep.obs.dtype == np.float32
-  # Exploration lifts the time limit (SPEC sec. 6); the original env keeps it.
+  # Exploration lifts the time limit (docs/method.md#q-learning); the original env keeps it.
   free = env.without_time_limit()
   assert (free.max_steps, env.max_steps) == (0, 6)
 

@@ -15,7 +15,7 @@ engaged, MJX's constraint solve in float32 can miss by more (Reacher, 1 of
 520 states at the elbow limit: 4.2e-4 in qvel; the same state in float64
 matches gymnasium to 6e-15, so it is float32 arithmetic, not the port).
 Those states must meet 1e-4 in >= 98% of cases and 1e-2 in all. Whole float32
-trajectories are not compared: they drift past 1e-4 (SPEC section 7).
+trajectories are not compared: they drift past 1e-4 (docs/method.md#tasks).
 """
 
 import jax

@@ -1,4 +1,4 @@
-"""Float64 trajectory parity with gymnasium (SPEC section 7).
+"""Float64 trajectory parity with gymnasium (docs/method.md#tasks).
 
 Per task, 10 seeds: our reset gives the initial physical state, gymnasium is
 put into it (`set_state` / `state`), both run the same 200 random actions
@@ -44,8 +44,8 @@ def _ours(env, keys, actions):
   return jax.jit(jax.vmap(one))(keys, actions)
 
 
-# Swimmer and Reacher opt-in (-m slow) since 2026-12-17 for CI time (about 75 s each of
-# MJX compiles in a child process); the default suite keeps CartPole here and the
+# Swimmer and Reacher opt-in (-m slow: MJX compiles in a child process); the default
+# suite keeps CartPole here and the
 # one-step float32 parity of both MJX tasks (test_envs_parity_f32.py).
 @pytest.mark.parametrize("name", ["cartpole", *(pytest.param(n, marks=pytest.mark.slow) for n in ("reacher", "swimmer"))])
 def test_float64_trajectory_parity(name):

@@ -89,7 +89,7 @@ SIZES_CONFIG = dict(p=6, K_o=5, K_a=4, K_fo=7, K_fa=3, K_efo=8, K_efa=9, K_oo=10
 
 
 def fitted_filters(num_keys, t=200, num_streams=4):
-    """Filters fitted by 2SR (SPEC sec. 3) on the linear-Gaussian system, one per key
+    """Filters fitted by 2SR (docs/method.md#two-stage-regression) on the linear-Gaussian system, one per key
     0..num_keys-1, at SIZES, with held-out feature streams of t steps from each model's q0.
 
     Unlike random_params, whose states collapse to 0 within about ten steps, a fitted

@@ -1,12 +1,12 @@
 """The RFF-PSR on random-policy exploration data of the partially observable CartPole.
 
-SPEC sec. 2-5 and 8: fit (2SR) on random-policy episodes, never stepped past
+docs/method.md#features to #refinement and 8: fit (2SR) on random-policy episodes, never stepped past
 termination; judge on held-out episodes (another key) by
   (a) 1-step and 10-step observation prediction against the training mean,
   (b) a ridge read-out of the masked velocities (x_dot, theta_dot) from the
       filter state against the same read-out from o_t alone,
   (c) BPTT refinement lowering the held-out horizon loss below the 2SR start.
-Holding the last observation constant is printed, not asserted (SPEC sec. 8:
+Holding the last observation constant is printed, not asserted (docs/method.md#metrics:
 the prototype lost to persistence at 1 step too).
 
 Observations are the paper's mask, cart position and pole angle, taken as
@@ -32,19 +32,19 @@ from _helpers import filter_states, ridge_r2  # noqa: E402
 
 MASK = [0, 2]  # the paper's observed coordinates of [x, x_dot, theta, theta_dot]
 VEL = [1, 3]  # the masked velocities
-N_TRAIN, N_TEST = 1000, 400  # random-policy episodes (budget in episodes, SPEC sec. 2)
+N_TRAIN, N_TEST = 1000, 400  # random-policy episodes (budget in episodes, docs/method.md#features)
 K = 10  # fut_len
 # max_bandwidth_rows lowered from 10,000 to 2,000 for test time (the exact percentile
 # over ~5e7 pairs costs seconds per map); max_windows is set from the data below.
 BASE = psr.PSRConfig(p=20, kw=90.0, max_bandwidth_rows=2000)
-# SPEC sec. 5 settings except, for test time: max_epochs capped at 5 (one validation check)
+# docs/method.md#refinement settings except, for test time: max_epochs capped at 5 (one validation check)
 # and refinement on the first N_REFINE usable training episodes (T trimmed to their longest).
 RCFG = psr.RefineConfig(max_epochs=5)
 N_REFINE = 150
 
 
-# Opt-in (-m slow) since 2026-12-17: fitting at 1,000 exploration episodes and the
-# refinement took about 150 s of CI time. The default suite checks the estimator on
+# Opt-in (-m slow): fitting at 1,000 exploration episodes and the refinement take
+# minutes. The default suite checks the estimator on
 # the linear-Gaussian system (test_fit.py::test_model_models_linear_gaussian), that
 # refinement lowers the held-out horizon loss (test_fit.py) and, on CartPole,
 # RPSR-DQN's learning test, which asserts that refinement lowered the held-out error.
@@ -153,7 +153,7 @@ def test_refinement_lowers_heldout_horizon_loss(cp):
     after, _ = psr.horizon_losses(refined, *te)
     b, a_ = float(before.sum() / n.sum()), float(after.sum() / n.sum())
     print(f"\n[CP] refine on {len(use)} usable episodes (T={t_r}) (max_epochs={RCFG.max_epochs}, "
-          f"else SPEC sec. 5): {int(hist.num_epochs)} epochs in {dt:.1f} s (incl. compile), "
+          f"else docs/method.md#refinement): {int(hist.num_epochs)} epochs in {dt:.1f} s (incl. compile), "
           f"val {float(hist.val_init):.4f} -> {float(hist.best_val):.4f}; held-out horizon "
           f"loss/window {b:.5f} -> {a_:.5f} ({(1 - a_ / b):.1%} lower)")
     print("[CP] refine lr per epoch", np.asarray(hist.lr))

@@ -1,4 +1,4 @@
-"""Filter update (SPEC sec. 4): variants, vmap, float64 oracle, properties, fast path."""
+"""Filter update (docs/method.md#filter): variants, vmap, float64 oracle, properties, fast path."""
 
 import os
 import subprocess

@@ -1,4 +1,4 @@
-"""2SR fit (SPEC sec. 2-3), refinement (sec. 5), data validation and model quality."""
+"""2SR fit (docs/method.md#features to #two-stage-regression), refinement (sec. 5), data validation and model quality."""
 
 import os
 import sys
@@ -55,8 +55,8 @@ def test_small_fit_shapes_all_sizes_differ_and_vmap_over_seeds():
     keys = jax.random.split(jax.random.key(0), 2)
     stack = lambda x: jnp.stack([jnp.asarray(x)] * 2)
     args = (keys, stack(obs), stack(act), stack(lengths))
-    # vmap over seeds traces (it is what runs on a GPU); on this CPU jaxlib 0.10.2's
-    # batched LAPACK QR can deadlock its 2-thread pool, so the values come from lax.map.
+    # vmap over seeds traces (it is what runs on a GPU); on the CPU jaxlib 0.10.2's
+    # batched LAPACK QR can deadlock a 2-thread pool, so the values come from lax.map.
     shapes = jax.eval_shape(jax.vmap(one), *args)
     m = jax.jit(lambda *a: jax.lax.map(lambda x: one(*x), a))(*args)
     assert jax.tree.map(lambda s: s.shape, shapes) == jax.tree.map(lambda x: x.shape, m)

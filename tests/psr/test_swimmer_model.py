@@ -1,8 +1,8 @@
 """The RFF-PSR on random-policy exploration data of the partially observable Swimmer.
 
-The companion of test_cartpole_model.py on the second task of SPEC sec. 2:
+The companion of test_cartpole_model.py on the second task of docs/method.md#features:
 the paper's exploration budget (50 random-policy episodes of 500 steps; Swimmer
-never terminates), p = 10 and kw = 95 (SPEC sec. 6 table), and the paper's
+never terminates), p = 10 and kw = 95 (docs/method.md#hyperparameters), and the paper's
 mask: the three angles [0, 1, 2] of gymnasium's observation
 [tip angle, joint 1, joint 2, v_x, v_y, tip angular velocity, joint 1 and 2
 velocities], so the five masked velocities are the read-out targets. Judged on
@@ -12,11 +12,10 @@ velocities], so the five masked velocities are the read-out targets. Judged on
       the same read-out from o_t alone,
   (c) BPTT refinement lowering the held-out horizon loss below the 2SR start.
 Holding the last observation constant and the read-out from [o_t, o_{t-1}]
-(finite differences) are printed for reference, not asserted (SPEC sec. 8).
+(finite differences) are printed for reference, not asserted (docs/method.md#metrics).
 Run with `pytest -s tests/psr/test_swimmer_model.py` to see the figures.
 
-What it showed here (2-core CPU, 2026-12-13; figures of the last run in the
-issue note): the 2SR filter's 1-step MSE is ~0.44 against ~2.93 for the
+What it shows: the 2SR filter's 1-step MSE is ~0.44 against ~2.93 for the
 training mean, but its error grows along the 10-step horizon and passes the
 mean's by step 6, so that over the horizon it is only about level with the
 mean (2.91 vs 2.96 on average, 6.08 vs 2.98 at step 10). Refinement, which
@@ -46,18 +45,18 @@ from rpsr_jax.envs.rollout import random_episodes
 sys.path.insert(0, os.path.dirname(__file__))
 from _helpers import filter_states, ridge_r2  # noqa: E402
 
-# Opt-in (-m slow) since 2026-12-17: fitting the model at the paper's exploration budget
-# took about 170 s of CI time. The default suite checks the same estimator on CartPole
+# Opt-in (-m slow): fitting the model at the paper's exploration budget takes minutes.
+# The default suite checks the same estimator on CartPole
 # (test_cartpole_model.py) and the fit's properties on small data (test_fit.py).
 pytestmark = pytest.mark.slow
 
 MASK = [0, 1, 2]  # the paper's observed angles
 VEL = [3, 4, 5, 6, 7]  # the masked velocities
-N_TRAIN, N_TEST, T = 50, 20, 500  # SPEC sec. 2: 50 episodes of 500 steps
+N_TRAIN, N_TEST, T = 50, 20, 500  # docs/method.md#features: 50 episodes of 500 steps
 K = 10  # fut_len
 # max_bandwidth_rows lowered from 10,000 to 2,000 for test time; max_windows from the data.
 BASE = psr.PSRConfig(p=10, kw=95.0, max_bandwidth_rows=2000)
-RCFG = psr.RefineConfig(max_epochs=5)  # SPEC sec. 5 except the epoch cap (one validation check)
+RCFG = psr.RefineConfig(max_epochs=5)  # docs/method.md#refinement except the epoch cap (one validation check)
 N_REFINE = 20  # refinement on the first 20 training episodes, for test time
 
 

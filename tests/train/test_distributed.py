@@ -211,7 +211,7 @@ def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
 def test_cpu_prepared_run_equals_the_one_device_run(tmp_path):
     """Fewer seeds than devices go over the devices that divide them evenly (with a
     warning): the train.prepare_on=cpu run (2 seeds prepared over 2 of the 8 CPU devices,
-    trained on 1) gives the episodes of the 1-device run (opt-in since 2026-12-17: CI time)."""
+    trained on 1) gives the episodes of the 1-device run (opt-in: suite time)."""
     res = _sharded_runs(tmp_path, ["rpsr2", "cpuprep"])
     assert len(res["rpsr2-cpuprep"]["devices"]) == 1
     assert any("split over 2 of 8 devices" in w for w in res["rpsr2-cpuprep"]["warnings"])
@@ -220,7 +220,7 @@ def test_cpu_prepared_run_equals_the_one_device_run(tmp_path):
 
 @pytest.mark.slow
 def test_sharded_kframes_over_8_devices_equals_unsharded(tmp_path):
-    """DQN-kframes, 8 seeds over 8 devices against 1 (opt-in since 2026-12-16: CI time)."""
+    """DQN-kframes, 8 seeds over 8 devices against 1 (opt-in: suite time)."""
     _sharded_runs(tmp_path, ["kframes8"])
 
 
@@ -234,7 +234,7 @@ _RESUME_ARGS = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_
                 "algo.dqn.buffer_capacity=4000"]
 
 
-# Opt-in (-m slow) since 2026-12-17 for CI time (about 100 s): the default suite kills and
+# Opt-in (-m slow: suite time): the default suite kills and
 # resumes an RPSR-DQN run (test_loop.py::test_sigkill_then_resume_equals_uninterrupted)
 # and checks sharded against unsharded episodes (above).
 @pytest.mark.slow
@@ -262,9 +262,8 @@ def _free_port():
 
 @pytest.mark.slow
 def test_two_processes_write_their_seeds_and_process_0_the_summary(tmp_path):
-    """Two real processes through jax.distributed on localhost against one (opt-in since
-    2026-12-16: about 60 s of CI time, which ran within a second of its 20-minute limit;
-    the seed split it relies on is checked by the pure tests above)."""
+    """Two real processes through jax.distributed on localhost against one (opt-in: suite
+    time; the seed split it relies on is checked by the pure tests above)."""
     args = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=30",
                     "seeds=5", "train.chunk_steps=100", "train.progress=false"]
     port = _free_port()
