@@ -13,8 +13,7 @@ from benchmarks import filter_peers as peers
 from rpsr_jax import psr
 from rpsr_jax.psr import reference as ref
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "psr"))
-from _helpers import SIZES, fitted_filters, random_feats, random_params  # noqa: E402
+from tests.psr._helpers import SIZES, fitted_filters, random_feats, random_params
 
 
 @pytest.fixture(scope="module")
@@ -93,8 +92,7 @@ def test_batched_scan_rejects_bad_block():
 
 
 _SHARDED_SCRIPT = r"""
-import jax, numpy as np, sys
-sys.path.insert(0, %r)
+import jax, numpy as np
 from rpsr_jax import psr
 from benchmarks import filter_peers as peers
 d = np.load(%r)
@@ -130,7 +128,7 @@ def test_sharded_scan_matches_batched_on_4_host_devices(fitted, tmp_path):
     np.savez(path, **arrays)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", _SHARDED_SCRIPT % (root, str(path))], capture_output=True,
+    out = subprocess.run([sys.executable, "-c", _SHARDED_SCRIPT % str(path)], capture_output=True, cwd=root,
                          text=True, timeout=300, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
     assert float(out.stdout.split("SHARDED_OK")[1]) > 0.1

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from rpsr_jax import envs
-from conftest import gym_physics, gym_set_physics, gym_step, make_gym, rel_err
+from tests.envs.conftest import gym_physics, gym_set_physics, gym_step, make_gym, rel_err
 
 TOL = 1e-4
 NUM_STATES = 520

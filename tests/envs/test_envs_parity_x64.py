@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from rpsr_jax import envs
-from conftest import gym_set_physics, gym_step, make_gym, rel_err
+from tests.envs.conftest import gym_set_physics, gym_step, make_gym, rel_err
 
 NUM_SEEDS = 10
 T = 200

@@ -15,8 +15,6 @@ built with obs_mask="full", so the masked velocities are available as targets.
 Run with `pytest -s tests/psr/test_cartpole_model.py` to see the figures.
 """
 
-import os
-import sys
 import time
 
 import jax
@@ -27,8 +25,7 @@ import pytest
 from rpsr_jax import envs, psr
 from rpsr_jax.envs.rollout import random_episodes
 
-sys.path.insert(0, os.path.dirname(__file__))
-from _helpers import filter_states, ridge_r2  # noqa: E402
+from tests.psr._helpers import filter_states, ridge_r2
 
 MASK = [0, 2]  # the paper's observed coordinates of [x, x_dot, theta, theta_dot]
 VEL = [1, 3]  # the masked velocities

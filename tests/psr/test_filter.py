@@ -15,8 +15,7 @@ from jax.experimental import checkify
 from rpsr_jax import psr
 from rpsr_jax.psr import reference as ref
 
-sys.path.insert(0, os.path.dirname(__file__))
-from _helpers import SIZES, fitted_filters, random_feats, random_params, spd_solve_autodiff  # noqa: E402
+from tests.psr._helpers import SIZES, fitted_filters, random_feats, random_params, spd_solve_autodiff
 
 
 class FilterUpdateTest(chex.TestCase):
@@ -105,9 +104,8 @@ def test_scan_float32_vs_float64_reference_200_steps(fitted, key, stream):
 
 
 _X64_SCRIPT = r"""
-import jax, numpy as np, sys
+import jax, numpy as np
 jax.config.update("jax_enable_x64", True)
-sys.path.insert(0, %r)
 from rpsr_jax import psr
 from rpsr_jax.psr import reference as ref
 d = np.load(%r)
@@ -150,8 +148,8 @@ def test_float64_scan_vs_reference_subprocess(fitted, tmp_path):
     path = tmp_path / "fitted.npz"
     np.savez(path, **arrays)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    code = _X64_SCRIPT % (root, str(path))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    code = _X64_SCRIPT % str(path)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=root)
     assert out.returncode == 0, out.stderr[-3000:]
     err = float(out.stdout.split("X64ERR")[1].split()[0])
     scans = int(out.stdout.split("SCANS")[1])
@@ -227,9 +225,8 @@ def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unr
 
 
 _X64_GRAD_SCRIPT = r"""
-import jax, jax.numpy as jnp, numpy as np, sys
+import jax, jax.numpy as jnp, numpy as np
 jax.config.update("jax_enable_x64", True)
-sys.path.insert(0, %r)
 from rpsr_jax import psr
 d, out = np.load(%r), {}
 names = psr.FilterParams._fields[:6]
@@ -289,8 +286,8 @@ def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_p
         arrays.update({f"{i}/reg": _f64(P.reg), f"{i}/q0": _f64(q0), f"{i}/po": _f64(po), f"{i}/pa": _f64(pa)})
     np.savez(tmp_path / "cases.npz", **arrays)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    code = _X64_GRAD_SCRIPT % (root, str(tmp_path / "cases.npz"), str(tmp_path / "grads.npz"))
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    code = _X64_GRAD_SCRIPT % (str(tmp_path / "cases.npz"), str(tmp_path / "grads.npz"))
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=root)
     assert run.returncode == 0, run.stderr[-3000:]
     g64 = np.load(tmp_path / "grads.npz")
     for name in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):

@@ -1,7 +1,5 @@
 """2SR fit (docs/method.md#features to #two-stage-regression), refinement (sec. 5), data validation and model quality."""
 
-import os
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -10,8 +8,7 @@ import pytest
 
 from rpsr_jax import psr
 
-sys.path.insert(0, os.path.dirname(__file__))
-from _helpers import linear_gaussian  # noqa: E402
+from tests.psr._helpers import linear_gaussian
 
 CFG = psr.PSRConfig(p=10, max_bandwidth_rows=2000, max_windows=6000)
 SMALL = psr.PSRConfig(p=4, K_h=5, K_o=6, K_a=3, K_fo=7, K_fa=2, K_efo=8, K_efa=5, K_oo=9,
@@ -216,7 +213,7 @@ def test_refine_prepare_features_in_blocks_are_the_whole_maps(lg):
 
 def test_states_upto_skips_only_states_past_n():
     """The chunked unroll's first n states are the full scan's; the rest are the skipped zeros."""
-    from _helpers import random_feats, random_params
+    from tests.psr._helpers import random_feats, random_params
     from rpsr_jax.psr.filter import filter_scan
     from rpsr_jax.psr.refine import states_upto
 
@@ -255,7 +252,7 @@ def test_prefix_steps_grow_from_chunk_and_end_at_t():
 def test_traj_loss_and_grad_prefix_equals_the_full_unroll():
     """The prefix skip gives one full unroll's loss and gradient for every number of valid
     states, at and around the prefix lengths, and zeros for a trajectory with none."""
-    from _helpers import random_feats, random_params
+    from tests.psr._helpers import random_feats, random_params
     from rpsr_jax.psr.refine import TrajData, Trainable, prefix_steps, traj_loss_and_grad
 
     params, q0 = random_params(4)

@@ -30,8 +30,6 @@ Refinement lowered the held-out horizon loss (feature space) by 43 %. `scale_inp
 tried and was worse (mean R^2 0.05, 10-step 3.07).
 """
 
-import os
-import sys
 import time
 
 import jax
@@ -42,8 +40,7 @@ import pytest
 from rpsr_jax import envs, psr
 from rpsr_jax.envs.rollout import random_episodes
 
-sys.path.insert(0, os.path.dirname(__file__))
-from _helpers import filter_states, ridge_r2  # noqa: E402
+from tests.psr._helpers import filter_states, ridge_r2
 
 # Opt-in (-m slow): fitting the model at the paper's exploration budget takes minutes.
 # The default suite checks the same estimator on CartPole

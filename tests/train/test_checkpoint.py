@@ -205,9 +205,8 @@ def test_bad_arguments(tmp_path):
 def test_sigkill_right_after_save_leaves_a_complete_checkpoint(tmp_path):
     script = textwrap.dedent(
         f"""
-        import os, signal, sys
-        sys.path.insert(0, {str(Path(__file__).parent)!r})
-        from test_checkpoint import make_state
+        import os, signal
+        from tests.train.test_checkpoint import make_state
         from rpsr_jax.train.checkpoint import Checkpointer
         ck = Checkpointer({str(tmp_path)!r}, "h")
         ck.save(5, make_state(4.0), {{"ok": True}})
@@ -215,7 +214,8 @@ def test_sigkill_right_after_save_leaves_a_complete_checkpoint(tmp_path):
         """
     )
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[2])
     assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
     state, step, extra = Checkpointer(tmp_path, "h").restore(make_state())
     assert step == 5 and extra == {"ok": True}

@@ -16,8 +16,7 @@ import pytest
 from rpsr_jax.train import loop
 from rpsr_jax.train.config import from_dict, resolve
 
-sys.path.insert(0, os.path.dirname(__file__))
-from _procs import kill_mid_run  # noqa: E402
+from tests.train._procs import kill_mid_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
