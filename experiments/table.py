@@ -14,7 +14,7 @@ Writes under ``--out`` (default ``results/``): table1.md, table2.md,
 table1.tex, table2.tex, speed.md, claims.md, comparison.json (every number)
 and curves_<task>_episodes.png / curves_<task>_steps.png; prints the
 Markdown tables and claims. The computations live in
-``rpsr_jax.train.compare`` (see its docstring for every definition).
+``rpsr_jax.report.compare`` (see its docstring for every definition).
 
 Exit status: 0 on success, 2 for bad arguments or when no run is found.
 """
@@ -28,7 +28,7 @@ import os
 import sys
 from pathlib import Path
 
-from rpsr_jax.train import compare
+from rpsr_jax.report import compare
 
 EXIT_USAGE = 2
 # Config keys whose differences do not make runs incomparable.

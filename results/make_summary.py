@@ -36,7 +36,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 with contextlib.redirect_stdout(io.StringIO()):  # the MuJoCo stack's import-time notices (warp)
-    from rpsr_jax.train import compare, metrics  # noqa: E402
+    from rpsr_jax.report import compare, metrics  # noqa: E402
 
 README = ROOT / "README.md"
 COMPARISON = ROOT / "results" / "cpu_2026-12-17_tables" / "comparison.json"

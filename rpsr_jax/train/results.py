@@ -28,7 +28,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import os
 import shutil
 from collections.abc import Mapping, Sequence
@@ -38,7 +37,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from rpsr_jax.train import metrics
+from rpsr_jax.report import metrics
+from rpsr_jax.report.metrics import jsonable
 from rpsr_jax.train.config import ExperimentConfig, config_hash, resolve, to_dict
 
 COLUMNS = ("seed", "episode", "return", "length", "env_steps_at_end")
@@ -79,21 +79,6 @@ def _fsync_dir(d: Path) -> None:
 
 def _json(obj: Any) -> str:
     return json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
-
-
-def jsonable(obj: Any) -> Any:
-    """JSON-ready: NaN/inf -> None, NumPy -> Python, tuples -> lists, keys -> str."""
-    if isinstance(obj, Mapping):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def check_run_dir(path: str | os.PathLike, cfg: ExperimentConfig) -> None:
@@ -314,7 +299,7 @@ class RunDir:
 
     def plot(self) -> list[Path]:
         """Writes curves_episodes.png and curves_steps.png."""
-        from rpsr_jax.train import plots  # matplotlib only when plotting
+        from rpsr_jax.report import plots  # matplotlib only when plotting
 
         eps = self.read_episodes()
         return plots.plot_learning_curves(

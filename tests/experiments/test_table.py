@@ -1,4 +1,4 @@
-"""Tests for experiments/table.py and rpsr_jax/train/compare.py.
+"""Tests for experiments/table.py and rpsr_jax/report/compare.py.
 
 Synthetic run directories (config.json, episodes.csv, summary.json in the
 format of rpsr_jax/train/results.py) with known returns; the expected
@@ -17,7 +17,7 @@ import pytest
 from scipy import stats
 
 from experiments import table
-from rpsr_jax.train import compare
+from rpsr_jax.report import compare
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -1,4 +1,4 @@
-"""Tests for rpsr_jax.train.results (run directory) and rpsr_jax.train.plots."""
+"""Tests for rpsr_jax.train.results (run directory) and rpsr_jax.report.plots."""
 
 import json
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
-from rpsr_jax.train import metrics
+from rpsr_jax.report import metrics
 from rpsr_jax.train.config import ExperimentConfig, config_hash, from_dict, resolve
 from rpsr_jax.train.results import COLUMNS, RunDir, RunDirError, check_run_dir, format_table
 
@@ -157,7 +157,7 @@ def test_summarize_without_episodes_raises(tmp_path):
 
 
 def test_plot_curves_by_steps_interpolates_with_nan_outside():
-    from rpsr_jax.train import plots
+    from rpsr_jax.report import plots
 
     x, c = plots.curves_by_steps({0: np.array([1.0, 3.0]), 1: np.array([5.0, 5.0, 5.0])},
                                  {0: np.array([10, 20]), 1: np.array([10, 30, 40])}, smooth=1, points=4)

@@ -1,4 +1,4 @@
-"""Tests for rpsr_jax.train.metrics on hand-computable cases."""
+"""Tests for rpsr_jax.report.metrics on hand-computable cases."""
 
 import json
 import math
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rpsr_jax.train import metrics as M
+from rpsr_jax.report import metrics as M
 
 
 def test_best_and_last25():

@@ -14,7 +14,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from rpsr_jax.train import metrics
+from rpsr_jax.report import metrics
 
 SMOOTH = metrics.LAST_K  # running-mean window of the plotted curves
 

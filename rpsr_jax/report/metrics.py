@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy import stats
@@ -120,7 +120,7 @@ class MeanCI(NamedTuple):
     n: int
 
     def as_dict(self) -> dict[str, float | int]:
-        return {k: _jsonable(v) for k, v in self._asdict().items()}
+        return {k: jsonable(v) for k, v in self._asdict().items()}
 
     def __str__(self) -> str:
         if math.isnan(self.half_width):
@@ -231,10 +231,19 @@ def summarize(
     }
 
 
-def _jsonable(v: float | int) -> float | int | None:
-    if isinstance(v, float) and math.isnan(v):
+def jsonable(obj: Any) -> Any:
+    """JSON-ready: NaN/inf -> None, NumPy -> Python, tuples -> lists, keys -> str."""
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
         return None
-    return v
+    return obj
 
 
 __all__ = [
@@ -246,6 +255,7 @@ __all__ = [
     "best_reward",
     "best_running_mean",
     "episodes_to_reach",
+    "jsonable",
     "last_k_mean",
     "mean_ci",
     "running_mean",

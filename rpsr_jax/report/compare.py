@@ -5,7 +5,7 @@ CLI ``python -m experiments.table`` only reads run directories and writes
 what these functions return. NumPy/SciPy on the host, no JAX.
 
 Definitions (all per seed, then mean and two-sided 95 % Student-t CI across
-seeds with :func:`rpsr_jax.train.metrics.mean_ci`):
+seeds with :func:`rpsr_jax.report.metrics.mean_ci`):
 
 * Table 1, best reward: the largest single-episode return of the run.
 * Table 2, mean reward: the mean return of the last 25 episodes.
@@ -38,8 +38,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from rpsr_jax.train import metrics, plots
-from rpsr_jax.train.results import jsonable
+from rpsr_jax.report import metrics, plots
+from rpsr_jax.report.metrics import jsonable
 
 ALGO_ORDER = ("rpsr_dqn", "drqn", "dqn_1frame", "dqn_kframes", "dqn_full", "rpsp")
 TASK_ORDER = ("cartpole", "swimmer", "reacher")
