@@ -1,28 +1,12 @@
-# Top-level experiment config. The composed config is converted with
-# rpsr_jax.train.config.from_dict, which validates every value.
+# The primary config of `python -m experiments.run`: the schema and the config groups it selects.
+# Every option's type, default and allowed values are in the schema (rpsr_jax/train/config.py,
+# registered in Hydra's ConfigStore by experiments.run); docs/configuration.md lists them.
 defaults:
-  - env: cartpole
-  - algo: rpsr_dqn
+  - experiment      # rpsr_jax.train.config.ExperimentConfig
+  - env: cartpole   # a task: env=<name>
+  - algo: rpsr_dqn  # an algorithm, each its own config group: algo=<name>
   - _self_
   - override hydra/job_logging: none   # leave logging alone, write no log file
-
-train:
-  episodes: null         # per seed; null = task default
-  chunk_steps: 1000
-  checkpoint_every: 10
-  progress: true
-  devices: null          # devices the seeds are split over (must divide seeds); null = as many as divide them
-  prepare_on: default    # default | cpu: exploration, fit and refinement on the host CPU devices, then train
-  cpu_devices: null      # JAX CPU devices made of the host's cores; null = one per core unless XLA_FLAGS / JAX_NUM_CPU_DEVICES chose
-  dry_run: false         # compile, print the compile time and the estimated peak memory, stop (writes nothing)
-  memory_check: true     # stop before any work if the estimated peak memory exceeds what is available
-
-seeds: 4               # 4 seeds split evenly over 1, 2 or 4 cores (one CPU device each: train.cpu_devices)
-seed: 0
-budget: cpu              # cpu: small CartPole budgets for a run of a few minutes on a 2-core CPU; paper: the SPEC budgets
-run_dir: null            # null = runs/<env>-<algo>-<timestamp>
-resume: false
-overwrite: false
 
 hydra:
   job:
@@ -34,3 +18,30 @@ hydra:
     # --multirun: one subdir per job under run_dir (or runs/multirun-<time>).
     dir: ${rpsr_or:${run_dir},runs/multirun-${now:%Y%m%d-%H%M%S}}
     subdir: ${hydra.job.num}-${env.name}-${algo.name}
+  help:
+    app_name: experiments.run
+    header: |-
+      ${hydra.help.app_name}: train an agent (RPSR-DQN or a baseline) on a partially observable task.
+
+      Every option, with its type, default, per-task default and allowed values: docs/configuration.md
+
+          python -m experiments.run                          # RPSR-DQN, partially observable CartPole
+          python -m experiments.run env=reacher seeds=8 budget=paper
+          python -m experiments.run algo=dqn_kframes algo.kframes.k=2
+          python -m experiments.run run_dir=runs/x resume=true
+    footer: |-
+      Powered by Hydra (https://hydra.cc); --hydra-help shows Hydra's own options.
+    template: |-
+      ${hydra.help.header}
+
+      == Configuration groups ==
+      Select one option of each (group=option):
+
+      $APP_CONFIG_GROUPS
+
+      == Config ==
+      The composed config (override any value: key=value; reference: docs/configuration.md):
+
+      $CONFIG
+
+      ${hydra.help.footer}

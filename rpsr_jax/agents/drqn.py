@@ -1,9 +1,9 @@
-"""DRQN (Hausknecht and Stone 2015, "Deep Recurrent Q-Learning for POMDPs"; SPEC section 9).
+"""DRQN (Hausknecht and Stone 2015, "Deep Recurrent Q-Learning for POMDPs"; docs/method.md#baselines).
 
-The task's DQN (SPEC section 6) with its first fully connected layer replaced
+The task's DQN (docs/method.md#q-learning) with its first fully connected layer replaced
 by an LSTM of the same width. Input at step ``t``: the masked observation
 ``o_t`` and, with ``prev_action`` (default), the control vector ``a_t`` that
-produced it (0 at an episode's first observation; SPEC section 2's indexing),
+produced it (0 at an episode's first observation; the indexing of docs/method.md#features),
 so the LSTM sees what the filter of RPSR-DQN sees.
 
 Acting: one LSTM carry per environment, carried across steps and set to zero
@@ -68,7 +68,7 @@ def zero_carry(size: int, dtype=jnp.float32) -> Carry:
 
 
 class SeqStep(NamedTuple):
-    """One stored env step of one stream (SPEC section 2's indexing)."""
+    """One stored env step of one stream (the indexing of docs/method.md#features)."""
 
     x: jnp.ndarray  # [d] network input at t (o_t and the control that produced it)
     a: jnp.ndarray  # [] int32 action taken at t
@@ -287,13 +287,6 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
     return Agent(init=init, step=step, q_values=q_values)
 
 
-def drqn_hyper(cfg) -> DRQNHyper:
-    """DRQN's settings of a resolved ``ExperimentConfig``."""
-    a = cfg.algo
-    return DRQNHyper(seq_len=int(a.drqn_seq_len), burn_in=int(a.drqn_burn_in), prev_action=bool(a.drqn_prev_action))
-
-
-def agent_factory(cfg):
+def agent_factory(dh: DRQNHyper = DRQNHyper()):
     """``AlgoSpec.agent_factory`` for DRQN: the encoder argument is unused (raw observations)."""
-    dh = drqn_hyper(cfg)
     return lambda venv, encoder, hp: make_agent(venv, hp, dh)

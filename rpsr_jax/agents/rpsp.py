@@ -1,4 +1,4 @@
-"""RPSP (Hefny et al. 2018, "Recurrent Predictive State Policy Networks"; SPEC section 9).
+"""RPSP (Hefny et al. 2018, "Recurrent Predictive State Policy Networks"; docs/method.md#baselines).
 
 The RPSR filter of RPSR-DQN, prepared the same way (explore, two-stage
 regression, optional BPTT refinement: ``rpsr_dqn.make``'s ``prepare``), is
@@ -21,7 +21,7 @@ segment (re-run from the segment's first state, held fixed: truncated BPTT)::
   segment's end and at time-limit truncations, not at terminations;
 * ``L_v = mean_t (G_t - V(q_t))^2``, trains ``V`` only (no gradient into the
   filter: unnormalised returns would swamp the other two terms);
-* ``L_pred``: the filter's horizon prediction loss (SPEC section 5), the sum
+* ``L_pred``: the filter's horizon prediction loss (docs/method.md#refinement), the sum
   of squared errors of ``kron(q_t, phi_fa(a_{t..t+k-1})) W_h`` against the
   next ``k`` observations, for every window of the segment inside one
   episode, averaged over windows. ``pred_weight`` defaults to 1: both terms
@@ -145,7 +145,7 @@ def returns_to_go(r, done, terminal, boot_trunc, boot_end, gamma: float):
 
 
 def horizon_loss(model, qs, ctrl, o_next, done, fut_len: int):
-    """SPEC section 5's horizon loss over the windows of one stream's segment inside one episode.
+    """The horizon loss (docs/method.md#refinement) over the windows of one stream's segment inside one episode.
 
     Args:
         qs: ``[K, p]`` pre-states (``qs[t]`` has seen everything before ``a_t``).
@@ -176,7 +176,7 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
     num_envs = int(venv.num_envs)
     K = int(rh.rollout_len)
     if K < fut_len:
-        raise ValueError(f"algo.rpsp_rollout_len must be >= algo.psr.fut_len ({fut_len}), got {K}")
+        raise ValueError(f"RPSPHyper.rollout_len must be >= fut_len ({fut_len}), got {K}")
     policy = MLPHead(tuple(hp.hidden), n_actions)
     value = MLPHead(tuple(hp.hidden), 1)
     pv_opt = optax.adam(hp.lr)
@@ -297,15 +297,11 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
     return agent, joint_loss
 
 
-def rpsp_hyper(cfg) -> RPSPHyper:
-    a = cfg.algo
-    return RPSPHyper(rollout_len=int(a.rpsp_rollout_len), pred_weight=float(a.rpsp_pred_weight),
-                     filter_lr=float(a.rpsp_filter_lr))
-
-
-def make(cfg, env):
-    """``(encoder, prepare, agent_factory)`` for ``algorithms.AlgoSpec``: RPSR-DQN's prepare, RPSP's agent."""
-    encoder, prepare = rpsr_dqn.make(cfg, env)
-    rh = rpsp_hyper(cfg)
-    fut_len = int(cfg.algo.psr.fut_len)
+def make(env, fit: psr.PSRConfig, refine: psr.RefineConfig | None, rh: RPSPHyper = RPSPHyper(), *,
+         explore_episodes: int, explore_max_len: int):
+    """``(encoder, prepare, agent_factory)`` for ``algorithms.AlgoSpec``: RPSR-DQN's prepare
+    (``rpsr_dqn.make``, the same arguments), RPSP's agent with ``rh``."""
+    encoder, prepare = rpsr_dqn.make(env, fit, refine, explore_episodes=explore_episodes,
+                                     explore_max_len=explore_max_len)
+    fut_len = int(fit.fut_len)
     return encoder, prepare, lambda venv, encoder, hp: make_agent(venv, hp, rh, fut_len)[0]

@@ -1,12 +1,12 @@
-"""RPSR-DQN (the paper's Algorithm 1, SPEC sections 1 and 6): explore, fit, refine, then DQN.
+"""RPSR-DQN (the paper's Algorithm 1; docs/method.md#pipeline, #q-learning): explore, fit, refine, then DQN.
 
 Per seed, all under ``vmap`` by the caller:
 
 1. explore: ``explore_episodes`` random-policy episodes of at most
    ``explore_max_len`` observations (the task's training time limit does not
-   apply: SPEC sec. 6), never stepped past termination; the budget
+   apply: docs/method.md#hyperparameters), never stepped past termination; the budget
    is stated in episodes, and the usable windows they give are counted and
-   reported (SPEC section 2);
+   reported (docs/method.md#features);
 2. fit: RFF + PCA features and the two-stage regression (``rpsr_jax.psr.fit``);
 3. refine: BPTT of the horizon loss (``rpsr_jax.psr.refine``), optional;
 4. the DQN then acts on the frozen filter's state (``encoders.psr_encoder``).
@@ -25,47 +25,21 @@ from rpsr_jax.agents.encoders import psr_encoder
 from rpsr_jax.envs.rollout import random_episodes
 
 # Rows of window data kept for the fit when the padded batch is much larger
-# than the windows it holds (random CartPole episodes are short: SPEC section 2).
+# than the windows it holds (random CartPole episodes are short: docs/method.md#features).
 _COMPACT_ROWS = 16384
 _COMPACT_ABOVE = 32768
 
 
-def psr_config(cfg) -> psr.PSRConfig:
-    """The PSR fit settings of a resolved ``ExperimentConfig``."""
-    pc = cfg.algo.psr
-    n, t = int(pc.explore_episodes), int(pc.explore_max_len)
-    slots = n * max(t - pc.past_len - pc.fut_len, 0)
-    return psr.PSRConfig(
-        p=int(pc.p),
-        past_len=int(pc.past_len),
-        fut_len=int(pc.fut_len),
-        num_rff=int(pc.num_rff),
-        kw=float(pc.kw),
-        reg=float(pc.reg),
-        scale_inputs=bool(pc.scale_inputs),
-        block_rows=int(pc.block_rows),
-        max_windows=_COMPACT_ROWS if slots > _COMPACT_ABOVE else None,
-    )
+def max_windows(explore_episodes: int, explore_max_len: int, past_len: int, fut_len: int) -> int | None:
+    """``psr.PSRConfig.max_windows`` for this exploration: the rows of window data the fit keeps
+    when the padded batch is much larger than the windows it holds, else None (all of them)."""
+    slots = explore_episodes * max(explore_max_len - past_len - fut_len, 0)
+    return _COMPACT_ROWS if slots > _COMPACT_ABOVE else None
 
 
-def refine_config(cfg) -> psr.RefineConfig:
-    """The refinement settings; the skip of padding by where the preparation runs.
-
-    Seeds are ``lax.map``-ped on the CPU (``train.loop.over_seeds``), where
-    skipping padding is real (RefineConfig's default chunk and growth), and
-    ``vmap``-ped on an accelerator, where any skip becomes a select that runs
-    every branch: there one scan over all steps (``chunk=0``: no skip, no
-    per-chunk overhead; ``psr.RefineConfig``).
-    """
-    pc = cfg.algo.psr
-    on_cpu = cfg.train.prepare_on == "cpu" or jax.default_backend() == "cpu"
-    skip = {} if on_cpu else dict(chunk=0)
-    return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs),
-                            block_rows=int(pc.block_rows), **skip)
-
-
-def num_eval_episodes(cfg) -> int:
-    return max(20, int(cfg.algo.psr.explore_episodes) // 10)
+def num_eval_episodes(explore_episodes: int) -> int:
+    """Held-out random-policy episodes the filter's prediction errors are measured on."""
+    return max(20, int(explore_episodes) // 10)
 
 
 def usable_windows(lengths: jnp.ndarray, past_len: int, fut_len: int) -> jnp.ndarray:
@@ -127,20 +101,23 @@ def prediction_errors(model: psr.RPSRModel, obs, act, lengths) -> dict:
     }
 
 
-def make(cfg, env):
-    """``(encoder, prepare)`` for RPSR-DQN on ``env`` from a resolved config.
+def make(env, fit: psr.PSRConfig, refine: psr.RefineConfig | None, *, explore_episodes: int,
+         explore_max_len: int):
+    """``(encoder, prepare)`` for RPSR-DQN on ``env``.
+
+    Args:
+      fit: the PSR fit (``psr.fit``); refine: the BPTT refinement (``psr.refine``), None for none.
+      explore_episodes, explore_max_len: the random-policy exploration the fit is made on.
 
     ``prepare(key) -> (model, report)`` for one seed; ``report`` holds the
     exploration counts and the prediction errors before/after refinement.
     """
-    pc = cfg.algo.psr
-    fit_cfg = psr_config(cfg)
-    ref_cfg = refine_config(cfg)
-    n_explore, max_len = int(pc.explore_episodes), int(pc.explore_max_len)
-    n_eval = num_eval_episodes(cfg)
+    fit_cfg, ref_cfg = fit, refine
+    n_explore, max_len = int(explore_episodes), int(explore_max_len)
+    n_eval = num_eval_episodes(n_explore)
     # Exploration episodes last up to explore_max_len observations whatever the
-    # training time limit (SPEC sec. 6: Reacher explored 50 x 500, its limit of
-    # 50 lifted); they still end at termination (SPEC sec. 2).
+    # training time limit (docs/method.md#hyperparameters: Reacher explored 50 x 500, its
+    # limit of 50 lifted); they still end at termination (docs/method.md#features).
     explore_env = env.without_time_limit()
 
     def prepare(key):
@@ -155,7 +132,7 @@ def make(cfg, env):
             "usable_episodes": jnp.sum(data.lengths >= fit_cfg.past_len + fit_cfg.fut_len + 1),
             "before_refine": prediction_errors(model, held.obs, held.act, held.lengths),
         }
-        if pc.refine:
+        if ref_cfg is not None:
             model, hist = psr.refine(model, data.obs, data.act, data.lengths, ref_cfg)
             report["after_refine"] = prediction_errors(model, held.obs, held.act, held.lengths)
             report["refine_epochs"] = hist.num_epochs

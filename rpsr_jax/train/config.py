@@ -1,10 +1,20 @@
-"""Typed, frozen experiment configuration (SPEC sections 6 and 7).
+"""The experiment configuration: Hydra structured configs (every option: docs/configuration.md).
 
-Every config is a frozen dataclass validated once in ``__post_init__``; a bad
-value raises ``ValueError`` naming the dotted field, the value and what is
-allowed (STYLE habit 9). Fields left ``None`` mean "the task's default" and
-are filled by :func:`resolve` from the single table :data:`TASK_DEFAULTS`
-(SPEC section 6 table).
+Each part of the config is an immutable dataclass, its fields' defaults the only
+defaults there are, each field's ``metadata`` its one-line help and allowed
+range. OmegaConf checks the types and the keys: Hydra when it composes the
+command line's config (the schemas are registered in its ConfigStore by
+:func:`register_configs`), :func:`from_dict` for a plain dict. ``__post_init__``
+checks the values' ranges, so a bad value raises ``ValueError`` naming the
+dotted field, the value and what is allowed, however the config was made.
+
+The algorithms are listed once, in :data:`ALGORITHMS`: each has its own config
+group (``algo=<name>``, its schema a subclass of :class:`AlgoConfig` holding
+only the settings that algorithm reads), the function that builds it and
+whether it sees the full observation.
+
+Fields left ``None`` mean "the task's default" and are filled by :func:`resolve`
+from the per-task table :data:`TASK_DEFAULTS` (docs/method.md#hyperparameters).
 
 Typical use::
 
@@ -15,28 +25,31 @@ Typical use::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
+import re
 import types
-from collections.abc import Mapping
-from typing import Any
+import typing
+from collections.abc import Callable, Mapping
+from typing import Any, NamedTuple, Optional, Tuple
 
-try:  # The env package owns the list of task names once it exists.
-    from rpsr_jax.envs import ENV_NAMES as _ENV_NAMES  # type: ignore[attr-defined]
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
-    ENV_NAMES: tuple[str, ...] = tuple(_ENV_NAMES)
-except ImportError:  # pragma: no cover - depends on the env package's progress
-    ENV_NAMES = ("cartpole", "swimmer", "reacher")
+from rpsr_jax.envs import ACTION_PRESETS, ENV_NAMES
+from rpsr_jax.train import algorithms as _builders
 
-# Algorithms the CLI may name; each baseline adds its name here.
-ALGO_NAMES: tuple[str, ...] = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full", "drqn", "rpsp")
-
+ENV_NAMES: tuple[str, ...] = tuple(ENV_NAMES)
 OBS_MASKS = ("paper", "full")
-ACTION_SETS = ("paper", "authors")
+ACTION_SETS: tuple[str, ...] = tuple(ACTION_PRESETS)
+BUDGETS = ("cpu", "paper")
+PREPARE_ON = ("default", "cpu")
 
 # The one table of task defaults: dotted field -> value, per task. Every
-# ``None`` field of a config is filled from here by ``resolve``.
+# ``None`` field of a config is filled from here by ``resolve`` (fields the
+# algorithm's config does not have are skipped).
 TASK_DEFAULTS: Mapping[str, Mapping[str, Any]] = types.MappingProxyType(
     {
         "cartpole": types.MappingProxyType(
@@ -44,7 +57,7 @@ TASK_DEFAULTS: Mapping[str, Mapping[str, Any]] = types.MappingProxyType(
                 "env.max_steps": 200,
                 "algo.psr.p": 20,
                 "algo.psr.kw": 90.0,
-                # SPEC sec. 2: random CartPole episodes last ~24.5 steps, so
+                # docs/method.md#features: random CartPole episodes last ~24.5 steps, so
                 # 1000 episodes (~7,500 windows) rather than the authors' 100.
                 "algo.psr.explore_episodes": 1000,
                 "algo.psr.explore_max_len": 200,
@@ -92,9 +105,6 @@ TASK_DEFAULTS: Mapping[str, Mapping[str, Any]] = types.MappingProxyType(
     }
 )
 
-BUDGETS = ("cpu", "paper")
-PREPARE_ON = ("default", "cpu")
-
 # budget="cpu" (the CLI's no-argument run): smaller budgets for the tasks a
 # 2-core CPU can train in a few minutes; a task absent here keeps the paper's
 # budget. Applied before TASK_DEFAULTS, to fields left None only.
@@ -121,355 +131,587 @@ BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingPr
 # a run can be resumed from another directory, with progress bars off, or on
 # other devices (train.devices, train.cpu_devices, train.prepare_on: where the work runs).
 _HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices", "train.cpu_devices",
-                  "train.dry_run", "train.memory_check",
-                  "train.prepare_on")
+                  "train.dry_run", "train.memory_check", "train.prepare_on")
 
 
 # --------------------------------------------------------------------------
-# Validation helpers. Each returns the (possibly normalised) value.
+# Fields: the default, a one-line help and the allowed range, checked by
+# ``_Checked.__post_init__`` (OmegaConf has checked the type already where
+# the config came through it; a directly constructed one gets the same message).
 
 
-def _fail(path: str, value: Any, allowed: str) -> None:
-    raise ValueError(f"{path} must be {allowed}, got {value!r}")
+def _f(default: Any = None, *, help: str = "", lo: float | None = None, hi: float | None = None,
+       lo_open: bool = False, choices: Callable[[], tuple[str, ...]] | None = None,
+       allowed: str | None = None, type_doc: str | None = None, factory: Callable[[], Any] | None = None) -> Any:
+    """A dataclass field with its help and range in ``metadata``.
+
+    ``lo``/``hi``: numeric bounds (``lo_open``: ``> lo``); ``choices``: returns
+    the allowed strings (looked up when checked); ``allowed``: the text of a
+    range checked by the class itself (cross-field or structural checks); ``type_doc``: the type
+    as the docs say it, where the annotation cannot (``Any``).
+    """
+    meta = {"help": help, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "allowed": allowed,
+            "type": type_doc}
+    if factory is not None:
+        return dataclasses.field(default_factory=factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
 
 
 def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def _int(path: str, v: Any, lo: int | None = None, optional: bool = False) -> int | None:
-    allowed = "an int" + (f" >= {lo}" if lo is not None else "") + (" or None" if optional else "")
-    if v is None:
-        if optional:
-            return None
-        _fail(path, v, allowed)
-    if not _is_int(v) or (lo is not None and v < lo):
-        _fail(path, v, allowed)
-    return int(v)
+def _kind(annotation: Any) -> tuple[Any, bool]:
+    """``(base type, optional)`` of a field's annotation."""
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is typing.Union and type(None) in args:
+        (base,) = [a for a in args if a is not type(None)]
+        return base, True
+    return annotation, False
 
 
-def _float(
-    path: str,
-    v: Any,
-    lo: float | None = None,
-    hi: float | None = None,
-    lo_open: bool = False,
-    optional: bool = False,
-) -> float | None:
-    parts = []
-    if lo is not None:
-        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
-    if hi is not None:
-        parts.append(f"<= {hi:g}")
-    allowed = "a finite float" + (" " + " and ".join(parts) if parts else "")
-    allowed += " or None" if optional else ""
-    if v is None:
-        if optional:
-            return None
-        _fail(path, v, allowed)
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        _fail(path, v, allowed)
-    f = float(v)
-    if not math.isfinite(f):
-        _fail(path, v, allowed)
-    if lo is not None and (f <= lo if lo_open else f < lo):
-        _fail(path, v, allowed)
-    if hi is not None and f > hi:
-        _fail(path, v, allowed)
-    return f
+@functools.lru_cache(maxsize=None)
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
 
 
-def _bool(path: str, v: Any) -> bool:
-    if not isinstance(v, bool):
-        _fail(path, v, "a bool (true or false)")
-    return v
+@functools.lru_cache(maxsize=None)
+def _fields(cls: type) -> dict[str, dataclasses.Field]:
+    return {f.name: f for f in dataclasses.fields(cls)}
 
 
-def _choice(path: str, v: Any, choices: tuple[str, ...]) -> str:
-    if not isinstance(v, str) or v not in choices:
-        _fail(path, v, f"one of {list(choices)}")
-    return v
+def allowed(cls: type, name: str) -> str:
+    """What ``cls``'s field ``name`` allows, in words (as error messages and docs say it)."""
+    m = _fields(cls)[name].metadata
+    base, optional = _kind(_hints(cls)[name])
+    if m.get("allowed"):
+        return m["allowed"]  # the whole text, None included where allowed
+    if m.get("choices"):
+        text = f"one of {list(m['choices']())}"
+    elif base is bool:
+        text = "a bool (true or false)"
+    elif base is int:
+        text = "an int" + (f" >= {m['lo']}" if m.get("lo") is not None else "")
+    elif base is float:
+        parts = []
+        if m.get("lo") is not None:
+            parts.append(f"{'>' if m['lo_open'] else '>='} {m['lo']:g}")
+        if m.get("hi") is not None:
+            parts.append(f"<= {m['hi']:g}")
+        text = "a finite float" + (" " + " and ".join(parts) if parts else "")
+    elif typing.get_origin(base) is tuple:
+        text = f"a non-empty list of ints >= {m.get('lo', 1)}"
+    elif base is str:
+        text = "a non-empty string"
+    else:
+        text = f"a {getattr(base, '__name__', base)}"
+    return text + (" or None" if optional else "")
 
 
-def _int_tuple(path: str, v: Any, lo: int, optional: bool = False) -> tuple[int, ...] | None:
-    allowed = f"a non-empty list of ints >= {lo}" + (" or None" if optional else "")
-    if v is None:
-        if optional:
-            return None
-        _fail(path, v, allowed)
-    if isinstance(v, (str, bytes)) or not isinstance(v, (list, tuple)) or not v:
-        _fail(path, v, allowed)
-    if not all(_is_int(x) and x >= lo for x in v):
-        _fail(path, v, allowed)
-    return tuple(int(x) for x in v)
+def _check(cls: type, path: str, name: str, v: Any) -> Any:
+    """``v`` for ``cls``'s field ``name`` (at dotted ``path``), normalised; ValueError if out of range."""
+    m = _fields(cls)[name].metadata
+    base, optional = _kind(_hints(cls)[name])
+    if v is None and optional:
+        return None
+    ok, out = False, v
+    if m.get("choices"):
+        ok = isinstance(v, str) and v in m["choices"]()
+    elif base is bool:
+        ok = isinstance(v, bool)
+    elif base is int:
+        ok = _is_int(v) and (m.get("lo") is None or v >= m["lo"])
+    elif base is float:
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out = float(v)
+            lo, hi = m.get("lo"), m.get("hi")
+            ok = (lo is None or (out > lo if m["lo_open"] else out >= lo)) and (hi is None or out <= hi)
+    elif typing.get_origin(base) is tuple:
+        lo = m.get("lo", 1)
+        ok = (isinstance(v, (list, tuple)) and len(v) > 0 and all(_is_int(x) and x >= lo for x in v))
+        out = tuple(int(x) for x in v) if ok else v
+    elif base is str:
+        ok = isinstance(v, str) and len(v) > 0
+    else:
+        return v  # Any-typed fields: checked by the class
+    if not ok:
+        raise ValueError(f"{path} must be {allowed(cls, name)}, got {v!r}")
+    return out
 
 
-def _set(obj: Any, name: str, value: Any) -> None:
-    object.__setattr__(obj, name, value)  # normalise a frozen field
+class _Checked:
+    """Checks every field's range after construction (each class's ``_PATH``: where it is in the
+    config), then freezes the instance.
 
-
-# --------------------------------------------------------------------------
-# The configs. ``_PATH`` is where each lives in ExperimentConfig, so errors
-# carry the full dotted name.
-
-
-@dataclasses.dataclass(frozen=True)
-class EnvConfig:
-    """The partially observable task (SPEC sec. 7).
-
-    Attributes:
-      name: task name, one of ``ENV_NAMES``.
-      obs_mask: "paper" (velocities removed), "full", or explicit indices
-        into the full observation (range checked by the env).
-      actions: "paper" (15-value grid per actuator) or "authors" preset.
-      max_steps: episode length limit; None = task default.
-      num_envs: parallel envs per seed.
-    """
-
-    _PATH = "env"
-
-    name: str = "cartpole"
-    obs_mask: str | tuple[int, ...] = "paper"
-    actions: str = "paper"
-    max_steps: int | None = None
-    num_envs: int = 1
-
-    def __post_init__(self) -> None:
-        p = self._PATH
-        _choice(f"{p}.name", self.name, ENV_NAMES)
-        if isinstance(self.obs_mask, str):
-            _choice(f"{p}.obs_mask", self.obs_mask, OBS_MASKS)
-        else:
-            m = self.obs_mask
-            ok = (
-                isinstance(m, (list, tuple))
-                and len(m) > 0
-                and all(_is_int(x) and x >= 0 for x in m)
-                and len(set(m)) == len(m)
-            )
-            if not ok:
-                _fail(
-                    f"{p}.obs_mask",
-                    m,
-                    f"one of {list(OBS_MASKS)} or a non-empty list of distinct ints >= 0",
-                )
-            _set(self, "obs_mask", tuple(int(x) for x in m))
-        _choice(f"{p}.actions", self.actions, ACTION_SETS)
-        _int(f"{p}.max_steps", self.max_steps, 1, optional=True)
-        _int(f"{p}.num_envs", self.num_envs, 1)
-
-
-@dataclasses.dataclass(frozen=True)
-class PSRConfigSpec:
-    """The predictive state filter: features, 2SR and BPTT (SPEC secs. 2-5).
-
-    None fields take the task default of ``TASK_DEFAULTS``.
-    """
-
-    _PATH = "algo.psr"
-
-    p: int | None = None
-    kw: float | None = None
-    past_len: int = 10
-    fut_len: int = 10
-    num_rff: int = 1000
-    reg: float = 0.01
-    scale_inputs: bool = False
-    explore_episodes: int | None = None
-    explore_max_len: int | None = None
-    refine: bool = True
-    refine_epochs: int | None = None  # None = task default (100)
-    refine_lr: float = 1e-4
-    # Rows each stage of the fit and of refinement's feature precomputation holds at once:
-    # sets the preparation's memory (not its results, beyond float32 rounding).
-    block_rows: int = 1024
-
-    def __post_init__(self) -> None:
-        p = self._PATH
-        _int(f"{p}.p", self.p, 1, optional=True)
-        _set(self, "kw", _float(f"{p}.kw", self.kw, 0.0, 100.0, lo_open=True, optional=True))
-        _int(f"{p}.past_len", self.past_len, 1)
-        _int(f"{p}.fut_len", self.fut_len, 1)
-        _int(f"{p}.num_rff", self.num_rff, 1)
-        _set(self, "reg", _float(f"{p}.reg", self.reg, 0.0, lo_open=True))
-        _bool(f"{p}.scale_inputs", self.scale_inputs)
-        _int(f"{p}.explore_episodes", self.explore_episodes, 1, optional=True)
-        # SPEC sec. 2: an episode shorter than L + k + 1 gives no window.
-        min_len = self.past_len + self.fut_len + 1
-        _int(f"{p}.explore_max_len", self.explore_max_len, min_len, optional=True)
-        _bool(f"{p}.refine", self.refine)
-        # refinement validates every 5 epochs and returns the best-validated parameters:
-        # fewer epochs than that would silently change nothing.
-        _int(f"{p}.refine_epochs", self.refine_epochs, 5, optional=True)
-        _set(self, "refine_lr", _float(f"{p}.refine_lr", self.refine_lr, 0.0, lo_open=True))
-        _int(f"{p}.block_rows", self.block_rows, 1)
-
-
-@dataclasses.dataclass(frozen=True)
-class DQNConfig:
-    """The DQN on filter states (SPEC sec. 6). None fields: task default."""
-
-    _PATH = "algo.dqn"
-
-    hidden: tuple[int, ...] | None = None
-    lr: float | None = None
-    eps_min: float | None = None
-    batch_size: int | None = None
-    eps_decay_updates: int | None = None  # None = task default (100,000)
-    buffer_capacity: int = 50_000
-    target_sync: int = 1001
-    learning_starts_episodes: int = 50
-    gamma: float = 0.99
-    replay_ratio: int = 1
-
-    def __post_init__(self) -> None:
-        p = self._PATH
-        _set(self, "hidden", _int_tuple(f"{p}.hidden", self.hidden, 1, optional=True))
-        _set(self, "lr", _float(f"{p}.lr", self.lr, 0.0, lo_open=True, optional=True))
-        _set(self, "eps_min", _float(f"{p}.eps_min", self.eps_min, 0.0, 1.0, optional=True))
-        _int(f"{p}.eps_decay_updates", self.eps_decay_updates, 1, optional=True)
-        _int(f"{p}.buffer_capacity", self.buffer_capacity, 1)
-        _int(f"{p}.batch_size", self.batch_size, 1, optional=True)
-        if self.batch_size is not None and self.batch_size > self.buffer_capacity:
-            _fail(
-                f"{p}.batch_size",
-                self.batch_size,
-                f"<= {p}.buffer_capacity ({self.buffer_capacity})",
-            )
-        _int(f"{p}.target_sync", self.target_sync, 1)
-        _int(f"{p}.learning_starts_episodes", self.learning_starts_episodes, 0)
-        _set(self, "gamma", _float(f"{p}.gamma", self.gamma, 0.0, 1.0))
-        _int(f"{p}.replay_ratio", self.replay_ratio, 1)
-
-
-@dataclasses.dataclass(frozen=True)
-class AlgoConfig:
-    """Which algorithm, with its filter and DQN settings."""
-
-    _PATH = "algo"
-
-    name: str = "rpsr_dqn"
-    psr: PSRConfigSpec = dataclasses.field(default_factory=PSRConfigSpec)
-    dqn: DQNConfig = dataclasses.field(default_factory=DQNConfig)
-    kframes: int = 4  # dqn_kframes: how many observations (and actions) are stacked
-    drqn_seq_len: int = 8  # drqn: length of the replayed sequences the loss is taken on
-    drqn_burn_in: int = 0  # drqn: steps before each sequence that only warm the LSTM (0 = zero start)
-    drqn_prev_action: bool = True  # drqn: the LSTM also sees the control vector that produced o_t
-    rpsp_rollout_len: int = 32  # rpsp: env steps per policy-gradient segment
-    rpsp_pred_weight: float = 1.0  # rpsp: weight of the filter's horizon prediction loss
-    rpsp_filter_lr: float = 1e-4  # rpsp: Adam step of the filter parameters (SPEC sec. 5's)
-
-    def __post_init__(self) -> None:
-        _choice(f"{self._PATH}.name", self.name, ALGO_NAMES)
-        _int(f"{self._PATH}.kframes", self.kframes, 1)
-        _int(f"{self._PATH}.drqn_seq_len", self.drqn_seq_len, 1)
-        _int(f"{self._PATH}.drqn_burn_in", self.drqn_burn_in, 0)
-        _bool(f"{self._PATH}.drqn_prev_action", self.drqn_prev_action)
-        _int(f"{self._PATH}.rpsp_rollout_len", self.rpsp_rollout_len, 1)
-        _set(self, "rpsp_pred_weight", _float(f"{self._PATH}.rpsp_pred_weight", self.rpsp_pred_weight, 0.0))
-        _set(self, "rpsp_filter_lr", _float(f"{self._PATH}.rpsp_filter_lr", self.rpsp_filter_lr, 0.0, lo_open=True))
-        _instance(f"{self._PATH}.psr", self.psr, PSRConfigSpec)
-        _instance(f"{self._PATH}.dqn", self.dqn, DQNConfig)
-
-
-@dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """The training loop's budget and bookkeeping."""
-
-    _PATH = "train"
-
-    episodes: int | None = None
-    chunk_steps: int = 1000
-    checkpoint_every: int = 10
-    progress: bool = True
-    devices: int | None = None  # devices the seeds are split over; None: the most that divide them evenly
-    # Where the per-seed preparation (exploration, encoder fit, refinement) runs:
-    # "default" = JAX's default device(s), like training; "cpu" = the host's CPU
-    # devices, seeds split over them, then training on the default device(s).
-    # On a GPU, refinement's BPTT (a long chain of small steps) can run faster on
-    # CPU cores; the host's CPU devices (cpu_devices below) prepare that many seed
-    # blocks in parallel.
-    prepare_on: str = "default"
-    # JAX CPU devices the host's cores are split into (distributed.set_cpu_devices),
-    # set when the run starts, before anything touches a device. None: one per core,
-    # unless JAX_NUM_CPU_DEVICES or XLA_FLAGS=--xla_force_host_platform_device_count=N
-    # already chose. On a CPU-only machine the seeds are then split over them.
-    cpu_devices: int | None = None
-    # Compile every program, print the compile time and the estimated peak memory, and
-    # stop before any work (nothing is written).
-    dry_run: bool = False
-    # Before any work, stop with a message if the estimated peak memory (from the compiled
-    # programs, train.memory) exceeds what the machine has available.
-    memory_check: bool = True
-
-    def __post_init__(self) -> None:
-        p = self._PATH
-        _int(f"{p}.episodes", self.episodes, 1, optional=True)
-        _int(f"{p}.chunk_steps", self.chunk_steps, 1)
-        _int(f"{p}.checkpoint_every", self.checkpoint_every, 1)
-        _bool(f"{p}.progress", self.progress)
-        _int(f"{p}.devices", self.devices, 1, optional=True)
-        _choice(f"{p}.prepare_on", self.prepare_on, PREPARE_ON)
-        _int(f"{p}.cpu_devices", self.cpu_devices, 1, optional=True)
-        _bool(f"{p}.dry_run", self.dry_run)
-        _bool(f"{p}.memory_check", self.memory_check)
-
-
-@dataclasses.dataclass(frozen=True)
-class ExperimentConfig:
-    """One experiment: a task, an algorithm, a budget and ``seeds`` seeds.
-
-    Attributes:
-      seeds: number of independent seeds (vmapped), >= 1.
-      seed: base PRNG seed, >= 0.
-      run_dir: output directory; None = ``runs/<env>-<algo>-<timestamp>``.
-      resume: continue from the run directory's latest checkpoint.
-      overwrite: delete an existing non-empty run directory first.
+    Frozen here rather than by ``dataclass(frozen=True)``: OmegaConf makes the
+    nodes of frozen dataclasses read-only, and Hydra could not apply overrides to them.
     """
 
     _PATH = ""
 
-    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
-    algo: AlgoConfig = dataclasses.field(default_factory=AlgoConfig)
-    train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
-    seeds: int = 4
-    seed: int = 0
-    budget: str = "cpu"  # "cpu": BUDGET_DEFAULTS' small CPU budgets where a task has one; "paper": SPEC's
-    run_dir: str | None = None
-    resume: bool = False
-    overwrite: bool = False
-
     def __post_init__(self) -> None:
-        _instance("env", self.env, EnvConfig)
-        _instance("algo", self.algo, AlgoConfig)
-        _instance("train", self.train, TrainConfig)
-        _int("seeds", self.seeds, 1)
-        _int("seed", self.seed, 0)
-        _choice("budget", self.budget, BUDGETS)
-        if self.run_dir is not None and (not isinstance(self.run_dir, str) or not self.run_dir):
-            _fail("run_dir", self.run_dir, "a non-empty path string or None")
-        _bool("resume", self.resume)
-        _bool("overwrite", self.overwrite)
-        if self.train.devices is not None and self.seeds % self.train.devices:
-            _fail("train.devices", self.train.devices,
-                  f"a divisor of seeds ({self.seeds}) so that every device gets as many seeds, or None")
-        if self.resume and self.overwrite:
-            _fail("overwrite", self.overwrite, "false when resume is true (they exclude each other)")
+        prefix = f"{self._PATH}." if self._PATH else ""
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not dataclasses.is_dataclass(v):
+                object.__setattr__(self, f.name, _check(type(self), prefix + f.name, f.name, v))
+        object.__setattr__(self, "_frozen", True)
 
+    def __setattr__(self, name: str, value: Any) -> None:
+        if self.__dict__.get("_frozen"):
+            raise dataclasses.FrozenInstanceError(f"cannot assign to field {name!r} (dataclasses.replace "
+                                                  "makes a changed copy)")
+        object.__setattr__(self, name, value)
 
-def _instance(path: str, v: Any, cls: type) -> None:
-    if not isinstance(v, cls):
-        _fail(path, v, f"a {cls.__name__} (a mapping of its fields)")
+    def __delattr__(self, name: str) -> None:
+        raise dataclasses.FrozenInstanceError(f"cannot delete field {name!r}")
+
+    def _fail(self, name: str, value: Any, allowed_text: str) -> None:
+        prefix = f"{self._PATH}." if self._PATH else ""
+        raise ValueError(f"{prefix}{name} must be {allowed_text}, got {value!r}")
 
 
 # --------------------------------------------------------------------------
-# Task defaults.
+# The schemas.
 
 
-def _get(cfg: Any, dotted: str) -> Any:
+@dataclasses.dataclass(unsafe_hash=True)
+class EnvConfig(_Checked):
+    """The partially observable task (docs/method.md#tasks)."""
+
+    _PATH = "env"
+
+    name: str = _f("cartpole", help="the task; the config group env=<name> sets it",
+                   choices=lambda: ENV_NAMES)
+    # Any: a name or a list of indices (OmegaConf has no unions of containers); checked below.
+    obs_mask: Any = _f("paper", help="observed part of the state: paper (velocities removed), full, "
+                                     "or a list of indices into the full observation (range checked by the env)",
+                       allowed=f"one of {list(OBS_MASKS)} or a non-empty list of distinct ints >= 0",
+                       type_doc="str or list[int]")
+    actions: str = _f("paper", help="discrete action set: paper (15-value grid per actuator) or the authors' preset",
+                      choices=lambda: ACTION_SETS)
+    max_steps: Optional[int] = _f(None, help="episode length limit of training episodes", lo=1)
+    num_envs: int = _f(1, help="parallel environments per seed", lo=1)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        m = self.obs_mask
+        if isinstance(m, str):
+            if m not in OBS_MASKS:
+                self._fail("obs_mask", m, allowed(EnvConfig, "obs_mask"))
+            return
+        ok = (isinstance(m, (list, tuple)) and len(m) > 0 and all(_is_int(x) and x >= 0 for x in m)
+              and len(set(m)) == len(m))
+        if not ok:
+            self._fail("obs_mask", m, allowed(EnvConfig, "obs_mask"))
+        object.__setattr__(self, "obs_mask", tuple(int(x) for x in m))
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class PSRConfigSpec(_Checked):
+    """The predictive state filter: features (docs/method.md#features), two-stage regression
+    (docs/method.md#two-stage-regression) and BPTT refinement (docs/method.md#refinement)."""
+
+    _PATH = "algo.psr"
+
+    p: Optional[int] = _f(None, help="state dimension of the filter", lo=1)
+    kw: Optional[float] = _f(None, help="RFF kernel bandwidth: this percentile of the pairwise distances",
+                             lo=0.0, hi=100.0, lo_open=True)
+    past_len: int = _f(10, help="past window length L (observations and actions)", lo=1)
+    fut_len: int = _f(10, help="future window length k (the horizon of the prediction loss)", lo=1)
+    num_rff: int = _f(1000, help="random Fourier features per input block before the PCA", lo=1)
+    reg: float = _f(0.01, help="ridge regularisation of every regression and of the filter update",
+                    lo=0.0, lo_open=True)
+    scale_inputs: bool = _f(False, help="scale each input block before the random features")
+    explore_episodes: Optional[int] = _f(None, help="random-policy episodes explored for the fit", lo=1)
+    explore_max_len: Optional[int] = _f(
+        None, help="observations per exploration episode at most (the training time limit is lifted)",
+        allowed="an int >= past_len + fut_len + 1 or None")
+    refine: bool = _f(True, help="refine the fitted filter by BPTT of the horizon loss")
+    # Refinement validates every 5 epochs and returns the best-validated parameters:
+    # fewer epochs than that would silently change nothing.
+    refine_epochs: Optional[int] = _f(None, help="BPTT epochs of refinement at most", lo=5)
+    refine_lr: float = _f(1e-4, help="Adam step of refinement", lo=0.0, lo_open=True)
+    # Sets the preparation's memory, not its results (beyond float32 rounding).
+    block_rows: int = _f(1024, help="rows each stage of the fit and of refinement's feature "
+                                    "precomputation holds at once (sets the preparation's memory)", lo=1)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        # docs/method.md#features: an episode shorter than L + k + 1 gives no window.
+        t, min_len = self.explore_max_len, self.past_len + self.fut_len + 1
+        if t is not None and not (_is_int(t) and t >= min_len):
+            self._fail("explore_max_len", t, f"an int >= {min_len} or None")
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class DQNConfig(_Checked):
+    """The DQN on the agent state (docs/method.md#q-learning); RPSP's policy and value nets use
+    its hidden, lr and gamma."""
+
+    _PATH = "algo.dqn"
+
+    hidden: Optional[Tuple[int, ...]] = _f(None, help="hidden layer widths of the Q-network", lo=1)
+    lr: Optional[float] = _f(None, help="Adam learning rate", lo=0.0, lo_open=True)
+    eps_min: Optional[float] = _f(None, help="final epsilon of the linear exploration schedule", lo=0.0, hi=1.0)
+    batch_size: Optional[int] = _f(None, help="replayed transitions per update", lo=1,
+                                   allowed="an int >= 1 and <= buffer_capacity or None")
+    eps_decay_updates: Optional[int] = _f(None, help="updates over which epsilon decays from 1 to eps_min", lo=1)
+    buffer_capacity: int = _f(50_000, help="replay buffer size (transitions per seed)", lo=1)
+    target_sync: int = _f(1001, help="updates between target-network copies", lo=1)
+    learning_starts_episodes: int = _f(50, help="finished episodes before the first update", lo=0)
+    gamma: float = _f(0.99, help="discount factor", lo=0.0, hi=1.0)
+    replay_ratio: int = _f(1, help="updates per vector step once learning has started", lo=1)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.batch_size is not None and self.batch_size > self.buffer_capacity:
+            self._fail("batch_size", self.batch_size, f"<= {self._PATH}.buffer_capacity ({self.buffer_capacity})")
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class KFramesConfig(_Checked):
+    """The stacked-frames agent state of dqn_kframes (docs/method.md#baselines)."""
+
+    _PATH = "algo.kframes"
+
+    k: int = _f(4, help="observations (and the actions that produced them) stacked", lo=1)
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class DRQNSettings(_Checked):
+    """DRQN's recurrent Q-network and sequence replay (docs/method.md#baselines)."""
+
+    _PATH = "algo.drqn"
+
+    seq_len: int = _f(8, help="length of the replayed sequences the TD loss is taken on", lo=1)
+    burn_in: int = _f(0, help="steps before each sequence that only warm the LSTM (0: zero initial state)", lo=0)
+    prev_action: bool = _f(True, help="the LSTM also sees the control vector that produced o_t")
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class RPSPSettings(_Checked):
+    """RPSP's joint training of the filter and a softmax policy (docs/method.md#baselines)."""
+
+    _PATH = "algo.rpsp"
+
+    rollout_len: int = _f(32, help="env steps per environment per policy-gradient update", lo=1,
+                          allowed="an int >= algo.psr.fut_len")
+    pred_weight: float = _f(1.0, help="weight of the filter's horizon prediction loss", lo=0.0)
+    filter_lr: float = _f(1e-4, help="Adam step of the filter parameters (W_s2ex, W_s2oo, q0, W_h)",
+                          lo=0.0, lo_open=True)
+
+
+def _algo_name(name: Any) -> Any:
+    """The ``name`` field of an algorithm's config: the registry's key for it (written only here)."""
+    return _f(name, help="the algorithm; the config group algo=<name> sets it", choices=lambda: ALGO_NAMES)
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class AlgoConfig(_Checked):
+    """An algorithm's config: the base of each algorithm's config group (``algo=<name>``).
+
+    Every algorithm is trained with the DQN settings (``algo.dqn``); each
+    subclass adds only what its algorithm reads.
+    """
+
+    _PATH = "algo"
+
+    name: str = _algo_name(MISSING)
+    dqn: DQNConfig = _f(factory=DQNConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if ALGORITHMS[self.name].config is not type(self):
+            (own,) = [n for n, a in ALGORITHMS.items() if a.config is type(self)]
+            self._fail("name", self.name, f"{own!r} in {type(self).__name__} (the config group algo={own}; "
+                                          "another algorithm is selected with algo=<name>)")
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class RPSRDQNConfig(AlgoConfig):
+    """rpsr_dqn: DQN on the state of a fitted, refined predictive state filter (docs/method.md#pipeline)."""
+
+    name: str = _algo_name("rpsr_dqn")
+    psr: PSRConfigSpec = _f(factory=PSRConfigSpec)
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class DQN1FrameConfig(AlgoConfig):
+    """dqn_1frame: DQN on the current (masked) observation (docs/method.md#baselines)."""
+
+    name: str = _algo_name("dqn_1frame")
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class DQNFullConfig(AlgoConfig):
+    """dqn_full: DQN on the full observation, an upper bound (docs/method.md#baselines)."""
+
+    name: str = _algo_name("dqn_full")
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class DQNKFramesConfig(AlgoConfig):
+    """dqn_kframes: DQN on the last k observations and actions (docs/method.md#baselines)."""
+
+    name: str = _algo_name("dqn_kframes")
+    kframes: KFramesConfig = _f(factory=KFramesConfig)
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class DRQNConfig(AlgoConfig):
+    """drqn: the DQN with its first layer an LSTM, trained on replayed sequences (docs/method.md#baselines)."""
+
+    name: str = _algo_name("drqn")
+    drqn: DRQNSettings = _f(factory=DRQNSettings)
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class RPSPConfig(AlgoConfig):
+    """rpsp: RPSR-DQN's filter trained jointly with a softmax policy by policy gradient
+    (docs/method.md#baselines)."""
+
+    name: str = _algo_name("rpsp")
+    psr: PSRConfigSpec = _f(factory=PSRConfigSpec)
+    rpsp: RPSPSettings = _f(factory=RPSPSettings)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.rpsp.rollout_len < self.psr.fut_len:
+            raise ValueError(f"algo.rpsp.rollout_len must be >= algo.psr.fut_len ({self.psr.fut_len}), "
+                             f"got {self.rpsp.rollout_len}")
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class TrainConfig(_Checked):
+    """The training loop's budget, bookkeeping and where it runs."""
+
+    _PATH = "train"
+
+    episodes: Optional[int] = _f(None, help="episodes every seed trains for", lo=1)
+    chunk_steps: int = _f(1000, help="vector steps per jitted chunk (between progress updates)", lo=1)
+    checkpoint_every: int = _f(10, help="chunks between checkpoints", lo=1)
+    progress: bool = _f(True, help="show a progress bar")
+    devices: Optional[int] = _f(None, help="devices the seeds are split over (a divisor of seeds); "
+                                           "None: the most that divide them evenly", lo=1)
+    # On a GPU, refinement's BPTT (a long chain of small steps) can run faster on
+    # the CPU cores; the host's CPU devices (cpu_devices) prepare that many seed
+    # blocks in parallel.
+    prepare_on: str = _f("default", help="where the preparation (exploration, fit, refinement) runs: "
+                                         "default (as training) or cpu (the host's CPU devices)",
+                         choices=lambda: PREPARE_ON)
+    cpu_devices: Optional[int] = _f(None, help="JAX CPU devices the host's cores are split into; None: one per "
+                                               "core unless JAX_NUM_CPU_DEVICES or XLA_FLAGS chose", lo=1)
+    dry_run: bool = _f(False, help="compile every program, print the compile time and the estimated "
+                                   "peak memory, stop (writes nothing)")
+    memory_check: bool = _f(True, help="stop before any work if the estimated peak memory exceeds "
+                                       "what the machine has available")
+
+
+@dataclasses.dataclass(unsafe_hash=True)
+class ExperimentConfig(_Checked):
+    """One experiment: a task, an algorithm, a budget and ``seeds`` seeds."""
+
+    _PATH = ""
+
+    env: EnvConfig = _f(factory=EnvConfig)
+    algo: AlgoConfig = _f(factory=RPSRDQNConfig)
+    train: TrainConfig = _f(factory=TrainConfig)
+    seeds: int = _f(4, help="independent seeds, trained at once", lo=1)
+    seed: int = _f(0, help="base PRNG seed; seed i's keys depend on (seed, i) only", lo=0)
+    budget: str = _f("cpu", help="cpu: small budgets where a task has them (BUDGET_DEFAULTS); "
+                                 "paper: the paper's", choices=lambda: BUDGETS)
+    run_dir: Optional[str] = _f(None, help="output directory; None: runs/<env>-<algo>-<timestamp>",
+                                allowed="a non-empty path string or None")
+    resume: bool = _f(False, help="continue from the run directory's latest checkpoint")
+    overwrite: bool = _f(False, help="replace an existing run directory")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.train.devices is not None and self.seeds % self.train.devices:
+            raise ValueError(f"train.devices must be a divisor of seeds ({self.seeds}) so that every device gets "
+                             f"as many seeds, or None, got {self.train.devices!r}")
+        if self.resume and self.overwrite:
+            self._fail("overwrite", self.overwrite, "false when resume is true (they exclude each other)")
+
+
+# --------------------------------------------------------------------------
+# The algorithm registry.
+
+
+class Algorithm(NamedTuple):
+    """One algorithm ``experiments.run`` can name (``algo=<name>``).
+
+    Attributes:
+      config: the schema of its config group.
+      build: ``(resolved ExperimentConfig, env) -> agents.algorithms.AlgoSpec``.
+      full_observation: the env is made with the full observation, whatever ``env.obs_mask``.
+    """
+
+    config: type
+    build: Callable[..., Any]
+    full_observation: bool = False
+
+
+def _registry(*entries: Algorithm) -> Mapping[str, Algorithm]:
+    return types.MappingProxyType({_fields(e.config)["name"].default: e for e in entries})
+
+
+# name (its config's ``name`` default) -> the algorithm; this order is the docs' and the errors'.
+ALGORITHMS: Mapping[str, Algorithm] = _registry(
+    Algorithm(RPSRDQNConfig, _builders.rpsr_dqn),
+    Algorithm(DQN1FrameConfig, _builders.dqn_1frame),
+    Algorithm(DQNKFramesConfig, _builders.dqn_kframes),
+    Algorithm(DQNFullConfig, _builders.dqn_full, full_observation=True),
+    Algorithm(DRQNConfig, _builders.drqn),
+    Algorithm(RPSPConfig, _builders.rpsp),
+)
+ALGO_NAMES: tuple[str, ...] = tuple(ALGORITHMS)
+DEFAULT_ALGO: str = _fields(ExperimentConfig)["algo"].default_factory().name
+
+
+# --------------------------------------------------------------------------
+# OmegaConf schemas, Hydra's ConfigStore, plain dicts.
+
+
+def schema(obj: Any) -> DictConfig:
+    """The OmegaConf schema of a config class or instance."""
+    return OmegaConf.structured(obj)
+
+
+def experiment_schema(algo: str | None = DEFAULT_ALGO) -> DictConfig:
+    """ExperimentConfig's schema with algorithm ``algo``'s group (None: the algorithm left missing)."""
+    node = schema(ExperimentConfig)
+    node.algo = MISSING if algo is None else schema(ALGORITHMS[algo].config)
+    return node
+
+
+def register_configs() -> None:
+    """Registers the schemas in Hydra's ConfigStore: ``experiment`` (the primary config's schema),
+    ``env/<task>`` and ``algo/<name>`` (the config groups). Idempotent."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="experiment", node=experiment_schema(None))
+    for name in ENV_NAMES:
+        cs.store(group="env", name=name, node=schema(EnvConfig(name=name)))
+    for name, entry in ALGORITHMS.items():
+        cs.store(group="algo", name=name, node=schema(entry.config))
+
+
+def _schema_class(node: Any) -> type | None:
+    while isinstance(node, ListConfig):
+        node = node._get_parent()
+    t = OmegaConf.get_type(node) if isinstance(node, DictConfig) else None
+    return t if dataclasses.is_dataclass(t) else None
+
+
+def _field_class(path: str, node: Any) -> type | None:
+    """The dataclass holding ``path``'s last field: ``node``'s type, else found from ExperimentConfig."""
+    cls = _schema_class(node)
+    if cls is not None:
+        return cls
+    cls = ExperimentConfig
+    for part in path.split(".")[:-1]:
+        f = _fields(cls).get(part)
+        if f is None or f.default_factory is dataclasses.MISSING:
+            return None
+        cls = f.default_factory
+    return cls
+
+
+def error_message(e: OmegaConfBaseException) -> str:
+    """An OmegaConf type or key error as this module words its errors (dotted field, value, allowed)."""
+    path = re.sub(r"\[\d+\]", "", e.full_key or "")
+    where, _, leaf = path.rpartition(".")
+    if isinstance(e, (ConfigKeyError, ConfigAttributeError)):
+        parent = e.parent_node
+        keys = sorted(parent.keys()) if isinstance(parent, DictConfig) else []
+        return f"unknown config key(s) {path} at {where or 'the top level'}; allowed keys: {keys}"
+    if isinstance(e, ValidationError) and path:
+        cls = _field_class(path, e.parent_node)
+        if cls is not None and leaf in _fields(cls):
+            return f"{path} must be {allowed(cls, leaf)}, got {e.value!r}"
+    first = str(e.msg).splitlines()[0] if e.msg else type(e).__name__
+    return f"{path}: {first}" if path else first
+
+
+def _check_keys(node: DictConfig, d: Mapping, path: str) -> None:
+    """Refuses the first mapping with unknown keys, naming all of them and the allowed keys
+    (OmegaConf would stop at the first), and a non-mapping where a section is due."""
+    unknown = [str(k) for k in d if k not in node]
+    if unknown:
+        names = ", ".join(f"{path + '.' if path else ''}{k}" for k in unknown)
+        raise ValueError(f"unknown config key(s) {names} at {path or 'the top level'}; "
+                         f"allowed keys: {sorted(node.keys())}")
+    for k, v in d.items():
+        sub = node._get_node(k)
+        full = f"{path}.{k}" if path else str(k)
+        if isinstance(sub, ListConfig) and isinstance(v, Mapping):  # OmegaConf's error names no key
+            raise ValueError(f"{full} must be {allowed(OmegaConf.get_type(node), str(k))}, got {v!r}")
+        if isinstance(sub, DictConfig) and dataclasses.is_dataclass(OmegaConf.get_type(sub)):
+            if not isinstance(v, Mapping):
+                raise ValueError(f"{full} must be a mapping of {OmegaConf.get_type(sub).__name__} fields, "
+                                 f"got {v!r}")
+            _check_keys(sub, v, full)
+
+
+def from_dict(d: Mapping[str, Any]) -> ExperimentConfig:
+    """Builds and validates an ExperimentConfig from a (partial) nested dict.
+
+    Missing keys take their defaults; ``algo.name`` (default ``rpsr_dqn``) picks
+    the algorithm's schema. Types and keys are checked by OmegaConf (which
+    converts what it can: ``"3"`` for an int, ``"yes"`` or ``1`` for a bool),
+    the ranges by the dataclasses.
+
+    Raises:
+      ValueError: on an unknown key (naming it and the allowed keys), a wrong
+        type or a bad value (naming the dotted field, the value and what is allowed).
+    """
+    if not isinstance(d, Mapping):
+        raise ValueError(f"config must be a mapping of ExperimentConfig fields, got {d!r}")
+    algo = d.get("algo", {})
+    if not isinstance(algo, Mapping):
+        raise ValueError(f"algo must be a mapping of AlgoConfig fields, got {algo!r}")
+    name = algo.get("name", DEFAULT_ALGO)
+    if not isinstance(name, str) or name not in ALGORITHMS:
+        raise ValueError(f"algo.name must be one of {list(ALGO_NAMES)}, got {name!r}")
+    node = experiment_schema(name)
+    _check_keys(node, d, "")
+    try:
+        return OmegaConf.to_object(OmegaConf.merge(node, d))
+    except OmegaConfBaseException as e:
+        raise ValueError(error_message(e)) from None
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """The config as a plain, JSON/YAML-ready dict (tuples become lists)."""
+
+    def plain(v: Any) -> Any:
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple):
+            return [plain(x) for x in v]
+        return v
+
+    return plain(cfg)
+
+
+# --------------------------------------------------------------------------
+# Task defaults and hashing.
+
+
+def _get(cfg: Any, dotted: str, default: Any = None) -> Any:
     for part in dotted.split("."):
+        if not hasattr(cfg, part):
+            return default
         cfg = getattr(cfg, part)
     return cfg
+
+
+def _has(cfg: Any, dotted: str) -> bool:
+    marker = object()
+    return _get(cfg, dotted, marker) is not marker
 
 
 def _replace(cfg: Any, dotted: str, value: Any) -> Any:
@@ -479,11 +721,16 @@ def _replace(cfg: Any, dotted: str, value: Any) -> Any:
     return dataclasses.replace(cfg, **{head: _replace(getattr(cfg, head), rest, value)})
 
 
+def _defaulted_fields() -> list[str]:
+    return sorted({k for t in TASK_DEFAULTS.values() for k in t})
+
+
 def resolve(cfg: ExperimentConfig) -> ExperimentConfig:
     """Fills every ``None`` task-dependent field from ``TASK_DEFAULTS``.
 
-    Explicitly set fields are kept. ``run_dir`` stays as given (the CLI picks
-    the default directory).
+    Explicitly set fields are kept; fields the algorithm's config does not
+    have are skipped. ``run_dir`` stays as given (the CLI picks the default
+    directory).
 
     Raises:
       ValueError: if the task has no defaults and a field was left None, or
@@ -494,94 +741,22 @@ def resolve(cfg: ExperimentConfig) -> ExperimentConfig:
         raise TypeError(f"resolve expects an ExperimentConfig, got {type(cfg).__name__}")
     table = TASK_DEFAULTS.get(cfg.env.name)
     if table is None:
-        missing = [k for k in _defaulted_fields() if _get(cfg, k) is None]
+        missing = [k for k in _defaulted_fields() if _has(cfg, k) and _get(cfg, k) is None]
         if missing:
-            raise ValueError(
-                f"env.name={cfg.env.name!r} has no task defaults; set explicitly: {missing}"
-            )
+            raise ValueError(f"env.name={cfg.env.name!r} has no task defaults; set explicitly: {missing}")
         return cfg
     overlay = BUDGET_DEFAULTS[cfg.budget].get(cfg.env.name, {})
     for key, value in list(overlay.items()) + list(table.items()):
-        if _get(cfg, key) is None:
+        if _has(cfg, key) and _get(cfg, key) is None:
             cfg = _replace(cfg, key, value)
     return cfg
 
 
-def _defaulted_fields() -> list[str]:
-    return sorted({k for t in TASK_DEFAULTS.values() for k in t})
-
-
-# --------------------------------------------------------------------------
-# Plain dicts and hashing.
-
-
-def _fields(cls: type) -> list[dataclasses.Field]:
-    return list(dataclasses.fields(cls))
-
-
-def to_dict(cfg: Any) -> dict[str, Any]:
-    """The config as a plain, JSON/YAML-ready dict (tuples become lists)."""
-
-    def plain(v: Any) -> Any:
-        if dataclasses.is_dataclass(v) and not isinstance(v, type):
-            return {f.name: plain(getattr(v, f.name)) for f in _fields(type(v))}
-        if isinstance(v, tuple):
-            return [plain(x) for x in v]
-        return v
-
-    return plain(cfg)
-
-
-def _build(cls: type, d: Any, path: str) -> Any:
-    where = path or "the top level"
-    if not isinstance(d, Mapping):
-        raise ValueError(f"{path or 'config'} must be a mapping of {cls.__name__} fields, got {d!r}")
-    fields = {f.name: f for f in _fields(cls)}
-    unknown = [k for k in d if k not in fields]
-    if unknown:
-        names = ", ".join(f"{path + '.' if path else ''}{k}" for k in map(str, unknown))
-        raise ValueError(
-            f"unknown config key(s) {names} at {where}; allowed keys: {sorted(fields)}"
-        )
-    kwargs = {}
-    for name, value in d.items():
-        sub = _NESTED.get((cls, name))
-        full = f"{path}.{name}" if path else name
-        if sub is not None:
-            kwargs[name] = _build(sub, value, full)
-        elif isinstance(value, list):
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = value
-    return cls(**kwargs)
-
-
-_NESTED: dict[tuple[type, str], type] = {
-    (ExperimentConfig, "env"): EnvConfig,
-    (ExperimentConfig, "algo"): AlgoConfig,
-    (ExperimentConfig, "train"): TrainConfig,
-    (AlgoConfig, "psr"): PSRConfigSpec,
-    (AlgoConfig, "dqn"): DQNConfig,
-}
-
-
-def from_dict(d: Mapping[str, Any]) -> ExperimentConfig:
-    """Builds and validates an ExperimentConfig from a (partial) nested dict.
-
-    Missing keys take their defaults; lists become tuples.
-
-    Raises:
-      ValueError: on an unknown key (naming it and the allowed keys), a wrong
-        type or a bad value (naming the dotted field and what is allowed).
-    """
-    return _build(ExperimentConfig, d, "")
-
-
 def config_hash(cfg: ExperimentConfig) -> str:
-    """A stable hex digest of the resolved config.
+    """A stable hex digest of the resolved config: what a run computes.
 
-    Fields that do not change the computation (``run_dir``, ``resume``,
-    ``overwrite``, ``train.progress``) are left out, so a resumed run matches.
+    Fields that do not change the computation (``_HASH_EXCLUDED``: where the
+    run writes, runs and whether it resumes) are left out, so a resumed run matches.
     """
     d = to_dict(resolve(cfg))
     for key in _HASH_EXCLUDED:
@@ -596,18 +771,36 @@ def config_hash(cfg: ExperimentConfig) -> str:
 
 __all__ = [
     "ACTION_SETS",
+    "ALGORITHMS",
     "ALGO_NAMES",
+    "Algorithm",
     "AlgoConfig",
+    "BUDGETS",
+    "BUDGET_DEFAULTS",
+    "DQN1FrameConfig",
     "DQNConfig",
+    "DQNFullConfig",
+    "DQNKFramesConfig",
+    "DRQNConfig",
+    "DRQNSettings",
     "ENV_NAMES",
     "EnvConfig",
     "ExperimentConfig",
+    "KFramesConfig",
     "OBS_MASKS",
+    "PREPARE_ON",
     "PSRConfigSpec",
+    "RPSPConfig",
+    "RPSPSettings",
+    "RPSRDQNConfig",
     "TASK_DEFAULTS",
     "TrainConfig",
     "config_hash",
+    "error_message",
+    "experiment_schema",
     "from_dict",
+    "register_configs",
     "resolve",
+    "schema",
     "to_dict",
 ]

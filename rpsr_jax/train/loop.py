@@ -38,8 +38,11 @@ class Setup(NamedTuple):
 
 def build(cfg) -> Setup:
     """Env, vectorised env, algorithm and agent for a resolved config."""
+    from rpsr_jax.train import algorithms as train_algorithms
+    from rpsr_jax.train.config import ALGORITHMS
+
     obs_mask = cfg.env.obs_mask if isinstance(cfg.env.obs_mask, str) else list(cfg.env.obs_mask)
-    if cfg.algo.name == "dqn_full":  # the upper bound sees the unmasked observation
+    if ALGORITHMS[cfg.algo.name].full_observation:  # e.g. dqn_full, the upper bound
         obs_mask = "full"
     env = envs.make(
         cfg.env.name,
@@ -48,9 +51,9 @@ def build(cfg) -> Setup:
         max_steps=cfg.env.max_steps,
     )
     venv = envs.VectorEnv(env, cfg.env.num_envs)
-    spec = algorithms.build(cfg, env)
+    spec = train_algorithms.build(cfg, env)
     factory = spec.agent_factory or make_agent
-    agent = factory(venv, spec.encoder, algorithms.agent_hyper(cfg))
+    agent = factory(venv, spec.encoder, train_algorithms.agent_hyper(cfg))
     return Setup(cfg, env, venv, spec, agent)
 
 

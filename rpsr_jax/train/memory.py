@@ -171,7 +171,7 @@ def check(est: Estimate, available: int | None, cfg) -> None:
     if available is None or est.peak <= available:
         return
     hints = []
-    if est.prepare is not None and est.prepare_peak >= est.train_peak:
+    if est.prepare is not None and est.prepare_peak >= est.train_peak and hasattr(cfg.algo, "psr"):
         hints.append(f"algo.psr.block_rows={max(1, int(cfg.algo.psr.block_rows) // 4)} (now "
                      f"{cfg.algo.psr.block_rows}: fewer rows held at once by the fit)")
     if max(est.prepare_devices, est.train_devices) > 1:

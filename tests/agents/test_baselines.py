@@ -48,7 +48,7 @@ def test_baseline_learns_cartpole(tmp_path, algo, random_return):
     episodes, factor = CASES[algo]
     cfg = resolve(from_dict({
         "env": {"name": "cartpole", "obs_mask": "paper"},
-        "algo": {"name": algo, "kframes": 2, "dqn": DQN},
+        "algo": {"name": algo, "dqn": DQN, **({"kframes": {"k": 2}} if algo == "dqn_kframes" else {})},
         "train": {"episodes": episodes, "chunk_steps": 1000, "checkpoint_every": 100, "progress": False},
         "seeds": 2,
         "run_dir": str(tmp_path),

@@ -40,7 +40,7 @@ def test_psr_encoder_embedded_update_is_its_update(prepared):
 
 
 def _chunks(setup, cfg, k_agent, enc, n, embed, skip):
-    from rpsr_jax.agents import algorithms
+    from rpsr_jax.train import algorithms
 
     agent = dqn_agent.make_agent(setup.venv, setup.spec.encoder, algorithms.agent_hyper(cfg),
                                  embed_actions=embed, skip_idle_resets=skip)

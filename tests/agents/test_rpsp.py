@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from rpsr_jax import envs
-from rpsr_jax.agents import algorithms, rpsp
+from rpsr_jax.agents import rpsp
 from rpsr_jax.agents.dqn_agent import AgentHyper
 from rpsr_jax.envs.rollout import random_episodes
-from rpsr_jax.train import loop
+from rpsr_jax.train import algorithms, loop
 from rpsr_jax.train.config import from_dict, resolve
 
 # A small filter: what is tested is the joint training, not the fit.
@@ -35,7 +35,7 @@ def test_returns_to_go_bootstrap_at_end_and_truncation_not_termination():
 @pytest.fixture(scope="module")
 def setup():
     cfg = resolve(from_dict({
-        "algo": {"name": "rpsp", "psr": PSR_SMALL, "rpsp_rollout_len": 8},
+        "algo": {"name": "rpsp", "psr": PSR_SMALL, "rpsp": {"rollout_len": 8}},
         "env": {"num_envs": 2}, "seeds": 1,
     }))
     s = loop.build(cfg)
@@ -78,13 +78,13 @@ def test_joint_loss_gradient_reaches_the_filter_parameters(setup):
 
 def test_rollout_len_below_fut_len_is_refused(setup):
     cfg, s, _ = setup
-    with pytest.raises(ValueError, match="rpsp_rollout_len"):
+    with pytest.raises(ValueError, match="rollout_len must be >= fut_len"):
         rpsp.make_agent(s.venv, algorithms.agent_hyper(cfg), rpsp.RPSPHyper(rollout_len=4), fut_len=5)
 
 
 LEARN = {
     "env": {"name": "cartpole", "obs_mask": "paper", "num_envs": 8},
-    "algo": {"name": "rpsp", "psr": PSR_SMALL, "rpsp_rollout_len": 16, "dqn": {"lr": 3e-3}},
+    "algo": {"name": "rpsp", "psr": PSR_SMALL, "rpsp": {"rollout_len": 16}, "dqn": {"lr": 3e-3}},
     "train": {"episodes": 500, "chunk_steps": 250, "checkpoint_every": 100, "progress": False},
     "seeds": 2,
 }

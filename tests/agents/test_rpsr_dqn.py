@@ -61,15 +61,15 @@ def test_refine_config_skips_padding_only_where_seeds_are_mapped(monkeypatch):
     """The prefix skip (RefineConfig's defaults) where preparation lax.maps the seeds (the CPU,
     or train.prepare_on=cpu); one scan over all steps where it vmaps them (an accelerator)."""
     from rpsr_jax import psr
-    from rpsr_jax.agents import rpsr_dqn
+    from rpsr_jax.train import algorithms
 
     cfg = resolve(from_dict({"algo": {"psr": {"refine_epochs": 7, "refine_lr": 3e-4}}}))
-    rc = rpsr_dqn.refine_config(cfg)
+    rc = algorithms.refine_config(cfg)
     default = psr.RefineConfig()
     assert (rc.chunk, rc.growth) == (default.chunk, default.growth) == (5, 1.25)
     assert (rc.max_epochs, rc.lr) == (7, 3e-4)
-    monkeypatch.setattr(rpsr_dqn.jax, "default_backend", lambda: "gpu")
-    rc = rpsr_dqn.refine_config(cfg)
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    rc = algorithms.refine_config(cfg)
     assert (rc.chunk, rc.max_epochs) == (0, 7)
     on_host = resolve(from_dict({"train": {"prepare_on": "cpu"}}))
-    assert rpsr_dqn.refine_config(on_host).chunk == 5
+    assert algorithms.refine_config(on_host).chunk == 5

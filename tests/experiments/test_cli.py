@@ -20,7 +20,8 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
-from rpsr_jax.train.config import EnvConfig, ExperimentConfig, from_dict
+from rpsr_jax.train import config as C
+from rpsr_jax.train.config import EnvConfig, ExperimentConfig, from_dict, to_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
@@ -28,14 +29,13 @@ CONFIGS = ROOT / "experiments" / "configs"
 
 TINY = [
     "train.episodes=3",
-    "algo.psr.explore_episodes=60",
-    "algo.psr.explore_max_len=40",
-    "algo.psr.refine=false",
     "seeds=2",
     "algo.dqn.learning_starts_episodes=1",
     "train.chunk_steps=50",
     "train.progress=false",
 ]
+# The filter's (algo.psr exists for the algorithms that fit one only).
+TINY_PSR = ["algo.psr.explore_episodes=60", "algo.psr.explore_max_len=40", "algo.psr.refine=false"]
 
 
 def cli(args, cwd, fake=False, timeout=600):
@@ -58,17 +58,26 @@ def read_rows(run_dir):
         return list(csv.DictReader(f))
 
 
-# -- the yaml files match the typed defaults --------------------------------
+# -- the composed config is the schema's ------------------------------------
 
 
 @pytest.mark.parametrize("env", ["cartpole", "swimmer", "reacher"])
-def test_yaml_configs_compose_to_the_typed_defaults(env):
+@pytest.mark.parametrize("algo", C.ALGO_NAMES)
+def test_composed_config_is_the_schema_defaults(env, algo):
+    # config.yaml only selects the groups: every value comes from the dataclasses.
     from omegaconf import OmegaConf
 
+    C.register_configs()
     with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        dcfg = compose(config_name="config", overrides=[f"env={env}"])
+        dcfg = compose(config_name="config", overrides=[f"env={env}", f"algo={algo}"])
     cfg = from_dict(OmegaConf.to_container(dcfg, resolve=True))
-    assert cfg == ExperimentConfig(env=EnvConfig(name=env))
+    assert cfg == ExperimentConfig(env=EnvConfig(name=env), algo=C.ALGORITHMS[algo].config())
+
+
+def test_yaml_holds_no_option_values():
+    d = yaml.safe_load((CONFIGS / "config.yaml").read_text())
+    assert set(d) == {"defaults", "hydra"}
+    assert sorted(p.name for p in CONFIGS.iterdir() if p.suffix == ".yaml") == ["config.yaml"]
 
 
 # -- parsing and validation: no trainer ------------------------------------
@@ -79,21 +88,49 @@ def test_yaml_configs_compose_to_the_typed_defaults(env):
     [
         ("seeds=a", "seeds must be an int >= 1, got 'a'"),
         ("seeds=0", "seeds must be an int >= 1, got 0"),
+        ("seeds=2.5", "seeds must be an int >= 1, got 2.5"),
+        ("resume=maybe", "resume must be a bool (true or false), got 'maybe'"),
         ("algo.dqn.lr=-1", "algo.dqn.lr must be a finite float > 0"),
+        ("algo.dqn.hidden=40", "algo.dqn.hidden must be a non-empty list of ints >= 1 or None, got 40"),
         ("env.obs_mask=half", "env.obs_mask must be one of"),
-        ("+algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr"),
-        ("algo.dqn.lrr=3", "algo.dqn.lrr"),  # Hydra's own struct error
-        ("env=pong", "env/pong"),
+        ("+algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr at algo.dqn; allowed keys: ['batch_size'"),
+        ("algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr"),
+        ("env=pong", "env must be one of ['cartpole', 'reacher', 'swimmer'] (the options of the config group env), "
+                     "got 'pong'"),
+        ("env.name=pong", "env.name must be one of ['cartpole', 'swimmer', 'reacher'], got 'pong'"),
+        ("algo=ppo", "algo must be one of ['dqn_1frame', 'dqn_full', 'dqn_kframes', 'drqn', 'rpsp', 'rpsr_dqn']"),
+        ("algo.name=drqn", "algo.name must be 'rpsr_dqn', the algorithm selected"),
+        ("algo.kframes.k=2", "unknown config key(s) algo.kframes at algo; allowed keys: ['dqn', 'name', 'psr']"),
         ("algo.psr.explore_max_len=5", "algo.psr.explore_max_len must be an int >= 21"),
         ("resume=true", "holds no run to resume"),
     ],
 )
 def test_bad_override_fails_before_any_work(tmp_path, override, message):
     r = cli([override], tmp_path, fake=True)
-    assert r.returncode != 0
+    assert r.returncode == 2, r.stderr
     assert message in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("error: ")
     assert "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []  # nothing written, no hydra clutter
+
+
+def test_an_algorithms_own_options(tmp_path):
+    r = cli(["algo=dqn_kframes", "algo.kframes.k=0"], tmp_path, fake=True)
+    assert r.returncode == 2 and "algo.kframes.k must be an int >= 1, got 0" in r.stderr
+    r = cli(["algo=dqn_kframes", "algo.drqn.seq_len=3"], tmp_path, fake=True)
+    assert r.returncode == 2 and "unknown config key(s) algo.drqn at algo" in r.stderr
+    r = cli(["algo=drqn", "algo.drqn.seq_len=3", "run_dir=out", "train.episodes=2", "seeds=1"], tmp_path, fake=True)
+    assert r.returncode == 0, r.stderr
+    cfg = from_dict(json.loads((tmp_path / "out" / "config.json").read_text())["config"])
+    assert cfg.algo.drqn.seq_len == 3 and set(to_dict(cfg)["algo"]) == {"name", "dqn", "drqn"}
+
+
+def test_help_points_to_the_reference(tmp_path):
+    r = cli(["--help"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "docs/configuration.md" in r.stdout
+    assert "algo: " in r.stdout and "drqn" in r.stdout  # the config groups
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_bad_value_exits_2_with_error_prefix(tmp_path):
@@ -180,7 +217,7 @@ def check_complete(run_dir, seeds, episodes):
 
 
 def test_real_default_run_tiny_budget(tmp_path):
-    r = cli(TINY + ["run_dir=run"], tmp_path)
+    r = cli(TINY + TINY_PSR + ["run_dir=run"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     check_complete(tmp_path / "run", 2, 3)
 
@@ -206,8 +243,7 @@ def test_real_multirun_two_values(tmp_path):
     check_complete(tmp_path / "sweep" / "1-cartpole-dqn_1frame", 2, 3)
 
 
-# Opt-in (-m slow) since 2026-12-17: two Reacher training compiles, about 170 s of CI
-# time. The default suite round-trips an MJX state through the Checkpointer
+# Opt-in (-m slow): two Reacher training compiles. The default suite round-trips an MJX state through the Checkpointer
 # (tests/train/test_checkpoint.py::test_mjx_env_state_round_trip) and resumes
 # CartPole runs through the CLI (test_real_resume_same_run_dir) and after SIGKILL.
 @pytest.mark.slow

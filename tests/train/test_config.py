@@ -1,4 +1,5 @@
-"""Tests for rpsr_jax.train.config: validation, task defaults, round trips, hashing."""
+"""Tests for rpsr_jax.train.config: validation, the algorithm registry and its config groups,
+task defaults, round trips, hashing."""
 
 import dataclasses
 import json
@@ -7,11 +8,12 @@ import pytest
 
 from rpsr_jax.train import config as C
 from rpsr_jax.train.config import (
-    AlgoConfig,
     DQNConfig,
+    DRQNConfig,
     EnvConfig,
     ExperimentConfig,
     PSRConfigSpec,
+    RPSRDQNConfig,
     TrainConfig,
     config_hash,
     from_dict,
@@ -19,7 +21,8 @@ from rpsr_jax.train.config import (
     to_dict,
 )
 
-# (override dict, substring the error must contain: the dotted field and value)
+# (override dict, substring the error must contain: the dotted field and value). Wrong types are
+# refused by OmegaConf, ranges by the dataclasses; both are worded alike.
 BAD = [
     ({"seeds": "a"}, "seeds must be an int >= 1, got 'a'"),
     ({"seeds": 0}, "seeds must be an int >= 1, got 0"),
@@ -27,9 +30,9 @@ BAD = [
     ({"seeds": True}, "seeds must be an int >= 1"),
     ({"seed": -1}, "seed must be an int >= 0"),
     ({"run_dir": ""}, "run_dir must be"),
-    ({"run_dir": 3}, "run_dir must be"),
-    ({"resume": "yes"}, "resume must be a bool"),
-    ({"overwrite": 1}, "overwrite must be a bool"),
+    ({"run_dir": [3]}, "run_dir must be"),
+    ({"resume": "maybe"}, "resume must be a bool (true or false), got 'maybe'"),
+    ({"overwrite": 2.5}, "overwrite must be a bool"),
     ({"resume": True, "overwrite": True}, "overwrite must be false when resume is true"),
     ({"env": {"name": "pong"}}, "env.name must be one of ['cartpole', 'swimmer', 'reacher'], got 'pong'"),
     ({"train": {"prepare_on": "tpu"}}, "train.prepare_on must be one of ['default', 'cpu'], got 'tpu'"),
@@ -46,22 +49,24 @@ BAD = [
     ({"algo": {"psr": {"p": 0}}}, "algo.psr.p must be an int >= 1 or None, got 0"),
     ({"algo": {"psr": {"kw": 0}}}, "algo.psr.kw must be a finite float > 0 and <= 100"),
     ({"algo": {"psr": {"kw": 101}}}, "algo.psr.kw must be"),
-    ({"algo": {"psr": {"kw": "90"}}}, "algo.psr.kw must be"),
+    ({"algo": {"psr": {"kw": "ninety"}}}, "algo.psr.kw must be a finite float > 0 and <= 100 or None, got 'ninety'"),
     ({"algo": {"psr": {"past_len": 0}}}, "algo.psr.past_len must be an int >= 1"),
     ({"algo": {"psr": {"fut_len": 0}}}, "algo.psr.fut_len must be an int >= 1"),
     ({"algo": {"psr": {"num_rff": 0}}}, "algo.psr.num_rff must be an int >= 1"),
     ({"algo": {"psr": {"reg": 0.0}}}, "algo.psr.reg must be a finite float > 0"),
     ({"algo": {"psr": {"reg": float("nan")}}}, "algo.psr.reg must be"),
-    ({"algo": {"psr": {"scale_inputs": "no"}}}, "algo.psr.scale_inputs must be a bool"),
+    ({"algo": {"psr": {"scale_inputs": "maybe"}}}, "algo.psr.scale_inputs must be a bool"),
     ({"algo": {"psr": {"explore_episodes": 0}}}, "algo.psr.explore_episodes must be an int >= 1"),
-    # SPEC sec. 2: shorter than L + k + 1 gives no window.
+    # docs/method.md#features: shorter than L + k + 1 gives no window.
     ({"algo": {"psr": {"explore_max_len": 20}}}, "algo.psr.explore_max_len must be an int >= 21"),
-    ({"algo": {"psr": {"refine": 1}}}, "algo.psr.refine must be a bool"),
+    ({"algo": {"psr": {"refine": 0.5}}}, "algo.psr.refine must be a bool"),
     ({"algo": {"psr": {"refine_epochs": -1}}}, "algo.psr.refine_epochs must be an int >= 5 or None"),
     ({"algo": {"psr": {"refine_lr": -1e-3}}}, "algo.psr.refine_lr must be"),
     ({"algo": {"dqn": {"hidden": [40, 0]}}}, "algo.dqn.hidden must be a non-empty list of ints >= 1"),
     ({"algo": {"dqn": {"hidden": []}}}, "algo.dqn.hidden must be"),
     ({"algo": {"dqn": {"hidden": 40}}}, "algo.dqn.hidden must be"),
+    ({"algo": {"dqn": {"hidden": [40, "a"]}}}, "algo.dqn.hidden must be"),
+    ({"algo": {"dqn": {"hidden": {"a": 1}}}}, "algo.dqn.hidden must be"),
     ({"algo": {"dqn": {"lr": 0}}}, "algo.dqn.lr must be a finite float > 0"),
     ({"algo": {"dqn": {"eps_min": 1.5}}}, "algo.dqn.eps_min must be a finite float >= 0 and <= 1"),
     ({"algo": {"dqn": {"batch_size": 0}}}, "algo.dqn.batch_size must be an int >= 1"),
@@ -78,7 +83,20 @@ BAD = [
     ({"train": {"episodes": 0}}, "train.episodes must be an int >= 1 or None, got 0"),
     ({"train": {"chunk_steps": 0}}, "train.chunk_steps must be an int >= 1"),
     ({"train": {"checkpoint_every": 0}}, "train.checkpoint_every must be an int >= 1"),
-    ({"train": {"progress": "on"}}, "train.progress must be a bool"),
+    ({"train": {"progress": "sometimes"}}, "train.progress must be a bool"),
+    ({"train": {"devices": 3}, "seeds": 4}, "train.devices must be a divisor of seeds (4)"),
+    ({"algo": 3}, "algo must be a mapping"),
+    ({"algo": {"dqn": 3}}, "algo.dqn must be a mapping of DQNConfig fields, got 3"),
+    # each algorithm's own group
+    ({"algo": {"name": "dqn_kframes", "kframes": {"k": 0}}}, "algo.kframes.k must be an int >= 1, got 0"),
+    ({"algo": {"name": "dqn_kframes", "kframes": 2}}, "algo.kframes must be a mapping of KFramesConfig fields, got 2"),
+    ({"algo": {"name": "drqn", "drqn": {"seq_len": 0}}}, "algo.drqn.seq_len must be an int >= 1, got 0"),
+    ({"algo": {"name": "drqn", "drqn": {"burn_in": -1}}}, "algo.drqn.burn_in must be an int >= 0, got -1"),
+    ({"algo": {"name": "drqn", "drqn": {"prev_action": "x"}}}, "algo.drqn.prev_action must be a bool"),
+    ({"algo": {"name": "rpsp", "rpsp": {"rollout_len": 4}}},
+     "algo.rpsp.rollout_len must be >= algo.psr.fut_len (10), got 4"),
+    ({"algo": {"name": "rpsp", "rpsp": {"pred_weight": -1}}}, "algo.rpsp.pred_weight must be a finite float >= 0"),
+    ({"algo": {"name": "rpsp", "rpsp": {"filter_lr": 0}}}, "algo.rpsp.filter_lr must be a finite float > 0"),
 ]
 
 
@@ -96,6 +114,13 @@ def test_every_bad_value_names_field_value_and_allowed(override, message):
         ({"algo": {"dqn": {"lrr": 1e-3}}}, ["algo.dqn.lrr"]),
         ({"env": {"nmae": "reacher", "x": 1}}, ["env.nmae", "env.x"]),
         ({"train": {"epochs": 3}}, ["train.epochs"]),
+        # an algorithm's config has no other algorithm's settings
+        ({"algo": {"name": "dqn_1frame", "psr": {"p": 3}}}, ["algo.psr"]),
+        ({"algo": {"name": "dqn_kframes", "drqn": {"seq_len": 3}}}, ["algo.drqn"]),
+        ({"algo": {"name": "drqn", "kframes": {"k": 2}}}, ["algo.kframes"]),
+        ({"algo": {"name": "rpsr_dqn", "rpsp": {"rollout_len": 8}}}, ["algo.rpsp"]),
+        # a flat name of before the per-algorithm groups
+        ({"algo": {"name": "drqn", "drqn_seq_len": 8}}, ["algo.drqn_seq_len"]),
     ],
 )
 def test_unknown_keys_are_named_with_allowed_keys(override, names):
@@ -112,17 +137,32 @@ def test_unknown_key_lists_allowed_keys():
         from_dict({"algo": {"dqn": {"lrr": 1e-3}}})
 
 
-def test_direct_construction_is_validated_too():
+def test_omegaconf_converts_what_it_can():
+    # Types are OmegaConf's: strings and ints that read as the field's type are taken (as on the
+    # command line), then range-checked like any other value.
+    cfg = from_dict({"seeds": "3", "resume": "yes", "run_dir": 3, "algo": {"psr": {"kw": "90"}}})
+    assert (cfg.seeds, cfg.resume, cfg.run_dir, cfg.algo.psr.kw) == (3, True, "3", 90.0)
+    with pytest.raises(ValueError, match="seeds must be an int >= 1, got 0"):
+        from_dict({"seeds": "0"})
+
+
+def test_direct_construction_is_range_checked_too():
     with pytest.raises(ValueError, match="algo.dqn.gamma"):
         DQNConfig(gamma=2.0)
-    with pytest.raises(ValueError, match="env must be a EnvConfig"):
-        ExperimentConfig(env={"name": "cartpole"})
+    with pytest.raises(ValueError, match="env.num_envs must be an int >= 1, got 0"):
+        EnvConfig(num_envs=0)
+    with pytest.raises(ValueError, match=r"algo.name must be 'drqn' in DRQNConfig"):
+        DRQNConfig(name="rpsr_dqn")
+    assert EnvConfig(obs_mask=[1, 0]).obs_mask == (1, 0)
 
 
-def test_configs_are_frozen():
+def test_configs_are_frozen_and_hashable():
     cfg = ExperimentConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.seeds = 4  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.algo.dqn.lr = 1.0  # type: ignore[misc]
+    assert hash(cfg) == hash(ExperimentConfig()) and dataclasses.replace(cfg, seeds=5).seeds == 5
 
 
 def test_normalisation_ints_to_floats_and_lists_to_tuples():
@@ -150,8 +190,8 @@ def test_resolve_fills_the_task_defaults(env):
     assert resolve(cfg) == cfg  # idempotent
 
 
-def test_resolve_matches_spec_table():
-    # SPEC sec. 6 table, typed in from the SPEC as an independent oracle.
+def test_resolve_matches_the_hyperparameter_table():
+    # docs/method.md#hyperparameters, typed in from that table as an independent oracle.
     spec = {
         "cartpole": (20, 90, (40,), 1e-3, 0.1, 64, 5000, 200),
         "swimmer": (10, 95, (50,), 1e-4, 0.1, 32, 1000, 1000),
@@ -187,7 +227,8 @@ def test_round_trip_through_dict_and_json():
             "run_dir": "runs/x",
         }
     )
-    for c in (cfg, resolve(cfg), ExperimentConfig()):
+    others = [resolve(from_dict({"algo": {"name": n}, "env": {"name": "reacher"}})) for n in C.ALGO_NAMES]
+    for c in (cfg, resolve(cfg), ExperimentConfig(), *others):
         d = to_dict(c)
         assert from_dict(d) == c
         assert from_dict(json.loads(json.dumps(d))) == c
@@ -216,15 +257,15 @@ def test_config_hash_is_stable_and_sensitive():
 
 
 def test_config_hash_fixed_value():
-    # Pinned so an accidental change of the hashing scheme or of a default
-    # (which makes old checkpoints unresumable) is noticed. Update deliberately.
-    # algo.psr.block_rows (the fit in row blocks) changes the fitted model at float32 rounding
-    # and above: old checkpoints are deliberately not resumed.
-    assert config_hash(ExperimentConfig()) == "4ef8e7d711eab270"
-    assert config_hash(from_dict({"seeds": 3})) == "407fa1db3d25e3b4"
-    # where the work runs and whether it only compiles or checks memory is not what it computes
+    # Pinned so an accidental change of the hashing scheme, of a default or of a key's name or
+    # place (any of which makes old checkpoints unresumable) is noticed; update deliberately.
+    # The hash covers the resolved config's every key and value (algo: only the selected
+    # algorithm's own groups) except _HASH_EXCLUDED: where a run writes and runs, whether it
+    # resumes, only compiles or checks memory, and progress bars.
+    assert config_hash(ExperimentConfig()) == "174a9886243d5ff6"
+    assert config_hash(from_dict({"seeds": 3})) == "a299bbf715677795"
     assert config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True,
-                                                        "memory_check": False}})) == "407fa1db3d25e3b4"
+                                                        "memory_check": False}})) == "a299bbf715677795"
 
 
 def test_unknown_task_without_defaults(monkeypatch):
@@ -234,7 +275,7 @@ def test_unknown_task_without_defaults(monkeypatch):
         resolve(cfg)
     full = dict(
         env=EnvConfig(name="pendulum", max_steps=100),
-        algo=AlgoConfig(
+        algo=RPSRDQNConfig(
             psr=PSRConfigSpec(p=5, kw=90, explore_episodes=10, explore_max_len=50, refine_epochs=5),
             dqn=DQNConfig(hidden=(8,), lr=1e-3, eps_min=0.1, batch_size=4, eps_decay_updates=100),
         ),
@@ -257,3 +298,56 @@ def test_cpu_budget_shrinks_cartpole_only_and_keeps_explicit_values():
     assert explicit.train.episodes == 7 and explicit.algo.psr.refine_epochs == 6
     with pytest.raises(ValueError, match="budget must be one of"):
         from_dict({"budget": "huge"})
+
+
+# -- the algorithm registry and its config groups ------------------------------
+
+# Each algorithm's config holds the DQN settings and its own groups, nothing of another's.
+OWN_GROUPS = {"rpsr_dqn": {"psr"}, "dqn_1frame": set(), "dqn_kframes": {"kframes"}, "dqn_full": set(),
+              "drqn": {"drqn"}, "rpsp": {"psr", "rpsp"}}
+
+
+def test_registry_lists_every_algorithm_once():
+    assert C.ALGO_NAMES == tuple(C.ALGORITHMS) == tuple(OWN_GROUPS)
+    for name, entry in C.ALGORITHMS.items():
+        assert entry.config().name == name and issubclass(entry.config, C.AlgoConfig)
+        assert callable(entry.build)
+    assert [n for n, e in C.ALGORITHMS.items() if e.full_observation] == ["dqn_full"]
+
+
+@pytest.mark.parametrize("name", list(OWN_GROUPS))
+def test_each_algorithm_config_has_only_its_own_groups(name):
+    d = to_dict(resolve(from_dict({"algo": {"name": name}})))["algo"]
+    assert set(d) == {"name", "dqn"} | OWN_GROUPS[name]
+    assert type(from_dict({"algo": {"name": name}}).algo) is C.ALGORITHMS[name].config
+
+
+def test_per_algorithm_settings_keep_their_defaults():
+    get = lambda name: from_dict({"algo": {"name": name}}).algo  # noqa: E731
+    assert get("dqn_kframes").kframes.k == 4
+    assert (get("drqn").drqn.seq_len, get("drqn").drqn.burn_in, get("drqn").drqn.prev_action) == (8, 0, True)
+    r = get("rpsp").rpsp
+    assert (r.rollout_len, r.pred_weight, r.filter_lr) == (32, 1.0, 1e-4)
+    assert get("rpsp").psr == get("rpsr_dqn").psr == PSRConfigSpec()
+
+
+def test_resolve_fills_only_the_fields_an_algorithm_has():
+    cfg = resolve(from_dict({"algo": {"name": "drqn"}, "env": {"name": "reacher"}, "budget": "paper"}))
+    assert cfg.algo.dqn.hidden == (50, 32) and not hasattr(cfg.algo, "psr")
+
+
+def test_config_hash_tells_the_algorithms_apart():
+    hashes = {config_hash(from_dict({"algo": {"name": n}})) for n in C.ALGO_NAMES}
+    assert len(hashes) == len(C.ALGO_NAMES)
+
+
+def test_the_schemas_compose_in_hydra():
+    # The ConfigStore entries experiments/configs/config.yaml selects: the primary schema and the groups.
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    C.register_configs()
+    with initialize_config_module("experiments.configs", version_base="1.3"):
+        for name in C.ALGO_NAMES:
+            d = OmegaConf.to_container(compose("config", overrides=[f"algo={name}", "env=swimmer"]), resolve=True)
+            assert from_dict(d) == from_dict({"algo": {"name": name}, "env": {"name": "swimmer"}})

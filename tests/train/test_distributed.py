@@ -147,7 +147,7 @@ _SCRIPT = textwrap.dedent("""
     from rpsr_jax.train.config import from_dict
     assert jax.device_count() == 8, jax.devices()
     out, parts = sys.argv[1], sys.argv[2].split(",")
-    KFRAMES = {"name": "dqn_kframes", "kframes": 2, "dqn": {"learning_starts_episodes": 5}}
+    KFRAMES = {"name": "dqn_kframes", "kframes": {"k": 2}, "dqn": {"learning_starts_episodes": 5}}
     RPSR = {"name": "rpsr_dqn", "psr": {"explore_episodes": 40, "explore_max_len": 50, "refine": False},
                     "dqn": {"learning_starts_episodes": 5}}
     res = {}
@@ -228,7 +228,7 @@ def _cli(args, env):
                                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-_RESUME_ARGS = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=120",
+_RESUME_ARGS = ["algo=dqn_kframes", "algo.kframes.k=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=120",
                                 "seeds=4", "train.chunk_steps=100", "train.checkpoint_every=1", "train.progress=false",
                 "algo.dqn.buffer_capacity=4000"]
 
@@ -263,7 +263,7 @@ def _free_port():
 def test_two_processes_write_their_seeds_and_process_0_the_summary(tmp_path):
     """Two real processes through jax.distributed on localhost against one (opt-in: suite
     time; the seed split it relies on is checked by the pure tests above)."""
-    args = ["algo=dqn_kframes", "algo.kframes=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=30",
+    args = ["algo=dqn_kframes", "algo.kframes.k=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=30",
                     "seeds=5", "train.chunk_steps=100", "train.progress=false"]
     port = _free_port()
     multi = tmp_path / "multi"

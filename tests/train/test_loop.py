@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 # A small DQN-kframes run: no filter to fit, so the loop itself is what is tested.
 SMALL = {
-    "algo": {"name": "dqn_kframes", "kframes": 2, "dqn": {"learning_starts_episodes": 5}},
+    "algo": {"name": "dqn_kframes", "kframes": {"k": 2}, "dqn": {"learning_starts_episodes": 5}},
     "train": {"episodes": 60, "chunk_steps": 100, "checkpoint_every": 1, "progress": False},
     "seeds": 2,
 }
@@ -145,7 +145,7 @@ def _args(run_dir, algo_args):
 
 # A small replay capacity keeps each chunk's checkpoint small (the test checkpoints every chunk).
 ALGOS = {
-    "dqn_kframes": ["algo=dqn_kframes", "algo.kframes=2", "train.episodes=80", "algo.dqn.learning_starts_episodes=5",
+    "dqn_kframes": ["algo=dqn_kframes", "algo.kframes.k=2", "train.episodes=80", "algo.dqn.learning_starts_episodes=5",
                     "algo.dqn.buffer_capacity=4000"],
     "rpsr_dqn": [
         "train.episodes=80",
