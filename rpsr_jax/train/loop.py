@@ -348,8 +348,8 @@ def train(cfg, run_dir) -> dict:
         rd.truncate_to(dict(zip(seeds.tolist(), counts)))
         prep_seconds = float(extra.get("prepare_seconds", float("nan")))
         # The run's time before this process, up to its last checkpoint (what a kill lost after it
-        # is redone here, so not counted twice); unknown for checkpoints written before 2026-12-17.
-        elapsed_before = float(extra.get("elapsed_seconds", float("nan")))
+        # is redone here, so not counted twice).
+        elapsed_before = float(extra["elapsed_seconds"])
         resumed_at = chunks_done
         print(f"resumed {run_dir} at chunk {chunks_done} ({min(counts)} episodes on the slowest seed)", flush=True)
     else:
