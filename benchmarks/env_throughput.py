@@ -110,7 +110,7 @@ def drift(task, steps, seeds=5):
   g = gymnasium.make(GYM_IDS[task]).unwrapped
   if task == "cartpole":
     g.theta_threshold_radians = 15 * 2 * np.pi / 360
-  worst, worst_at = [], []
+  worst = []
   for i in range(seeds):
     g.reset(seed=i)
     p = np.asarray(phys[i], np.float64)

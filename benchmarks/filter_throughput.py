@@ -31,7 +31,9 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 from benchmarks import filter_peers as peers  # noqa: E402
 from rpsr_jax import psr  # noqa: E402
 from rpsr_jax.psr import reference as ref  # noqa: E402
-from rpsr_jax.psr.features import lowertri_index  # noqa: E402
+from rpsr_jax.psr.features import apply_features, lowertri_index  # noqa: E402
+from rpsr_jax.psr.filter import filter_scan  # noqa: E402
+from rpsr_jax.psr.regression import validate_data  # noqa: E402
 
 
 def flops_core(p, k_o, k_a, k_fo, k_fa, k_efo, k_efa, k_oo):
@@ -107,21 +109,19 @@ def fit_child(n_episodes, refine_epochs):
     t_max = int(lens.max())  # trim the zero padding past the longest episode
     obs, act = np.asarray(ep.obs)[:, :t_max], np.asarray(ep.act)[:, :t_max]
     base = psr.PSRConfig(p=20, kw=90.0)
-    info = psr.validate_data(obs, act, lens, base)
+    info = validate_data(obs, act, lens, base)
     cfg = psr.PSRConfig(p=20, kw=90.0, max_windows=-(-info["num_windows"] // 500) * 500)
     rss0 = rss()
-    fitj = jax.jit(psr.fit, static_argnames="config")
-    t0 = time.perf_counter(); model = jax.block_until_ready(fitj(jax.random.key(1), obs, act, lens, cfg))
+    t0 = time.perf_counter(); model = jax.block_until_ready(psr.fit(jax.random.key(1), obs, act, lens, cfg))
     fit_first = time.perf_counter() - t0
-    t0 = time.perf_counter(); model = jax.block_until_ready(fitj(jax.random.key(1), obs, act, lens, cfg))
+    t0 = time.perf_counter(); model = jax.block_until_ready(psr.fit(jax.random.key(1), obs, act, lens, cfg))
     fit_warm = time.perf_counter() - t0
     rss_fit = rss()
     use = lens > cfg.past_len + cfg.fut_len
     o, a, l = (jnp.asarray(x[use]) for x in (obs, act, lens))
     rcfg = psr.RefineConfig(max_epochs=refine_epochs)
-    refj = jax.jit(psr.refine, static_argnames="config")
-    t0 = time.perf_counter(); jax.block_until_ready(refj(model, o, a, l, rcfg)); ref_first = time.perf_counter() - t0
-    t0 = time.perf_counter(); _, hist = jax.block_until_ready(refj(model, o, a, l, rcfg))
+    t0 = time.perf_counter(); jax.block_until_ready(psr.refine(model, o, a, l, rcfg)); ref_first = time.perf_counter() - t0
+    t0 = time.perf_counter(); _, hist = jax.block_until_ready(psr.refine(model, o, a, l, rcfg))
     ref_warm = time.perf_counter() - t0
     out = dict(n_episodes=n_episodes, usable_episodes=info["num_episodes"], windows=info["num_windows"],
                T=t_max, config=dict(p=cfg.p, kw=cfg.kw, max_windows=cfg.max_windows,
@@ -225,7 +225,7 @@ def main():
             q0 = jnp.asarray(rng.normal(size=(B, p)) / np.sqrt(p), jnp.float32)
             res = dict(p=p, batch=B, steps=T, flops_per_update=fl)
             rate = max(rate, 2 * n ** 3 / timeit(mm, x, reps=MATMUL_REPS))
-            vm = jax.jit(lambda q, o, a: jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, o, a)[:, -1])
+            vm = jax.jit(lambda q, o, a: jax.vmap(filter_scan, in_axes=(None, 0, 1, 1))(P, q, o, a)[:, -1])
             res["jax_vmap_scan"] = B * T / timeit(vm, q0, po, pa, reps=reps)
             for solver in ("unrolled", "lapack"):
                 fb = jax.jit(lambda q, o, a, s=solver: peers.filter_scan_batched(P, q, o, a, solver=s))
@@ -260,7 +260,7 @@ def main():
 
                 def with_feats(q, o, a):
                     def step(q, xs):
-                        return peers.filter_update_batched(P, q, psr.apply_features(fo, xs[0]), psr.apply_features(fa, xs[1])), None
+                        return peers.filter_update_batched(P, q, apply_features(fo, xs[0]), apply_features(fa, xs[1])), None
                     return jax.lax.scan(step, q, (o, a))[0]
                 wf = jax.jit(with_feats)
                 res["jax_batched_with_features"] = B * T / timeit(wf, q0, ro, ra, reps=reps)
@@ -336,7 +336,6 @@ def record(out, path):
     """Writes RESULTS.md's "## Filter throughput" section from this run's JSON."""
     from benchmarks._results import write_section
 
-    rate = out["matmul_gflops"] * 1e9
     fr = lambda r, k: f"{r[k]:.3g} ({r[k + '_frac_matmul']:.1%})" if k in r else "-"
     lines = [f"Command: `{out['command']}` (JAX scans {out['rows'][0]['steps']} steps, best of {out['reps']} timed "
              f"run(s) after a warm-up call); machine: {out['cpus']}-core {out['machine']} CPU, jax {out['jax']}; "

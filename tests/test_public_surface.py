@@ -5,7 +5,7 @@ import importlib
 import pytest
 
 
-@pytest.mark.parametrize("package", ["rpsr_jax.agents", "rpsr_jax.train"])
+@pytest.mark.parametrize("package", ["rpsr_jax.agents", "rpsr_jax.train", "rpsr_jax.psr"])
 def test_every_exported_name_resolves_and_is_documented(package):
     mod = importlib.import_module(package)
     assert mod.__all__, package

@@ -69,9 +69,9 @@ def kframes_encoder(k: int, act_dim: int) -> Encoder:
 def psr_encoder() -> Encoder:
     """RPSR-DQN: the predictive state ``q_t [p]`` of a fitted, frozen filter (``params`` = RPSRModel)."""
     return Encoder(
-        init=lambda model, o0: psr.initial_state(model, o0),
-        update=lambda model, q, a, o: psr.model_update(model, q, o, a),
+        init=psr.init,
+        update=psr.update,
         features=lambda model, q: q,
-        embed_action=lambda model, a: psr.act_features(model, a),
-        update_embedded=lambda model, q, e, o: psr.filter_update(model.filter, q, psr.obs_features(model, o), e),
+        embed_action=psr.embed_action,
+        update_embedded=psr.update_embedded,
     )

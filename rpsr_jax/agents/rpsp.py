@@ -49,7 +49,6 @@ import optax
 from rpsr_jax import psr
 from rpsr_jax.agents import rpsr_dqn
 from rpsr_jax.agents.dqn_agent import Agent, AgentHyper, StepMetrics, any_over_seeds
-from rpsr_jax.psr.refine import Trainable, _trainable, _with
 
 
 class MLPHead(nn.Module):
@@ -158,7 +157,7 @@ def horizon_loss(model, qs, ctrl, o_next, done, fut_len: int):
     starts = jnp.arange(n_win)
     win = lambda x: jax.vmap(lambda s: jax.lax.dynamic_slice_in_dim(x, s, fut_len))(starts)
     a_w, o_w, d_w = win(ctrl), win(o_next), win(done)
-    pred = jax.vmap(lambda q, a: psr.predict_horizon(model, q, a))(qs[:n_win], a_w)
+    pred = jax.vmap(lambda q, a: psr.predict(model, q, a))(qs[:n_win], a_w)
     # Valid: no episode ended before the window's last observation.
     valid = jnp.all(d_w[:, :-1] <= 0, axis=1)
     sse = jnp.sum((pred - o_w) ** 2, axis=(1, 2))
@@ -183,12 +182,12 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
     f_opt = optax.adam(rh.filter_lr)
     gamma = hp.gamma
 
-    f_update = jax.vmap(psr.model_update, in_axes=(None, 0, 0, 0))
-    f_init = jax.vmap(psr.initial_state, in_axes=(None, 0))
+    f_update = jax.vmap(lambda m, q, o, a: psr.update(m, q, a, o), in_axes=(None, 0, 0, 0))
+    f_init = jax.vmap(psr.init, in_axes=(None, 0))
 
-    def joint_loss(params, tp: Trainable, model, seg: Segment, seg_q):
+    def joint_loss(params, tp: psr.Trainable, model, seg: Segment, seg_q):
         """The joint loss of one segment ``[K, E]`` (see the module docstring)."""
-        m = _with(model, tp)
+        m = psr.with_trainable(model, tp)
 
         def run(q, xs):
             ctrl, o_next, o_reset, done = xs
@@ -225,14 +224,14 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
 
     def update(state: RPSPState):
         model = state.enc_params
-        tp = _trainable(model)
+        tp = psr.trainable(model)
         (loss, _), (g_pv, g_f) = grad_fn(state.dqn.params, tp, model, state.seg, state.seg_q)
         u_pv, pv_state = pv_opt.update(g_pv, state.dqn.opt_state, state.dqn.params)
         u_f, f_state = f_opt.update(g_f, state.dqn.filter_opt_state, tp)
         params = optax.apply_updates(state.dqn.params, u_pv)
         tp = optax.apply_updates(tp, u_f)
         pol = PolicyState(params, pv_state, f_state, state.dqn.updates + 1)
-        return pol, _with(model, tp), loss
+        return pol, psr.with_trainable(model, tp), loss
 
     def init(key: jax.Array, model) -> RPSPState:
         k_env, k_pol, k_val, k_run = jax.random.split(key, 4)
@@ -240,7 +239,7 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
         obs = env_state.obs
         q = f_init(model, obs)
         params = {"policy": policy.init(k_pol, q[0]), "value": value.init(k_val, q[0])}
-        tp = _trainable(model)
+        tp = psr.trainable(model)
         dq = PolicyState(params, pv_opt.init(params), f_opt.init(tp), jnp.zeros((), jnp.int32))
         fz = jnp.zeros((K, num_envs), obs.dtype)
         seg = Segment(

@@ -68,14 +68,14 @@ def prediction_errors(model: psr.RPSRModel, obs, act, lengths) -> dict:
     def per_traj(o, a, ln):
         def step(q, xs):
             oo, aa = xs
-            return psr.model_update(model, q, oo, aa), q
+            return psr.update(model, q, aa, oo), q
 
         _, q_pre = jax.lax.scan(step, model.q0, (o, a))  # [T, p], q_pre[t] = q_t
-        one = jax.vmap(lambda q, aa: psr.predict_one_step(model, q, aa))(q_pre, a)
+        one = jax.vmap(lambda q, aa: psr.predict(model, q, aa[None])[0])(q_pre, a)
         starts = jnp.arange(t_max - k + 1)
         a_win = jax.vmap(lambda s: jax.lax.dynamic_slice_in_dim(a, s, k))(starts)
         o_win = jax.vmap(lambda s: jax.lax.dynamic_slice_in_dim(o, s, k))(starts)
-        hor = jax.vmap(lambda q, aw: psr.predict_horizon(model, q, aw))(q_pre[: t_max - k + 1], a_win)
+        hor = jax.vmap(lambda q, aw: psr.predict(model, q, aw))(q_pre[: t_max - k + 1], a_win)
         t = jnp.arange(t_max)
         m1 = (t < ln) & (t >= 1)
         mh = (starts + k <= ln) & (starts >= 1)

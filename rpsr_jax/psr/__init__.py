@@ -1,22 +1,73 @@
-"""rpsr_jax.psr: RFF features, two-stage regression, the kernel-Bayes filter, BPTT.
+"""rpsr_jax.psr: a recurrent predictive state filter fitted by two-stage regression and refined by BPTT.
 
-docs/method.md#features to #refinement. One-stream maths; callers vmap over streams and seeds.
+Start here (docs/psr.md; the maths: docs/method.md#features to #refinement):
+
+    model = psr.fit(jax.random.key(0), obs, act, lengths, psr.PSRConfig(p=20))
+    model, history = psr.refine(model, obs, act, lengths, psr.RefineConfig(max_epochs=20))
+    out = psr.filter_episodes(model, obs, act, lengths)   # out.states [N, T, p]
+    q = psr.init(model, o0); q = psr.update(model, q, a, o)   # inside an agent's own scan
+    psr.save(model, "model.npz"); model = psr.load("model.npz")
+
+Functions (the model first):
+
+  fit              fit the features and the filter by 2SR, then the one-step read-out on the filter's states.
+  refine           BPTT refinement of the filter, then the one-step read-out refit; returns (model, history).
+  filter_episodes  the filter's states and one-step predictions over padded episodes (a FilterOutput).
+  init             the state at an episode's first observation.
+  update           one filter step: condition on the action taken, then on the observation it produced.
+  embed_action     the action's part of update, to tabulate over a discrete action set.
+  update_embedded  update with the action given by embed_action.
+  predict          the next h <= k observations given the next h actions, from a state.
+  trainable        the parameters refine trains, for a user's own joint training.
+  with_trainable   a model with those parameters replaced.
+  save             write a model (and its config) to a versioned .npz.
+  load             read a model written by save.
+  load_config      the PSRConfig saved with a model, or None.
+
+Types:
+
+  PSRConfig        static settings of fit.
+  RefineConfig     static settings of refine.
+  RPSRModel        a fitted model: feature maps, filter parameters, initial state, read-outs.
+  FilterOutput     filter_episodes' result: states, predictions, mask.
+  RefineHistory    refine's record: losses per epoch, step sizes, epochs run.
+  Trainable        the parameters refine trains.
+  FeatureMap       one fitted random-Fourier-feature + PCA map (a field of RPSRModel).
+  FilterParams     the filter update's parameters (RPSRModel.filter).
+
+Conventions: index t of an episode holds (a_t, o_t), a_t the control vector
+whose outcome is o_t, a_0 = 0; ``out.states[:, t]`` has conditioned on
+(a_0, o_0), ..., (a_t, o_t) (docs/psr.md#conventions). Everything else (the
+scan variants, the windows, the NumPy reference) lives in the modules and is
+internal.
 """
 
-from rpsr_jax.psr.features import (FeatureMap, Windows, apply_features, extract_windows,
-                                   fit_feature_map, percentile_bandwidth, randomized_basis, rff)
-from rpsr_jax.psr.filter import (FilterParams, act_features, checked_filter_scan, checkify_filter_scan,
-                                 filter_scan, filter_update, initial_state, model_update, model_update_checked,
-                                 obs_features, predict_horizon, predict_one_step)
-from rpsr_jax.psr.refine import RefineConfig, RefineHistory, horizon_losses, refine, refine_jit
-from rpsr_jax.psr.regression import PSRConfig, RPSRModel, fit, fit_jit, validate_data
+from rpsr_jax.psr.api import (
+    FilterOutput,
+    embed_action,
+    filter_episodes,
+    fit,
+    init,
+    predict,
+    refine,
+    trainable,
+    update,
+    update_embedded,
+    with_trainable,
+)
+from rpsr_jax.psr.bptt import RefineConfig, RefineHistory, Trainable
+from rpsr_jax.psr.features import FeatureMap
+from rpsr_jax.psr.filter import FilterParams
+from rpsr_jax.psr.regression import PSRConfig, RPSRModel
+from rpsr_jax.psr.storage import load, load_config, save
 
 __all__ = [
-    "FeatureMap", "Windows", "apply_features", "extract_windows", "fit_feature_map",
-    "percentile_bandwidth", "randomized_basis", "rff",
-    "FilterParams", "act_features", "checked_filter_scan", "checkify_filter_scan", "filter_scan",
-    "filter_update", "initial_state", "model_update", "model_update_checked",
-    "obs_features", "predict_horizon", "predict_one_step",
-    "RefineConfig", "RefineHistory", "horizon_losses", "refine", "refine_jit",
-    "PSRConfig", "RPSRModel", "fit", "fit_jit", "validate_data",
+    "fit", "refine", "filter_episodes", "init", "update", "embed_action", "update_embedded", "predict",
+    "trainable", "with_trainable", "save", "load", "load_config",
+    "PSRConfig", "RefineConfig", "RPSRModel", "FilterOutput", "RefineHistory", "Trainable", "FeatureMap",
+    "FilterParams",
 ]
+
+
+def __dir__():
+    return sorted(__all__)

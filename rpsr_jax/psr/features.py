@@ -13,17 +13,26 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rpsr_jax.psr._doc import document_fields
 
+
+@document_fields
 class FeatureMap(NamedTuple):
-    """A fitted RFF + PCA map, static after fitting (docs/method.md#features).
+    """A fitted random-Fourier-feature + PCA map, frozen after fitting (docs/method.md#features).
 
-    phi(x) = [cos(x V), sin(x V)] / sqrt(D) @ U, with the bandwidth (and any
+    ``phi(x) = [cos(x V), sin(x V)] / sqrt(D) @ U``, the bandwidth (and any
     input-block scaling) folded into V.
+
+    Attributes:
+      V: [d, D] float32: N(0, 1) frequencies divided by the bandwidth (and times any input-block scales); d is the
+        raw input size, D = PSRConfig.num_rff.
+      U: [2D, K] float32: the top-K PCA basis of the random features (no centring); K is the map's output size.
+      bandwidth: [] float32: s, the square root of the kw-th percentile of pairwise squared input distances.
     """
 
-    V: jax.Array  # [d, D] float32: N(0,1) / bandwidth (times the block scales)
-    U: jax.Array  # [2D, K] float32: top-K PCA basis, no centering
-    bandwidth: jax.Array  # [] float32: s = sqrt(percentile_kw of pairwise sq. dists)
+    V: jax.Array
+    U: jax.Array
+    bandwidth: jax.Array
 
 
 def rff(V: jax.Array, x: jax.Array) -> jax.Array:
@@ -370,17 +379,29 @@ def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, nu
 # Windows over padded trajectories.
 
 
+@document_fields
 class Windows(NamedTuple):
-    """Windows at t = L + w, w in [0, T - L - k) (docs/method.md#features), all [N, W, ...]."""
+    """Windows at t = L + w, w in [0, T - L - k) (docs/method.md#features), all [N, W, ...].
 
-    past: jax.Array  # [N, W, L*(d_o+d_a)]: o_{t-L..t-1} then a_{t-L..t-1}
-    obs: jax.Array  # [N, W, d_o]: o_t
-    act: jax.Array  # [N, W, d_a]: a_t
-    fut_obs: jax.Array  # [N, W, k*d_o]: o_{t..t+k-1}
-    fut_act: jax.Array  # [N, W, k*d_a]: a_{t..t+k-1}
-    sfut_obs: jax.Array  # [N, W, k*d_o]: o_{t+1..t+k}
-    sfut_act: jax.Array  # [N, W, k*d_a]: a_{t+1..t+k}
-    mask: jax.Array  # [N, W] bool: L <= t < len - k
+    Attributes:
+      past: [N, W, L*(d_o+d_a)]: o_{t-L..t-1} then a_{t-L..t-1}.
+      obs: [N, W, d_o]: o_t.
+      act: [N, W, d_a]: a_t.
+      fut_obs: [N, W, k*d_o]: o_{t..t+k-1}.
+      fut_act: [N, W, k*d_a]: a_{t..t+k-1}.
+      sfut_obs: [N, W, k*d_o]: o_{t+1..t+k}.
+      sfut_act: [N, W, k*d_a]: a_{t+1..t+k}.
+      mask: [N, W] bool: L <= t < len - k.
+    """
+
+    past: jax.Array
+    obs: jax.Array
+    act: jax.Array
+    fut_obs: jax.Array
+    fut_act: jax.Array
+    sfut_obs: jax.Array
+    sfut_act: jax.Array
+    mask: jax.Array
 
 
 def extract_windows(obs: jax.Array, act: jax.Array, lengths: jax.Array, past_len: int,

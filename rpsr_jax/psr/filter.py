@@ -21,20 +21,34 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import checkify
 
-from rpsr_jax.psr.features import apply_features, kron_rows
 from rpsr_jax.psr import linalg
+from rpsr_jax.psr._doc import document_fields
+from rpsr_jax.psr.features import apply_features, kron_rows
 
 
+@document_fields
 class FilterParams(NamedTuple):
-    """Parameters of the filter (docs/method.md#two-stage-regression to #filter). Sizes: K_efo = K_efa = K_oo = p by default."""
+    """Parameters of the filter update (docs/method.md#two-stage-regression to #filter), float32.
 
-    W_s2ex: jax.Array  # [p, K_efo*K_efa]: state -> extended state
-    W_s2oo: jax.Array  # [p, K_oo*K_a]: state -> obs second moment given action
-    U_efa: jax.Array  # [K_a*K_fa, K_efa]: extended future action basis (phi_a major)
-    U_efo: jax.Array  # [K_fo*K_o, K_efo]: extended future obs basis (shifted future major)
-    U_oo: jax.Array  # [K_o*K_o, K_oo]: expanded (symmetric) obs second-moment basis
-    U_st: jax.Array  # [K_fo*K_fa, p]: predictive state basis
-    reg: float = 0.01  # lam of the regularised solve
+    With the default PSRConfig every size K_* equals p.
+
+    Attributes:
+      W_s2ex: [p, K_efo*K_efa]: state -> extended state (trained by refinement).
+      W_s2oo: [p, K_oo*K_a]: state -> observation second moment given the action (trained by refinement).
+      U_efa: [K_a*K_fa, K_efa]: extended future-action basis, phi_a the major index (frozen).
+      U_efo: [K_fo*K_o, K_efo]: extended future-observation basis, the shifted future the major index (frozen).
+      U_oo: [K_o*K_o, K_oo]: expanded, symmetric observation second-moment basis (frozen).
+      U_st: [K_fo*K_fa, p]: predictive-state basis (frozen).
+      reg: [] float: lambda of the update's regularised solve (PSRConfig.reg).
+    """
+
+    W_s2ex: jax.Array
+    W_s2oo: jax.Array
+    U_efa: jax.Array
+    U_efo: jax.Array
+    U_oo: jax.Array
+    U_st: jax.Array
+    reg: float = 0.01
 
 
 def _sizes(params: FilterParams, k_o: int, k_a: int):
@@ -205,8 +219,9 @@ def checkify_filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Arr
 
 
 # ----------------------------------------------------------------------------
-# Model-level convenience (raw observations/actions in). `model` is an
-# RPSRModel (rpsr_jax.psr.regression); only its fields are used here.
+# Model-level maths (raw observations/actions in), behind the public functions of
+# rpsr_jax.psr.api. `model` is an RPSRModel (rpsr_jax.psr.regression); only its
+# fields are used here. q is the pre-state of docs/method.md#filter.
 
 
 def obs_features(model, o: jax.Array) -> jax.Array:
@@ -238,7 +253,7 @@ def initial_state(model, o0: jax.Array) -> jax.Array:
 
 
 def predict_one_step(model, q: jax.Array, a: jax.Array) -> jax.Array:
-    """o_hat_t = kron(q_t, phi_a(a_t)) W_1s (docs/method.md#two-stage-regression). q [p], a [d_a] -> [d_o]."""
+    """o_hat_t = kron(q_t, phi_a(a_t)) W_1s (docs/psr.md#one-step-read-out). q [p], a [d_a] -> [d_o]."""
     return kron_rows(q, act_features(model, a)) @ model.W_1s
 
 

@@ -1,9 +1,9 @@
 """Two-stage regression (2SR) of the RFF-PSR (docs/method.md#two-stage-regression, s1_method='joint').
 
-`fit` is pure, static-shaped and mask-based: jit it with a static config and
-vmap it over (key, obs, act, lengths) to fit one model per seed at once:
-
-    fit_seeds = jax.jit(jax.vmap(lambda k, o, a, l: fit(k, o, a, l, cfg)))
+`fit_2sr` is pure, static-shaped and mask-based: jit it with a static config and
+vmap it over (key, obs, act, lengths) to fit one model per seed at once. The
+public `rpsr_jax.psr.fit` validates its inputs, runs it and refits the one-step
+read-out on the filter's own states (`rpsr_jax.psr.readout`).
 """
 
 from __future__ import annotations
@@ -16,9 +16,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rpsr_jax.psr.features import (BLOCK_ROWS, FeatureMap, apply_features, extract_windows,
-                                   fit_feature_map, kron_rows, lowertri_index, map_row_blocks,
-                                   randomized_basis, rows_in_use, sum_row_blocks)
+from rpsr_jax.psr import checks
+from rpsr_jax.psr._doc import document_fields
+from rpsr_jax.psr.features import (
+    BLOCK_ROWS,
+    FeatureMap,
+    apply_features,
+    extract_windows,
+    fit_feature_map,
+    kron_rows,
+    lowertri_index,
+    map_row_blocks,
+    randomized_basis,
+    rows_in_use,
+    sum_row_blocks,
+)
 from rpsr_jax.psr.filter import FilterParams
 from rpsr_jax.psr.linalg import spd_solve
 
@@ -27,31 +39,52 @@ from rpsr_jax.psr.linalg import spd_solve
 class PSRConfig:
     """Static configuration of the RFF-PSR fit (docs/method.md#features to #two-stage-regression).
 
-    Every feature size defaults to p (None means "p").
+    Frozen and hashable: `rpsr_jax.psr.fit` compiles once per config. Every
+    feature size K_* defaults to p (None means "p").
+
+    Attributes:
+      p: state dimension (the size of a filter state q).
+      K_h: past-window features (phi_h's output size).
+      K_o: observation features (phi_o).
+      K_a: action features (phi_a).
+      K_fo: future-observation-window features (phi_fo).
+      K_fa: future-action-window features (phi_fa).
+      K_efo: projected extended future observation.
+      K_efa: projected extended future action.
+      K_oo: projected observation second moment.
+      past_len: L, observations and actions in the past window.
+      fut_len: k, observations in the future window; the horizon of `rpsr_jax.psr.predict`.
+      num_rff: D, random frequencies per map (2D random features).
+      kw: bandwidth percentile of the pairwise squared distances, in [0, 100].
+      reg: lambda of every ridge regression, conditional operator and filter solve (absolute, > 0).
+      power_iters: power iterations of every randomized SVD.
+      oversample: oversampling of every randomized SVD.
+      max_bandwidth_rows: at most this many windows enter each bandwidth percentile.
+      scale_inputs: divide each input block by the root of its mean coordinate variance before the features.
+      max_windows: compact the valid windows into this many rows (static); None keeps every window slot.
+      block_rows: rows each stage of the fit holds at once (distances, random features); sets the fit's memory,
+        not its results (beyond float32 rounding).
     """
 
-    p: int = 20  # state dimension
-    K_h: int | None = None  # past-window features
-    K_o: int | None = None  # observation features
-    K_a: int | None = None  # action features
-    K_fo: int | None = None  # future-observation-window features
-    K_fa: int | None = None  # future-action-window features
-    K_efo: int | None = None  # projected extended future observation
-    K_efa: int | None = None  # projected extended future action
-    K_oo: int | None = None  # projected observation second moment
-    past_len: int = 10  # L
-    fut_len: int = 10  # k
-    num_rff: int = 1000  # D
-    kw: float = 90.0  # bandwidth percentile
-    reg: float = 0.01  # every ridge / condop / filter lam
+    p: int = 20
+    K_h: int | None = None
+    K_o: int | None = None
+    K_a: int | None = None
+    K_fo: int | None = None
+    K_fa: int | None = None
+    K_efo: int | None = None
+    K_efa: int | None = None
+    K_oo: int | None = None
+    past_len: int = 10
+    fut_len: int = 10
+    num_rff: int = 1000
+    kw: float = 90.0
+    reg: float = 0.01
     power_iters: int = 2
     oversample: int = 20
     max_bandwidth_rows: int = 10000
-    scale_inputs: bool = False  # scale each input block before the RFF (docs/method.md#features)
-    max_windows: int | None = None  # compact valid windows into this many rows (static)
-    # Rows each stage of the fit holds at once (distances, random features): it sets the
-    # fit's memory, whatever the number of windows; the results do not depend on it beyond
-    # float32 rounding.
+    scale_inputs: bool = False
+    max_windows: int | None = None
     block_rows: int = BLOCK_ROWS
 
     def __post_init__(self):
@@ -95,18 +128,38 @@ class PSRConfig:
         return self.p if v is None else int(v)
 
 
+@document_fields
 class RPSRModel(NamedTuple):
-    """A fitted RFF-PSR: feature maps, filter and predictors (docs/method.md#features to #two-stage-regression)."""
+    """A fitted RFF-PSR: feature maps, filter and read-outs (docs/method.md#features to #refinement).
 
-    past_map: FeatureMap  # L*(d_o+d_a) -> K_h
-    obs_map: FeatureMap  # d_o -> K_o
-    act_map: FeatureMap  # d_a -> K_a
-    fut_obs_map: FeatureMap  # k*d_o -> K_fo
-    fut_act_map: FeatureMap  # k*d_a -> K_fa
+    An immutable pytree of float32 arrays (a NamedTuple): jit, vmap and
+    `jax.tree.map` apply; a model fitted under vmap over seeds has a leading
+    seed axis on every leaf. d_o, d_a: observation and control-vector sizes;
+    L, k: PSRConfig.past_len, fut_len.
+
+    Attributes:
+      past_map: FeatureMap phi_h, L*(d_o+d_a) -> K_h (the past window, used by the fit only).
+      obs_map: FeatureMap phi_o, d_o -> K_o.
+      act_map: FeatureMap phi_a, d_a -> K_a (continuous control vectors are supported; a discrete action enters
+        as its control vector).
+      fut_obs_map: FeatureMap phi_fo, k*d_o -> K_fo (used by the fit only).
+      fut_act_map: FeatureMap phi_fa, k*d_a -> K_fa.
+      filter: FilterParams of the filter update (docs/method.md#filter).
+      q0: [p]: the learned initial state, before any observation (the 2SR mean, then refined).
+      W_1s: [p*K_a, d_o]: one-step read-out, o_hat = kron(q, phi_a(a)) W_1s, refit by ridge regression on the
+        filter's own states of the training data after the fit and after refinement (docs/psr.md).
+      W_h: [p*K_fa, k*d_o]: horizon read-out of the next k observations, trained by refinement.
+    """
+
+    past_map: FeatureMap
+    obs_map: FeatureMap
+    act_map: FeatureMap
+    fut_obs_map: FeatureMap
+    fut_act_map: FeatureMap
     filter: FilterParams
-    q0: jax.Array  # [p] initial state (mean of the stage-2 states)
-    W_1s: jax.Array  # [p*K_a, d_o] one-step predictor
-    W_h: jax.Array  # [p*K_fa, k*d_o] horizon predictor
+    q0: jax.Array
+    W_1s: jax.Array
+    W_h: jax.Array
 
 
 def ridge(x: jax.Array, y: jax.Array, lam: float) -> jax.Array:
@@ -158,58 +211,46 @@ def _stage1(h, a, b, lam, block_rows, num_rows):
     return operators
 
 
-def validate_data(obs, act, lengths, config: PSRConfig) -> dict:
-    """Check the padded data before any work; raise ValueError with a clear message.
+def validate_data(obs, act, lengths, config: PSRConfig, fn: str = "validate_data") -> dict:
+    """Check padded data for a fit before any work; raise ValueError / TypeError naming the argument.
+
+    Ranks, dtypes, matching N and T, T long enough for the windows, lengths in
+    [0, T], obs and act finite within every episode, a_0 = 0, and at least one
+    window (docs/method.md#features). Reads the values: concrete arrays only.
 
     Args:
       obs: [N, T, d_o]; act: [N, T, d_a]; lengths: [N] ints in [0, T].
+      config: the PSRConfig of the fit (its past_len, fut_len, max_windows).
+      fn: the name the messages start with.
     Returns:
       dict(num_windows, num_episodes (usable), num_dropped, num_trajectories).
     """
-    obs, act, lengths = np.asarray(obs), np.asarray(act), np.asarray(lengths)
-    if obs.ndim != 3:
-        raise ValueError(f"obs must have rank 3 [N, T, d_o], got shape {obs.shape}")
-    if act.ndim != 3:
-        raise ValueError(f"act must have rank 3 [N, T, d_a], got shape {act.shape}")
-    if lengths.ndim != 1:
-        raise ValueError(f"lengths must have rank 1 [N], got shape {lengths.shape}")
-    if not (obs.shape[0] == act.shape[0] == lengths.shape[0]):
-        raise ValueError(f"mismatched N: obs {obs.shape[0]}, act {act.shape[0]}, "
-                         f"lengths {lengths.shape[0]}")
-    if obs.shape[1] != act.shape[1]:
-        raise ValueError(f"mismatched T: obs {obs.shape[1]}, act {act.shape[1]}")
-    if not np.issubdtype(lengths.dtype, np.integer):
-        raise ValueError(f"lengths must be integers, got dtype {lengths.dtype}")
-    n, t_max = obs.shape[:2]
-    if np.any(lengths < 0) or np.any(lengths > t_max):
-        bad = int(np.flatnonzero((lengths < 0) | (lengths > t_max))[0])
-        raise ValueError(f"lengths must lie in [0, T={t_max}]; lengths[{bad}] = {lengths[bad]}")
+    n, t_max = checks.shapes(fn, obs, act, lengths)
     L, k = config.past_len, config.fut_len
     if t_max <= L + k:
-        raise ValueError(f"T={t_max} must exceed past_len + fut_len = {L + k}")
-    valid = np.arange(t_max)[None, :] < lengths[:, None]
-    for name, x in (("obs", obs), ("act", act)):
-        if not np.all(np.isfinite(x[valid])):
-            i, t = np.argwhere(~np.all(np.isfinite(x), axis=-1) & valid)[0]
-            raise ValueError(f"{name} is not finite within the valid steps (first at [{i}, {t}])")
+        raise ValueError(f"{fn}: T={t_max} must exceed past_len + fut_len = {L + k} "
+                         f"(obs and act have T = {t_max} steps; a window needs L + k + 1)")
+    obs, act, lengths = checks.values(fn, obs, act, lengths)
     windows = np.maximum(lengths - L - k, 0)
     num_windows = int(windows.sum())
     usable = int((windows > 0).sum())
     if num_windows == 0:
-        raise ValueError(f"no usable window: every episode is shorter than past_len + fut_len + 1 "
+        raise ValueError(f"{fn}: no usable window: every episode is shorter than past_len + fut_len + 1 "
                          f"= {L + k + 1} steps (longest has {int(lengths.max(initial=0))})")
     if config.max_windows is not None and num_windows > config.max_windows:
-        raise ValueError(f"{num_windows} usable windows exceed PSRConfig.max_windows="
+        raise ValueError(f"{fn}: {num_windows} usable windows exceed PSRConfig.max_windows="
                          f"{config.max_windows}; raise it or pass fewer episodes")
     return dict(num_windows=num_windows, num_episodes=usable, num_dropped=n - usable,
                 num_trajectories=n)
 
 
-def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
-        config: PSRConfig) -> RPSRModel:
+def fit_2sr(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
+            config: PSRConfig) -> RPSRModel:
     """Fit features and the 2SR filter (docs/method.md#features to #two-stage-regression) on padded trajectories.
 
-    Jittable (config static) and vmappable over (key, obs, act, lengths).
+    No input checks and no read-out refit (`rpsr_jax.psr.fit` adds both);
+    W_1s is the stage-1 chain of docs/method.md#two-stage-regression. Jittable
+    (config static) and vmappable over (key, obs, act, lengths).
 
     Args:
       key: PRNG key.
@@ -305,4 +346,4 @@ def fit(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
                      fut_act_map=fa_map, filter=filt, q0=q0, W_1s=W_1s, W_h=W_h)
 
 
-fit_jit = jax.jit(fit, static_argnames=("config",))
+fit_jit = jax.jit(fit_2sr, static_argnames=("config",))  # the 2SR alone, jitted

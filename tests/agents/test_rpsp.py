@@ -8,9 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rpsr_jax import envs
+from rpsr_jax import envs, psr
 from rpsr_jax.agents import rpsp
-from rpsr_jax.agents.dqn_agent import AgentHyper
 from rpsr_jax.envs.rollout import random_episodes
 from rpsr_jax.train import algorithms, loop
 from rpsr_jax.train.config import from_dict, resolve
@@ -55,7 +54,7 @@ def test_joint_loss_gradient_reaches_the_filter_parameters(setup):
     before = state
     state, m = step(state)
     assert int(state.dqn.updates) == 1 and int(state.seg_pos) == 0 and float(m.loss) != 0.0
-    tp = rpsp._trainable(before.enc_params)
+    tp = psr.trainable(before.enc_params)
     seg = before.seg._replace(**{f: getattr(state.seg, f) for f in rpsp.Segment._fields})
     for weight, name in ((0.0, "policy gradient"), (1.0, "joint")):
         _, jl = rpsp.make_agent(s.venv, hp, rpsp.RPSPHyper(rollout_len=8, pred_weight=weight), fut_len=5)

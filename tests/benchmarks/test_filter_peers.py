@@ -12,6 +12,7 @@ import pytest
 from benchmarks import filter_peers as peers
 from rpsr_jax import psr
 from rpsr_jax.psr import reference as ref
+from rpsr_jax.psr.filter import filter_scan, filter_update
 
 from tests.psr._helpers import SIZES, fitted_filters, random_feats, random_params
 
@@ -46,7 +47,7 @@ def test_batched_fast_path_matches_filter_update(solver):
     rng = np.random.default_rng(4)
     q = jnp.asarray(rng.normal(size=(33, SIZES["p"])), jnp.float32)
     po, pa = random_feats(4, 33, SIZES["k_o"], SIZES["k_a"])
-    want = jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0))(P, q, po, pa)
+    want = jax.vmap(filter_update, in_axes=(None, 0, 0, 0))(P, q, po, pa)
     got = jax.jit(peers.filter_update_batched, static_argnames="solver")(P, q, po, pa, solver=solver)
     np.testing.assert_allclose(got, want, rtol=2e-4, atol=2e-5)
 
@@ -74,7 +75,7 @@ def test_batched_scan_matches_vmapped_scan(fitted, solver, block):
     f = fitted[0]
     P = f["params"]
     q, po, pa = (jnp.asarray(x) for x in _streams_along_trajectories(f))
-    fin_ref = jax.vmap(psr.filter_scan, in_axes=(None, 0, 1, 1))(P, q, po, pa)[:, -1]
+    fin_ref = jax.vmap(filter_scan, in_axes=(None, 0, 1, 1))(P, q, po, pa)[:, -1]
     assert np.linalg.norm(np.asarray(fin_ref), axis=1).min() > 0.1
     fin = jax.jit(peers.filter_scan_batched, static_argnames=("solver", "block"))(
         P, q, po, pa, solver=solver, block=block)

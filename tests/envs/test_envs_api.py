@@ -218,7 +218,7 @@ def test_vector_env_auto_reset(name):
 
   for i in range(n):
     ret, length = 0.0, 0
-    prev_obs, prev_rng = s0.obs[i], s0.info["rng"][i]
+    prev_rng = s0.info["rng"][i]
     first_obs = [s0.obs[i]]
     for t in range(T):
       tr = jax.tree.map(lambda x: x[t, i], traj)

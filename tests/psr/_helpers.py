@@ -68,11 +68,11 @@ def filter_states(model, obs, act):
     """Filter states [N, T+1, p] of a fitted model: states[:, t] conditions on (a, o)_{<t}."""
     import jax
 
-    from rpsr_jax import psr
+    from rpsr_jax.psr.filter import act_features, filter_scan, obs_features
 
-    po = jax.vmap(jax.vmap(lambda o: psr.obs_features(model, o)))(jnp.asarray(obs))
-    pa = jax.vmap(jax.vmap(lambda a: psr.act_features(model, a)))(jnp.asarray(act))
-    return np.asarray(jax.vmap(lambda o, a: psr.filter_scan(model.filter, model.q0, o, a))(po, pa))
+    po = jax.vmap(jax.vmap(lambda o: obs_features(model, o)))(jnp.asarray(obs))
+    pa = jax.vmap(jax.vmap(lambda a: act_features(model, a)))(jnp.asarray(act))
+    return np.asarray(jax.vmap(lambda o, a: filter_scan(model.filter, model.q0, o, a))(po, pa))
 
 
 def ridge_r2(xtr, ytr, xte, yte, lam=1e-3):
@@ -100,13 +100,14 @@ def fitted_filters(num_keys, t=200, num_streams=4):
     """
     import jax
     from rpsr_jax import psr
+    from rpsr_jax.psr.filter import act_features, obs_features
+    from rpsr_jax.psr.regression import fit_jit as fit  # the 2SR alone: the filters are what is tested
 
     cfg = psr.PSRConfig(**SIZES_CONFIG, max_bandwidth_rows=2000, max_windows=6000)
     obs, act, lengths, _ = linear_gaussian(0, 120, 60)
     o_te, a_te, _, _ = linear_gaussian(99, num_streams, t, min_len=t)
-    fit = jax.jit(psr.fit, static_argnames="config")
-    feats = jax.jit(lambda m, o, a: (jax.vmap(jax.vmap(lambda x: psr.obs_features(m, x)))(o),
-                                     jax.vmap(jax.vmap(lambda x: psr.act_features(m, x)))(a)))
+    feats = jax.jit(lambda m, o, a: (jax.vmap(jax.vmap(lambda x: obs_features(m, x)))(o),
+                                     jax.vmap(jax.vmap(lambda x: act_features(m, x)))(a)))
     out = []
     for k in range(num_keys):
         m = fit(jax.random.key(k), obs, act, lengths, cfg)

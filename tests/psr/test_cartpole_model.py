@@ -5,9 +5,17 @@ termination; judge on held-out episodes (another key) by
   (a) 1-step and 10-step observation prediction against the training mean,
   (b) a ridge read-out of the masked velocities (x_dot, theta_dot) from the
       filter state against the same read-out from o_t alone,
-  (c) BPTT refinement lowering the held-out horizon loss below the 2SR start.
-Holding the last observation constant is printed, not asserted (docs/method.md#metrics:
-the prototype lost to persistence at 1 step too).
+  (c) BPTT refinement lowering the held-out horizon loss below the 2SR start,
+  (d) the one-step read-out refit on the filter's own states (docs/psr.md#one-step-read-out)
+      against the stage-1 read-out of the 2SR and the training mean, before and after
+      refinement.
+Holding the last observation constant is printed, not asserted: on CartPole it is not
+beaten. The refit halves the one-step error of the stage-1 read-out (about 0.0084 ->
+0.0041 per observed value for the 2SR filter, 0.0071 -> 0.0033 refined), but that stays
+about 15x the error of persistence (0.0002): a step of 0.02 s moves the observed
+positions by about 0.015, and the state after o_t reproduces o_t itself only to about
+0.004 (a ridge read-out, printed by (d)), so no read-out of the state predicts o_{t+1}
+as well as o_t does.
 
 Observations are the paper's mask, cart position and pole angle, taken as
 columns [0, 2] of the full observation [x, x_dot, theta, theta_dot] of an env
@@ -24,7 +32,7 @@ import pytest
 
 from rpsr_jax import envs, psr
 from rpsr_jax.envs.rollout import random_episodes
-
+from rpsr_jax.psr import bptt, readout, regression
 from tests.psr._helpers import filter_states, ridge_r2
 
 MASK = [0, 2]  # the paper's observed coordinates of [x, x_dot, theta, theta_dot]
@@ -63,24 +71,37 @@ def cp():
     t_max = int(max(len_tr.max(), len_te.max()))
     full_tr, act_tr, full_te, act_te = (x[:, :t_max] for x in (full_tr, act_tr, full_te, act_te))
     obs_tr, obs_te = full_tr[..., MASK], full_te[..., MASK]
-    info = psr.validate_data(obs_tr, act_tr, len_tr, BASE)
+    info = regression.validate_data(obs_tr, act_tr, len_tr, BASE)
     max_windows = -(-info["num_windows"] // 500) * 500
     cfg = psr.PSRConfig(**{**BASE.__dict__, "max_windows": max_windows})
-    info_te = psr.validate_data(obs_te, act_te, len_te, psr.PSRConfig(p=20))
+    info_te = regression.validate_data(obs_te, act_te, len_te, psr.PSRConfig(p=20))
     print(f"\n[CP] train: {N_TRAIN} random-policy episodes (key 0), mean length "
           f"{len_tr.mean():.1f}, {info['num_episodes']} usable, {info['num_windows']} windows "
           f"(max_windows={max_windows}); held-out: {N_TEST} episodes (key 1), "
           f"{info_te['num_episodes']} usable, {info_te['num_windows']} windows; T={t_max}")
-    fitj = jax.jit(psr.fit, static_argnames="config")
+    # psr.fit is the 2SR followed by the read-out refit (tests/psr/test_api.py); run as the two
+    # parts here so that the stage-1 read-out of the 2SR is there to compare with.
     t1 = time.perf_counter()
-    model = jax.block_until_ready(fitj(jax.random.key(2), obs_tr, act_tr, len_tr, cfg))
+    model_2sr = jax.block_until_ready(regression.fit_jit(jax.random.key(2), obs_tr, act_tr, len_tr, cfg))
+    model = jax.block_until_ready(jax.jit(readout.with_one_step_readout)(model_2sr, obs_tr, act_tr, len_tr, cfg.reg))
     print(f"[CP] fit (incl. compile) {time.perf_counter() - t1:.1f} s; bandwidths past/obs/act/"
           f"fo/fa " + " ".join(f"{float(m.bandwidth):.3g}" for m in
                                 (model.past_map, model.obs_map, model.act_map,
                                  model.fut_obs_map, model.fut_act_map)))
-    d = dict(model=model, cfg=cfg, t0=t0, full_tr=full_tr, full_te=full_te, obs_tr=obs_tr,
-             obs_te=obs_te, act_tr=act_tr, act_te=act_te, len_tr=len_tr, len_te=len_te,
-             q_tr=filter_states(model, obs_tr, act_tr), q_te=filter_states(model, obs_te, act_te))
+    # Refinement on the first N_REFINE usable training episodes (T trimmed to their longest).
+    use = np.flatnonzero(len_tr > cfg.past_len + K)[:N_REFINE]
+    t_r = int(len_tr[use].max())
+    o, a = (jnp.asarray(x[use, :t_r]) for x in (obs_tr, act_tr))
+    l = jnp.asarray(len_tr[use])
+    t1 = time.perf_counter()
+    refined, hist = jax.block_until_ready(psr.refine(model, o, a, l, RCFG))
+    print(f"[CP] refine on {len(use)} usable episodes (T={t_r}) (max_epochs={RCFG.max_epochs}, "
+          f"else docs/method.md#refinement): {int(hist.num_epochs)} epochs in {time.perf_counter() - t1:.1f} s "
+          f"(incl. compile), val/episode {float(hist.val_init):.4f} -> {float(hist.best_val):.4f}")
+    print("[CP] refine lr per epoch", np.asarray(hist.lr))
+    d = dict(model=model, model_2sr=model_2sr, refined=refined, cfg=cfg, t0=t0, full_tr=full_tr,
+             full_te=full_te, obs_tr=obs_tr, obs_te=obs_te, act_tr=act_tr, act_te=act_te, len_tr=len_tr,
+             len_te=len_te, q_tr=filter_states(model, obs_tr, act_tr), q_te=filter_states(model, obs_te, act_te))
     return d
 
 
@@ -88,12 +109,13 @@ def test_prediction_beats_training_mean(cp):
     m, o, a, lens = cp["model"], cp["obs_te"], cp["act_te"], cp["len_te"]
     q = cp["q_te"]
     n, t_max, _ = o.shape
-    one = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: psr.predict_one_step(m, qq, aa)))(
+    from rpsr_jax.psr.filter import predict_horizon, predict_one_step
+    one = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: predict_one_step(m, qq, aa)))(
         jnp.asarray(q[:, :t_max]), jnp.asarray(a)))
     tt = np.arange(t_max)[None]
     v1 = (tt < lens[:, None]) & (tt >= 1)  # t = 0 is predicted from q0 alone
     idx = np.arange(t_max - K + 1)[:, None] + np.arange(K)[None]  # [T-K+1, K]
-    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: psr.predict_horizon(m, qq, aa)))(
+    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: predict_horizon(m, qq, aa)))(
         jnp.asarray(q[:, :t_max - K + 1]), jnp.asarray(a[:, idx])))  # [N, T-K+1, K, d_o]
     th = np.arange(t_max - K + 1)[None]
     vk = (th + K <= lens[:, None]) & (th >= 1)
@@ -136,23 +158,45 @@ def test_state_reads_out_masked_velocities(cp):
 
 
 def test_refinement_lowers_heldout_horizon_loss(cp):
-    m = cp["model"]
-    use = np.flatnonzero(cp["len_tr"] > cp["cfg"].past_len + K)[:N_REFINE]  # usable episodes
-    t_r = int(cp["len_tr"][use].max())
-    o, a = (jnp.asarray(x[use, :t_r]) for x in (cp["obs_tr"], cp["act_tr"]))
-    l = jnp.asarray(cp["len_tr"][use])
-    t0 = time.perf_counter()
-    refined, hist = jax.block_until_ready(jax.jit(psr.refine, static_argnames="config")(
-        m, o, a, l, RCFG))
-    dt = time.perf_counter() - t0
     te = [jnp.asarray(cp[x]) for x in ("obs_te", "act_te", "len_te")]
-    before, n = psr.horizon_losses(m, *te)
-    after, _ = psr.horizon_losses(refined, *te)
+    before, n = bptt.horizon_losses(cp["model"], *te)
+    after, _ = bptt.horizon_losses(cp["refined"], *te)
     b, a_ = float(before.sum() / n.sum()), float(after.sum() / n.sum())
-    print(f"\n[CP] refine on {len(use)} usable episodes (T={t_r}) (max_epochs={RCFG.max_epochs}, "
-          f"else docs/method.md#refinement): {int(hist.num_epochs)} epochs in {dt:.1f} s (incl. compile), "
-          f"val {float(hist.val_init):.4f} -> {float(hist.best_val):.4f}; held-out horizon "
-          f"loss/window {b:.5f} -> {a_:.5f} ({(1 - a_ / b):.1%} lower)")
-    print("[CP] refine lr per epoch", np.asarray(hist.lr))
+    print(f"\n[CP] held-out horizon loss/window {b:.5f} -> {a_:.5f} ({(1 - a_ / b):.1%} lower)")
     print(f"[CP] module wall time so far {time.perf_counter() - cp['t0']:.0f} s")
     assert np.isfinite(a_) and a_ < b
+
+
+def test_one_step_readout_refit(cp):
+    """docs/psr.md#one-step-read-out: the read-out refit on the filter's states against the stage-1 one."""
+    o, a, lens = cp["obs_te"], cp["act_te"], cp["len_te"]
+    t_max = o.shape[1]
+    mu = cp["obs_tr"][np.arange(t_max)[None] < cp["len_tr"][:, None]].mean(0)
+    models = {"2SR, stage-1 read-out": cp["model_2sr"], "2SR, refit read-out": cp["model"],
+              "refined, stage-1 read-out": cp["refined"]._replace(W_1s=cp["model_2sr"].W_1s),
+              "refined, refit read-out": cp["refined"]}
+    err = {}
+    for name, m in models.items():
+        out = psr.filter_episodes(m, o, a, lens)
+        v = np.asarray(out.mask)[:, 1:]
+        tgt = o[:, 1:][v]
+        err[name] = ((np.asarray(out.predictions)[:, :-1][v] - tgt) ** 2).mean()
+    hold, mean = ((o[:, :-1][v] - tgt) ** 2).mean(), ((mu - tgt) ** 2).mean()
+    for name, e in err.items():
+        print(f"[CP] held-out one-step MSE/value, {name}: {e:.6f} ({e / hold:.2f} x persistence {hold:.6f}; "
+              f"training mean {mean:.5f}; {int(v.sum())} steps)")
+    # How well the state after o_t holds o_t itself: the bound on any read-out's one-step error.
+    states = {}
+    for part in ("tr", "te"):
+        out = psr.filter_episodes(cp["refined"], cp[f"obs_{part}"], cp[f"act_{part}"], cp[f"len_{part}"])
+        mk = np.asarray(out.mask)
+        states[part] = (np.asarray(out.states)[mk], cp[f"obs_{part}"][mk])
+    x, y = (np.c_[states["tr"][0], np.ones(len(states["tr"][0]))], states["tr"][1])
+    w = np.linalg.solve(x.T @ x + 1e-6 * np.eye(x.shape[1]), x.T @ y)
+    xt = np.c_[states["te"][0], np.ones(len(states["te"][0]))]
+    recon = ((xt @ w - states["te"][1]) ** 2).mean()
+    print(f"[CP] held-out MSE/value of o_t read out from the refined state after o_t: {recon:.5f} "
+          f"({recon / hold:.1f} x persistence's one-step error)")
+    assert err["2SR, refit read-out"] < err["2SR, stage-1 read-out"]
+    assert err["refined, refit read-out"] < err["refined, stage-1 read-out"]
+    assert err["refined, refit read-out"] < mean

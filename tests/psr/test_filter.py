@@ -12,7 +12,7 @@ import pytest
 from hypothesis import assume, given, settings, strategies as st
 from jax.experimental import checkify
 
-from rpsr_jax import psr
+from rpsr_jax.psr import filter as psr_filter
 from rpsr_jax.psr import reference as ref
 
 from tests.psr._helpers import SIZES, fitted_filters, random_feats, random_params, spd_solve_autodiff
@@ -24,7 +24,7 @@ class FilterUpdateTest(chex.TestCase):
     def test_variants_agree_with_reference(self):
         P, q0 = random_params(0, **SIZES)
         po, pa = random_feats(0, 3, SIZES["k_o"], SIZES["k_a"])
-        out = self.variant(psr.filter_update)(P, q0, po[0], pa[0])
+        out = self.variant(psr_filter.filter_update)(P, q0, po[0], pa[0])
         chex.assert_shape(out, (SIZES["p"],))
         chex.assert_tree_all_finite(out)
         want = ref.filter_update_ref(P, q0, np.asarray(po[0]), np.asarray(pa[0]))
@@ -36,9 +36,9 @@ class FilterUpdateTest(chex.TestCase):
         rng = np.random.default_rng(1)
         q = jnp.asarray(rng.normal(size=(7, SIZES["p"])), jnp.float32)
         po, pa = random_feats(1, 7, SIZES["k_o"], SIZES["k_a"])
-        batched = self.variant(jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0)))(P, q, po, pa)
+        batched = self.variant(jax.vmap(psr_filter.filter_update, in_axes=(None, 0, 0, 0)))(P, q, po, pa)
         for i in range(7):
-            np.testing.assert_allclose(batched[i], psr.filter_update(P, q[i], po[i], pa[i]),
+            np.testing.assert_allclose(batched[i], psr_filter.filter_update(P, q[i], po[i], pa[i]),
                                        rtol=1e-4, atol=1e-5)
 
 
@@ -91,12 +91,12 @@ def test_scan_float32_vs_float64_reference_200_steps(fitted, key, stream):
     want, growth = _perturbation_growth(P, q0, po, pa)
     norms = np.linalg.norm(want, axis=1)
     assert norms.min() > 0.1 * norms[0], "trivial trajectory: the state collapsed"
-    upd = jax.jit(jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0)))
+    upd = jax.jit(jax.vmap(psr_filter.filter_update, in_axes=(None, 0, 0, 0)))
     one = np.asarray(upd(P, jnp.asarray(want[:-1], jnp.float32), po, pa))
     e1 = (np.abs(one - want[1:]).max(1) / np.abs(want[1:]).max(1)).max()
     assert e1 < 1e-4, e1
     assume(growth < 1.0)
-    got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
+    got = np.asarray(jax.jit(psr_filter.filter_scan)(P, q0, po, pa))
     assert got.shape == (201, SIZES["p"])
     err = (np.abs(got - want).max(1) / np.abs(want).max(1)).max()
     print(f"key {key} stream {stream}: one-step {e1:.1e}, 200-step {err:.1e} (growth {growth:.1e})")
@@ -106,14 +106,14 @@ def test_scan_float32_vs_float64_reference_200_steps(fitted, key, stream):
 _X64_SCRIPT = r"""
 import jax, numpy as np
 jax.config.update("jax_enable_x64", True)
-from rpsr_jax import psr
+from rpsr_jax.psr import filter as psr_filter
 from rpsr_jax.psr import reference as ref
 d = np.load(%r)
 worst, scans = 0.0, 0
-upd = jax.jit(jax.vmap(psr.filter_update, in_axes=(None, 0, 0, 0)))
+upd = jax.jit(jax.vmap(psr_filter.filter_update, in_axes=(None, 0, 0, 0)))
 rel = lambda got, want: (np.abs(got - want).max(1) / np.abs(want).max(1)).max()
 for k in range(int(d["num_keys"])):
-    P = psr.FilterParams(*[d[f"{k}/{f}"] for f in psr.FilterParams._fields[:6]], reg=float(d[f"{k}/reg"]))
+    P = psr_filter.FilterParams(*[d[f"{k}/{f}"] for f in psr_filter.FilterParams._fields[:6]], reg=float(d[f"{k}/reg"]))
     assert P.W_s2ex.dtype == np.float64
     q0 = d[f"{k}/q0"]
     for s in range(d[f"{k}/obs_feats"].shape[0]):
@@ -122,7 +122,7 @@ for k in range(int(d["num_keys"])):
         worst = max(worst, rel(np.asarray(upd(P, want[:-1], po, pa)), want[1:]))
         if d[f"{k}/growth"][s] < 1.0:
             scans += 1
-            got = np.asarray(jax.jit(psr.filter_scan)(P, q0, po, pa))
+            got = np.asarray(jax.jit(psr_filter.filter_scan)(P, q0, po, pa))
             assert got.dtype == np.float64
             worst = max(worst, rel(got, want))
 print("X64ERR", worst, "SCANS", scans)
@@ -136,7 +136,7 @@ def test_float64_scan_vs_reference_subprocess(fitted, tmp_path):
     subprocess, so it never leaks into the rest of the suite."""
     arrays = {"num_keys": len(fitted)}
     for k, f in enumerate(fitted):
-        for name in psr.FilterParams._fields[:6]:
+        for name in psr_filter.FilterParams._fields[:6]:
             arrays[f"{k}/{name}"] = _f64(getattr(f["params"], name))
         arrays[f"{k}/reg"] = _f64(f["params"].reg)
         arrays[f"{k}/q0"] = _f64(f["q0"])
@@ -163,14 +163,14 @@ def test_shapes_follow_sizes_and_zero_obs_covariance_is_finite():
     po, pa = random_feats(3, 1, SIZES["k_o"], SIZES["k_a"])
     # zero observation covariance: W_s2oo = 0 -> C_oo = 0, only lam keeps the solve defined
     P0 = P._replace(W_s2oo=jnp.zeros_like(P.W_s2oo))
-    out = psr.filter_update(P0, q0, po[0], pa[0])
+    out = psr_filter.filter_update(P0, q0, po[0], pa[0])
     chex.assert_shape(out, (SIZES["p"],))
     chex.assert_tree_all_finite(out)
     # rank-deficient: a rank-one C_oo
     P1 = P._replace(U_oo=jnp.zeros_like(P.U_oo).at[:, 0].set(1.0))
-    chex.assert_tree_all_finite(psr.filter_update(P1, q0, po[0], pa[0]))
+    chex.assert_tree_all_finite(psr_filter.filter_update(P1, q0, po[0], pa[0]))
     # zero state and huge inputs
-    chex.assert_tree_all_finite(psr.filter_update(P, jnp.zeros_like(q0), 1e3 * po[0], pa[0]))
+    chex.assert_tree_all_finite(psr_filter.filter_update(P, jnp.zeros_like(q0), 1e3 * po[0], pa[0]))
 
 
 @settings(max_examples=20, deadline=None)
@@ -178,20 +178,20 @@ def test_shapes_follow_sizes_and_zero_obs_covariance_is_finite():
 def test_finite_for_finite_inputs(seed, scale):
     P, q0 = random_params(seed, **SIZES)
     po, pa = random_feats(seed, 1, SIZES["k_o"], SIZES["k_a"])
-    out = jax.jit(psr.filter_update)(P, q0 * scale, po[0] * scale, pa[0] / scale)
+    out = jax.jit(psr_filter.filter_update)(P, q0 * scale, po[0] * scale, pa[0] / scale)
     assert np.all(np.isfinite(np.asarray(out)))
 
 
 def test_nonfinite_state_is_reported_with_its_step():
     P, q0 = random_params(6, **SIZES)
     po, pa = random_feats(6, 30, SIZES["k_o"], SIZES["k_a"])
-    states, first = jax.jit(psr.checked_filter_scan)(P, q0, po, pa)
+    states, first = jax.jit(psr_filter.checked_filter_scan)(P, q0, po, pa)
     assert int(first) == -1
     po_bad = po.at[17].set(jnp.nan)
-    states, first = jax.jit(psr.checked_filter_scan)(P, q0, po_bad, pa)
+    states, first = jax.jit(psr_filter.checked_filter_scan)(P, q0, po_bad, pa)
     assert int(first) == 17
     with pytest.raises(checkify.JaxRuntimeError, match="step 17"):
-        psr.checkify_filter_scan(P, q0, po_bad, pa)
+        psr_filter.checkify_filter_scan(P, q0, po_bad, pa)
 
 
 @pytest.mark.parametrize("solve_name,unroll", [("spd_solve", 4), ("spd_solve_sweep", 1), ("spd_solve_sweep", True),
@@ -227,13 +227,13 @@ def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unr
 _X64_GRAD_SCRIPT = r"""
 import jax, jax.numpy as jnp, numpy as np
 jax.config.update("jax_enable_x64", True)
-from rpsr_jax import psr
+from rpsr_jax.psr import filter as psr_filter
 d, out = np.load(%r), {}
-names = psr.FilterParams._fields[:6]
-loss = lambda p, q0, po, pa, bptt: jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa, bptt=bptt)))
+names = psr_filter.FilterParams._fields[:6]
+loss = lambda p, q0, po, pa, bptt: jnp.sum(jnp.sin(psr_filter.filter_scan(p, q0, po, pa, bptt=bptt)))
 grad = jax.jit(jax.grad(loss), static_argnames="bptt")
 for i in range(int(d["n"])):
-    P = psr.FilterParams(*[d[f"{i}/{n}"] for n in names], reg=float(d[f"{i}/reg"]))
+    P = psr_filter.FilterParams(*[d[f"{i}/{n}"] for n in names], reg=float(d[f"{i}/reg"]))
     assert P.W_s2ex.dtype == np.float64
     for bptt in (False, True):
         g = grad(P, d[f"{i}/q0"], d[f"{i}/po"], d[f"{i}/pa"], bptt=bptt)
@@ -269,8 +269,8 @@ def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_p
             out = {}
             for bptt in (False, True):
                 def loss(p, bptt=bptt):
-                    return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa, bptt=bptt)))
-                out[bptt] = (jax.jit(lambda p, bptt=bptt: psr.filter_scan(p, q0, po, pa, bptt=bptt))(P),
+                    return jnp.sum(jnp.sin(psr_filter.filter_scan(p, q0, po, pa, bptt=bptt)))
+                out[bptt] = (jax.jit(lambda p, bptt=bptt: psr_filter.filter_scan(p, q0, po, pa, bptt=bptt))(P),
                              jax.jit(jax.grad(loss))(P))
             got, want = np.asarray(out[True][0]), np.asarray(out[False][0])
             assert np.linalg.norm(want, axis=1).min() > 0.1
@@ -281,7 +281,7 @@ def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_p
     assert compared >= 4, compared
     arrays = {"n": len(cases)}
     for i, (P, q0, po, pa, _, _) in enumerate(cases):
-        for name in psr.FilterParams._fields[:6]:
+        for name in psr_filter.FilterParams._fields[:6]:
             arrays[f"{i}/{name}"] = _f64(getattr(P, name))
         arrays.update({f"{i}/reg": _f64(P.reg), f"{i}/q0": _f64(q0), f"{i}/po": _f64(po), f"{i}/pa": _f64(pa)})
     np.savez(tmp_path / "cases.npz", **arrays)
@@ -306,9 +306,9 @@ def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_p
     params, q0 = random_params(8)
     params = params._replace(W_s2ex=params.W_s2ex * 3)
     po, pa = random_feats(8, 5, 5, 4)
-    states = psr.filter_scan(params, q0, po, pa)
+    states = psr_filter.filter_scan(params, q0, po, pa)
     assert float(jnp.linalg.norm(states, axis=1).min()) > 0.1
-    one = jax.jit(jax.vmap(lambda q, o, a: psr.filter_update(params, q, o, a, bptt=True)))(states[:-1], po, pa)
+    one = jax.jit(jax.vmap(lambda q, o, a: psr_filter.filter_update(params, q, o, a, bptt=True)))(states[:-1], po, pa)
     np.testing.assert_allclose(one, states[1:], rtol=1e-4, atol=1e-6)
 
 
@@ -373,7 +373,7 @@ def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
     po, pa = random_feats(7, 40, 5, 4)
 
     def loss(p, solve):
-        return jnp.sum(jnp.sin(psr.filter_scan(p, q0, po, pa, solve=solve)))
+        return jnp.sum(jnp.sin(psr_filter.filter_scan(p, q0, po, pa, solve=solve)))
 
     grads = {}
     for name, solve in (("vjp", linalg.spd_solve), ("sweep", linalg.spd_solve_sweep),

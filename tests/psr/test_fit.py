@@ -1,4 +1,4 @@
-"""2SR fit (docs/method.md#features to #two-stage-regression), refinement (sec. 5), data validation and model quality."""
+"""2SR fit (docs/method.md#features to #two-stage-regression), refinement (#refinement), data validation and model quality."""
 
 
 import jax
@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from rpsr_jax import psr
+from rpsr_jax.psr import bptt
+from rpsr_jax.psr.regression import validate_data
 
 from tests.psr._helpers import linear_gaussian
 
@@ -29,21 +31,21 @@ def test_config_errors_name_the_field():
 def test_bad_data_raises_before_work():
     obs, act, lengths, _ = linear_gaussian(0, 5, 30)
     cfg = psr.PSRConfig(p=4)
-    info = psr.validate_data(obs, act, lengths, cfg)
+    info = validate_data(obs, act, lengths, cfg)
     assert info["num_windows"] == int(np.maximum(lengths - 20, 0).sum())
     with pytest.raises(ValueError, match="mismatched N"):
-        psr.validate_data(obs[:4], act, lengths, cfg)
+        validate_data(obs[:4], act, lengths, cfg)
     with pytest.raises(ValueError, match="mismatched T"):
-        psr.validate_data(obs[:, :20], act, lengths, cfg)
+        validate_data(obs[:, :20], act, lengths, cfg)
     with pytest.raises(ValueError, match="lengths must lie"):
-        psr.validate_data(obs, act, lengths + 100, cfg)
+        validate_data(obs, act, lengths + 100, cfg)
     with pytest.raises(ValueError, match="rank 3"):
-        psr.validate_data(obs[..., 0], act, lengths, cfg)
+        validate_data(obs[..., 0], act, lengths, cfg)
     with pytest.raises(ValueError, match="no usable window"):
-        psr.validate_data(obs, act, np.full(5, 20, np.int32), cfg)
+        validate_data(obs, act, np.full(5, 20, np.int32), cfg)
     bad = obs.copy(); bad[1, 3, 0] = np.nan
     with pytest.raises(ValueError, match=r"not finite.*\[1, 3\]"):
-        psr.validate_data(bad, act, lengths, cfg)
+        validate_data(bad, act, lengths, cfg)
 
 
 def test_small_fit_shapes_all_sizes_differ_and_vmap_over_seeds():
@@ -66,7 +68,7 @@ def test_small_fit_shapes_all_sizes_differ_and_vmap_over_seeds():
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(m))
     # seeds differ; per-seed result equals the unbatched fit
     assert not np.allclose(m.obs_map.V[0], m.obs_map.V[1])
-    single = jax.jit(psr.fit, static_argnames="config")(keys[1], obs, act, lengths, SMALL)
+    single = psr.fit(keys[1], obs, act, lengths, SMALL)
     np.testing.assert_allclose(single.q0, m.q0[1], rtol=1e-3, atol=1e-5)
 
 
@@ -75,7 +77,7 @@ def lg():
     obs, act, lengths, vel = linear_gaussian(0, 260, 60)
     tr = slice(0, 200)
     te = slice(200, 260)
-    fitj = jax.jit(psr.fit, static_argnames="config")
+    fitj = psr.fit  # jit-compiled inside
     model = fitj(jax.random.key(0), obs[tr], act[tr], lengths[tr], CFG)
     return dict(obs=obs, act=act, lengths=lengths, vel=vel, tr=tr, te=te, model=model, fitj=fitj)
 
@@ -92,21 +94,18 @@ def test_same_key_identical_different_key_differs(lg):
 
 
 def _eval(model, obs, act, lengths, k=10):
-    """Held-out 1-step and k-step squared errors and filter states."""
+    """Held-out 1-step and k-step squared errors and filter states (docs/psr.md#conventions)."""
     n, t_max, _ = obs.shape
-    feats_o = jax.vmap(jax.vmap(lambda o: psr.obs_features(model, o)))(jnp.asarray(obs))
-    feats_a = jax.vmap(jax.vmap(lambda a: psr.act_features(model, a)))(jnp.asarray(act))
-    states = jax.jit(jax.vmap(psr.filter_scan, in_axes=(None, None, 0, 0)))(
-        model.filter, model.q0, feats_o, feats_a)  # [n, T+1, p]; states[:, t] pre-state
-    q = np.asarray(states[:, :t_max])
-    one = np.asarray(jax.vmap(jax.vmap(lambda qq, a: psr.predict_one_step(model, qq, a)))(
-        jnp.asarray(q), jnp.asarray(act)))
+    out = psr.filter_episodes(model, obs, act, lengths)
+    q = np.asarray(out.states)  # q[:, t]: after (a_t, o_t)
     valid1 = np.arange(t_max)[None] < lengths[:, None]
-    valid1[:, 0] = False  # the t = 0 prediction comes from q0 alone
+    valid1[:, 0] = False  # o_0 is not predicted from a filtered state
+    one = np.concatenate([np.zeros_like(obs[:, :1]), np.asarray(out.predictions)[:, :-1]], 1)  # one[:, t] ~ o_t
     e1 = ((one - obs) ** 2).sum(-1)[valid1].mean()
     idx = np.arange(t_max - k + 1)[:, None] + np.arange(k)[None]
-    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, a: psr.predict_horizon(model, qq, a)))(
-        jnp.asarray(q[:, :t_max - k + 1]), jnp.asarray(act[:, idx])))
+    starts = np.maximum(np.arange(t_max - k + 1) - 1, 0)  # the window from t is predicted from the state at t - 1
+    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, a: psr.predict(model, qq, a)))(
+        jnp.asarray(q[:, starts]), jnp.asarray(act[:, idx])))
     validk = (np.arange(t_max - k + 1)[None] + k <= lengths[:, None]) & (np.arange(t_max - k + 1) >= 1)
     ek = ((hor - obs[:, idx]) ** 2).sum((-1, -2))[validk].mean() / k
     return e1, ek, q, valid1, validk, idx
@@ -131,8 +130,8 @@ def test_model_models_linear_gaussian(lg):
     print(f"[LG] held-out {k}-step MSE/step: filter {ek:.5f}  train-mean {meank:.5f}  "
           f"hold-last {persistk:.5f}")
     assert e1 < 0.5 * mean1 and ek < 0.5 * meank
-    # velocity read-out: ridge from q_{t+1} (state after o_t) vs from o_t alone
-    qq = q[:, 1:][v1[:, :-1]]
+    # velocity read-out: ridge from the state after o_t vs from o_t alone
+    qq = q[:, :-1][v1[:, :-1]]
     vv = vel[te][:, :-1][v1[:, :-1]]
     oo = ote[:, :-1][v1[:, :-1]]
     e1_tr, _, q_tr, v1_tr, _, _ = _eval(m, obs[tr], act[tr], lengths[tr], k)
@@ -142,7 +141,7 @@ def test_model_models_linear_gaussian(lg):
         w = np.linalg.solve(xtr.T @ xtr + 1e-3 * np.eye(xtr.shape[1]), xtr.T @ ytr)
         return 1 - ((xte @ w - yte) ** 2).mean() / yte.var()
 
-    qtr = q_tr[:, 1:][v1_tr[:, :-1]]
+    qtr = q_tr[:, :-1][v1_tr[:, :-1]]
     vtr = vel[tr][:, :-1][v1_tr[:, :-1]]
     otr = obs[tr][:, :-1][v1_tr[:, :-1]]
     r2_q = r2(qtr, vtr, qq, vv)
@@ -156,10 +155,10 @@ def test_refinement_lowers_heldout_horizon_loss(lg):
     rcfg = psr.RefineConfig(max_epochs=10, check_every=5, lr=1e-3)
     sub = slice(0, 60)
     o, a, l = (jnp.asarray(x[sub]) for x in (d["obs"], d["act"], d["lengths"]))
-    refined, hist = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
+    refined, hist = psr.refine(d["model"], o, a, l, rcfg)
     te = d["te"]
-    before, n = psr.horizon_losses(d["model"], d["obs"][te], d["act"][te], d["lengths"][te])
-    after, _ = psr.horizon_losses(refined, d["obs"][te], d["act"][te], d["lengths"][te])
+    before, n = bptt.horizon_losses(d["model"], d["obs"][te], d["act"][te], d["lengths"][te])
+    after, _ = bptt.horizon_losses(refined, d["obs"][te], d["act"][te], d["lengths"][te])
     b, a_ = float(before.sum() / n.sum()), float(after.sum() / n.sum())
     print(f"\n[LG] refine: epochs {int(hist.num_epochs)}  val {float(hist.val_init):.4f} -> "
           f"{float(hist.best_val):.4f}; held-out horizon loss/window {b:.5f} -> {a_:.5f}")
@@ -177,7 +176,7 @@ def test_refinement_chunk_changes_only_the_unroll(lg):
         # chunk 5: RefineConfig's default growth (1.25); chunk 10: growth 2
         rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, chunk=chunk,
                                 growth=1.25 if chunk == 5 else 2.0)
-        out[chunk] = jax.jit(psr.refine, static_argnames="config")(d["model"], o, a, l, rcfg)
+        out[chunk] = psr.refine(d["model"], o, a, l, rcfg)
     m_0, h_0 = out[0]
     # chunked: the same steps, skipped padding
     for key, rtol in ((10, 1e-5), (5, 1e-5)):
@@ -199,9 +198,8 @@ def test_refinement_chunk_changes_only_the_unroll(lg):
 def test_refine_prepare_features_in_blocks_are_the_whole_maps(lg):
     """refine.prepare's features, computed a few trajectories at a time, are the unblocked maps'."""
     import functools
-    import importlib
 
-    refine_mod = importlib.import_module("rpsr_jax.psr.refine")  # psr.refine is the function
+    refine_mod = bptt
     d = lg
     o, a, l = (jnp.asarray(x[:30]) for x in (d["obs"], d["act"], d["lengths"]))
     whole = refine_mod.prepare(d["model"], o, a, l, block_rows=10**9)
@@ -215,7 +213,7 @@ def test_states_upto_skips_only_states_past_n():
     """The chunked unroll's first n states are the full scan's; the rest are the skipped zeros."""
     from tests.psr._helpers import random_feats, random_params
     from rpsr_jax.psr.filter import filter_scan
-    from rpsr_jax.psr.refine import states_upto
+    from rpsr_jax.psr.bptt import states_upto
 
     params, q0 = random_params(3)
     # W_s2ex x 10: random_params' states collapse to exactly 0 within ~10 steps, which
@@ -237,7 +235,7 @@ def test_states_upto_skips_only_states_past_n():
 
 
 def test_prefix_steps_grow_from_chunk_and_end_at_t():
-    from rpsr_jax.psr.refine import prefix_steps
+    from rpsr_jax.psr.bptt import prefix_steps
 
     assert prefix_steps(191, 10) == (10, 20, 40, 80, 160, 191)
     # growth 1.25 (RefineConfig's default): each the last x 1.25 rounded up to a multiple
@@ -253,7 +251,7 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll():
     """The prefix skip gives one full unroll's loss and gradient for every number of valid
     states, at and around the prefix lengths, and zeros for a trajectory with none."""
     from tests.psr._helpers import random_feats, random_params
-    from rpsr_jax.psr.refine import TrajData, Trainable, prefix_steps, traj_loss_and_grad
+    from rpsr_jax.psr.bptt import TrajData, Trainable, prefix_steps, traj_loss_and_grad
 
     params, q0 = random_params(4)
     params = params._replace(W_s2ex=params.W_s2ex * 10)  # states that do not collapse to 0

@@ -15,19 +15,21 @@ Holding the last observation constant and the read-out from [o_t, o_{t-1}]
 (finite differences) are printed for reference, not asserted (docs/method.md#metrics).
 Run with `pytest -s tests/psr/test_swimmer_model.py` to see the figures.
 
-What it shows: the 2SR filter's 1-step MSE is ~0.44 against ~2.93 for the
-training mean, but its error grows along the 10-step horizon and passes the
-mean's by step 6, so that over the horizon it is only about level with the
-mean (2.91 vs 2.96 on average, 6.08 vs 2.98 at step 10). Refinement, which
-trains on that loss, brings the horizon average to ~1.7 (3.15 at step 10):
-(a) is asserted for the 2SR filter at 1 step and for the refined filter over
-the horizon. Holding the last observation is far better still (0.012 at 1
-step, 0.32 over 10): random torques move the angles little per step. The velocity read-out from q_t is
-better than from o_t for every velocity but weak (R^2 0.01-0.28, mean 0.115,
-against 0.011 from o_t); [o_t, o_{t-1}] reads the angular velocities with
-R^2 ~0.9, so the p = 10 state keeps little of what a finite difference gives.
-Refinement lowered the held-out horizon loss (feature space) by 43 %. `scale_inputs=true` was
-tried and was worse (mean R^2 0.05, 10-step 3.07).
+What it shows: the filter's 1-step MSE is ~0.34 (the read-out refit on the filter's
+states, docs/psr.md#one-step-read-out; ~0.44 with the stage-1 read-out of the 2SR) against
+~2.93 for the training mean, but its error grows along the 10-step horizon and passes the
+mean's by step 6, so that over the horizon it is only about level with the mean (2.92 vs
+2.96 on average, 6.11 vs 2.98 at step 10). Refinement, which trains on that loss, brings
+the horizon average to ~2.0 (4.05 at step 10); the refit read-out after it gives ~0.35 at
+1 step (~0.45 with the stage-1 one): (a) is asserted for the 2SR filter at 1 step and for
+the refined filter over the horizon. Holding the last observation is far better still
+(0.012 at 1 step, 0.32 over 10): random torques move the angles little per step, and the
+refit read-out does not come near it. The velocity read-out from q_t is better than from o_t
+for every velocity but weak (R^2 0.01-0.28, mean 0.114, against 0.011 from o_t);
+[o_t, o_{t-1}] reads the angular velocities with R^2 ~0.9, so the p = 10 state keeps
+little of what a finite difference gives. Refinement lowered the held-out horizon loss
+(feature space) by 31 %. `scale_inputs=true` was tried and was worse (mean R^2 0.05,
+10-step 3.07).
 """
 
 import time
@@ -39,7 +41,8 @@ import pytest
 
 from rpsr_jax import envs, psr
 from rpsr_jax.envs.rollout import random_episodes
-
+from rpsr_jax.psr import bptt, readout, regression
+from rpsr_jax.psr.filter import predict_horizon, predict_one_step
 from tests.psr._helpers import filter_states, ridge_r2
 
 # Opt-in (-m slow): fitting the model at the paper's exploration budget takes minutes.
@@ -71,22 +74,24 @@ def sw():
     (full_tr, full_te), (act_tr, act_te), (len_tr, len_te) = (
         (x[:N_TRAIN], x[N_TRAIN:]) for x in (full, act, lens))
     obs_tr, obs_te = full_tr[..., MASK], full_te[..., MASK]
-    info = psr.validate_data(obs_tr, act_tr, len_tr, BASE)
+    info = regression.validate_data(obs_tr, act_tr, len_tr, BASE)
     cfg = psr.PSRConfig(**{**BASE.__dict__, "max_windows": -(-info["num_windows"] // 500) * 500})
     print(f"\n[SW] exploration {time.perf_counter() - t0:.1f} s (incl. compile): train {N_TRAIN} x {T} "
           f"(lengths {len_tr.min()}-{len_tr.max()}), {info['num_windows']} windows; held-out "
           f"{N_TEST} x {T}, other episodes of the same batch")
     t1 = time.perf_counter()
-    model = jax.block_until_ready(jax.jit(psr.fit, static_argnames="config")(
-        jax.random.key(2), obs_tr, act_tr, len_tr, cfg))
+    # psr.fit is the 2SR followed by the read-out refit (tests/psr/test_api.py); run as the two
+    # parts here so that the stage-1 read-out of the 2SR is there to compare with.
+    model_2sr = jax.block_until_ready(regression.fit_jit(jax.random.key(2), obs_tr, act_tr, len_tr, cfg))
+    model = jax.block_until_ready(jax.jit(readout.with_one_step_readout)(model_2sr, obs_tr, act_tr, len_tr, cfg.reg))
     print(f"[SW] fit (incl. compile) {time.perf_counter() - t1:.1f} s")
     t1 = time.perf_counter()
     o, a, l = (jnp.asarray(x[:N_REFINE]) for x in (obs_tr, act_tr, len_tr))
-    refined, hist = jax.block_until_ready(jax.jit(psr.refine, static_argnames="config")(model, o, a, l, RCFG))
+    refined, hist = jax.block_until_ready(psr.refine(model, o, a, l, RCFG))
     print(f"[SW] refine on {N_REFINE} episodes (max_epochs={RCFG.max_epochs}): {int(hist.num_epochs)} epochs "
           f"in {time.perf_counter() - t1:.1f} s (incl. compile), val {float(hist.val_init):.4f} -> "
           f"{float(hist.best_val):.4f}")
-    return dict(model=model, refined=refined, cfg=cfg, t0=t0, full_tr=full_tr, full_te=full_te, obs_tr=obs_tr, obs_te=obs_te,
+    return dict(model=model, model_2sr=model_2sr, refined=refined, cfg=cfg, t0=t0, full_tr=full_tr, full_te=full_te, obs_tr=obs_tr, obs_te=obs_te,
                 act_tr=act_tr, act_te=act_te, len_tr=len_tr, len_te=len_te,
                 q_tr=filter_states(model, obs_tr, act_tr), q_te=filter_states(model, obs_te, act_te))
 
@@ -94,12 +99,12 @@ def sw():
 def _prediction_errors(m, q, o, a, lens, o_train, len_train):
     """Held-out squared errors: 1-step (filter, mean, hold) and per horizon step (filter, mean, hold)."""
     t_max = o.shape[1]
-    one = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: psr.predict_one_step(m, qq, aa)))(
+    one = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: predict_one_step(m, qq, aa)))(
         jnp.asarray(q[:, :t_max]), jnp.asarray(a)))
     tt = np.arange(t_max)[None]
     v1 = (tt < lens[:, None]) & (tt >= 1)
     idx = np.arange(t_max - K + 1)[:, None] + np.arange(K)[None]
-    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: psr.predict_horizon(m, qq, aa)))(
+    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: predict_horizon(m, qq, aa)))(
         jnp.asarray(q[:, :t_max - K + 1]), jnp.asarray(a[:, idx])))
     th = np.arange(t_max - K + 1)[None]
     vk = (th + K <= lens[:, None]) & (th >= 1)
@@ -117,13 +122,17 @@ def test_prediction_beats_training_mean(sw):
         sw["model"], sw["q_te"], o, a, lens, sw["obs_tr"], sw["len_tr"])
     q_ref = filter_states(sw["refined"], o, a)
     (r1, _, _), (rk, _, _), _, _ = _prediction_errors(sw["refined"], q_ref, o, a, lens, sw["obs_tr"], sw["len_tr"])
-    print(f"\n[SW] held-out 1-step MSE: 2SR filter {e1:.5f}  refined {r1:.5f}  train-mean {mean1:.5f}  "
-          f"hold-last {hold1:.5f}  ({n1} steps)")
+    (s1, _, _), _, _, _ = _prediction_errors(sw["model_2sr"], sw["q_te"], o, a, lens, sw["obs_tr"], sw["len_tr"])
+    stale = sw["refined"]._replace(W_1s=sw["model_2sr"].W_1s)
+    (rs1, _, _), _, _, _ = _prediction_errors(stale, q_ref, o, a, lens, sw["obs_tr"], sw["len_tr"])
+    print(f"\n[SW] held-out 1-step MSE: 2SR filter {e1:.5f} (stage-1 read-out {s1:.5f})  refined {r1:.5f} "
+          f"(stage-1 read-out {rs1:.5f})  train-mean {mean1:.5f}  hold-last {hold1:.5f}  ({n1} steps)")
     print(f"[SW] held-out {K}-step horizon MSE/step: 2SR filter {ek.mean():.5f}  refined {rk.mean():.5f}  "
           f"train-mean {meank.mean():.5f}  hold-last {holdk.mean():.5f}  ({nk} windows)")
     p3 = lambda x: np.array2string(x, precision=3)
     print(f"[SW] per horizon step: 2SR {p3(ek)}; refined {p3(rk)}; train-mean {p3(meank)}")
     assert e1 < mean1 and r1 < mean1, (e1, r1, mean1)
+    assert e1 < s1 and r1 < rs1, (e1, s1, r1, rs1)  # the read-out refit on the filter's states helps
     # The 2SR filter's horizon error grows past the mean's within the horizon (module docstring);
     # the refined filter, trained on that loss, is the one held to beat the mean over 10 steps.
     assert rk.mean() < 0.8 * meank.mean(), (rk, meank)
@@ -149,8 +158,8 @@ def test_state_reads_out_masked_velocities(sw):
 
 def test_refinement_lowers_heldout_horizon_loss(sw):
     te = [jnp.asarray(sw[x]) for x in ("obs_te", "act_te", "len_te")]
-    before, n = psr.horizon_losses(sw["model"], *te)
-    after, _ = psr.horizon_losses(sw["refined"], *te)
+    before, n = bptt.horizon_losses(sw["model"], *te)
+    after, _ = bptt.horizon_losses(sw["refined"], *te)
     b, a_ = float(before.sum() / n.sum()), float(after.sum() / n.sum())
     print(f"\n[SW] held-out horizon loss/window (feature space) {b:.5f} -> {a_:.5f} ({(1 - a_ / b):.1%} lower)")
     print(f"[SW] module wall time so far {time.perf_counter() - sw['t0']:.0f} s")

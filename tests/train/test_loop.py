@@ -39,8 +39,8 @@ def _rows(run_dir):
 
 
 def test_same_config_same_returns_and_seeds_differ(tmp_path):
-    a = loop.train(_cfg(tmp_path / "a"), tmp_path / "a")
-    b = loop.train(_cfg(tmp_path / "b"), tmp_path / "b")
+    loop.train(_cfg(tmp_path / "a"), tmp_path / "a")
+    loop.train(_cfg(tmp_path / "b"), tmp_path / "b")
     ra, rb = _rows(tmp_path / "a"), _rows(tmp_path / "b")
     assert ra == rb and len(ra) == 2 * 60
     per_seed = {s: [float(r[2]) for r in ra if r[0] == s] for s in ("0", "1")}

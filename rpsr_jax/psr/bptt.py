@@ -1,10 +1,13 @@
 """Refinement of the 2SR filter by back-propagation through time (docs/method.md#refinement).
 
-`refine` is one pure function of fixed-shape arrays: a lax.while_loop over
+`refine_bptt` is one pure function of fixed-shape arrays: a lax.while_loop over
 epochs, a lax.scan over trajectories inside each epoch, and the schedule
 logic as selects, so it jits with a static config and vmaps over seeds:
 
-    refine_seeds = jax.jit(jax.vmap(lambda m, o, a, l: refine(m, o, a, l, rcfg)))
+    refine_seeds = jax.jit(jax.vmap(lambda m, o, a, l: refine_bptt(m, o, a, l, rcfg)))
+
+The public `rpsr_jax.psr.refine` checks its inputs, runs it and refits the
+one-step read-out on the refined filter's states (`rpsr_jax.psr.readout`).
 """
 
 from __future__ import annotations
@@ -19,39 +22,51 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from rpsr_jax.psr._doc import document_fields
 from rpsr_jax.psr.features import BLOCK_ROWS, apply_features_blocked, kron_rows
 from rpsr_jax.psr.filter import filter_scan
 from rpsr_jax.psr.regression import RPSRModel
 
 
-
 @dataclasses.dataclass(frozen=True)
 class RefineConfig:
-    """BPTT settings (docs/method.md#refinement defaults)."""
+    """BPTT settings of `rpsr_jax.psr.refine` (defaults: docs/method.md#refinement). Frozen and hashable.
 
-    lr: float = 1e-4  # Adam effective step
+    Validation runs before training, after every ``check_every``-th epoch and
+    after the last epoch (``max_epochs``), so every config validates at least
+    once and every epoch can be returned.
+
+    Attributes:
+      lr: Adam's step size, applied to its normalised update.
+      b1: Adam's beta_1.
+      b2: Adam's beta_2.
+      max_epochs: epochs at most (one epoch: one Adam step per training trajectory).
+      num_val: the last num_val trajectories validate; the others train.
+      check_every: epochs between validation checks (plus one after the last epoch).
+      tol: relative tolerance: a rise above (1 + tol) x best reverts and halves the step; a change below tol
+        stops.
+      min_lr: refinement stops when halving the step would take it below min_lr.
+      chunk: the filter is unrolled in chunks of ``chunk`` steps and the work on the padding after an episode's
+        end is skipped (the same loss and gradient). A training step unrolls only the shortest of the prefix
+        lengths ``prefix_steps(T, chunk, growth)`` that holds every valid state (lax.switch); validation skips
+        whole chunks past the last valid state (lax.cond). Real skips where seeds are lax.map-ped (the CPU);
+        under vmap every branch runs, so there ``chunk=0`` (one scan over all steps) is the faster.
+        benchmarks/RESULTS.md, "Refinement variants", compares the schedules.
+      growth: > 1: each prefix length about ``growth`` times the last, in multiples of chunk.
+      block_rows: padded steps whose random features are made at once when the trajectories' frozen features
+        are precomputed; sets that step's memory, not its results.
+    """
+
+    lr: float = 1e-4
     b1: float = 0.9
     b2: float = 0.999
     max_epochs: int = 100
-    num_val: int = 10  # the last num_val trajectories validate
-    check_every: int = 5  # epochs between validation checks
-    tol: float = 1e-3  # 0.1 %: rise -> halve & revert; change below -> stop
-    min_lr: float = 1e-5  # floor: stop when halving would go below it
-    # The filter is unrolled in chunks of `chunk` steps, and the work on padding after
-    # the episode ended (mask 0; CartPole's random episodes last ~26 of their 200 padded
-    # steps) is skipped: the same loss and gradient. A training step unrolls only a
-    # prefix of the padded steps, the shortest of the lengths `prefix_steps(T, chunk,
-    # growth)` (chunk, then each about `growth` times the last, in multiples of chunk,
-    # ending at T) that holds every valid state (lax.switch over those lengths, each
-    # branch its own value and gradient); validation skips whole chunks past the last
-    # valid state (lax.cond). These are real skips where seeds are lax.map-ped (the CPU,
-    # train.loop.over_seeds); under vmap a switch or cond becomes a select and every
-    # branch runs, so there `chunk=0` unrolls one scan over all steps, with no skip.
-    # benchmarks/RESULTS.md, "Refinement variants", compares the schedules.
+    num_val: int = 10
+    check_every: int = 5
+    tol: float = 1e-3
+    min_lr: float = 1e-5
     chunk: int = 5
-    growth: float = 1.25  # > 1
-    # Padded steps whose random features are made at once when the trajectories' frozen
-    # features are precomputed (`prepare`); sets that step's memory, not its results.
+    growth: float = 1.25
     block_rows: int = BLOCK_ROWS
 
     def __post_init__(self):
@@ -73,44 +88,81 @@ class RefineConfig:
             raise ValueError(f"RefineConfig.min_lr={self.min_lr} exceeds lr={self.lr}")
 
 
+@document_fields
 class Trainable(NamedTuple):
-    """The refined parameters (docs/method.md#refinement); everything else stays frozen."""
+    """The parameters refinement trains (docs/method.md#refinement); everything else stays frozen.
 
-    W_h: jax.Array  # [p*K_fa, k*d_o]
-    W_s2ex: jax.Array  # [p, K_efo*K_efa]
-    W_s2oo: jax.Array  # [p, K_oo*K_a]
-    q0: jax.Array  # [p]
+    Attributes:
+      W_h: [p*K_fa, k*d_o]: the horizon read-out (RPSRModel.W_h).
+      W_s2ex: [p, K_efo*K_efa]: RPSRModel.filter.W_s2ex.
+      W_s2oo: [p, K_oo*K_a]: RPSRModel.filter.W_s2oo.
+      q0: [p]: the initial state (RPSRModel.q0).
+    """
+
+    W_h: jax.Array
+    W_s2ex: jax.Array
+    W_s2oo: jax.Array
+    q0: jax.Array
 
 
+@document_fields
 class RefineHistory(NamedTuple):
-    """Fixed-size refinement record (NaN where an epoch did not run / no check)."""
+    """Fixed-size record of a refinement (docs/method.md#refinement), E = RefineConfig.max_epochs.
 
-    train_loss: jax.Array  # [E] mean per-trajectory training loss during epoch e
-    val_loss: jax.Array  # [E] validation loss (sum over trajectories) after epoch e, at checks
-    lr: jax.Array  # [E] step used in epoch e
-    val_init: jax.Array  # [] validation loss of the 2SR start
-    best_val: jax.Array  # [] best validation loss (the returned parameters)
-    num_epochs: jax.Array  # [] int32 epochs run
+    NaN where an epoch did not run or did not validate. Every loss is in one unit: the horizon loss of docs/method.md#refinement of one trajectory (the squared
+    error of the k predicted observations, summed over the k values and the trajectory's valid windows),
+    averaged over the trajectories it is taken on (those with at least one window).
+
+    Attributes:
+      train_loss: [E] float32: mean loss of the training trajectories during epoch e (each taken before its own
+        Adam step).
+      val_loss: [E] float32: mean loss of the validation trajectories after epoch e, where a check ran.
+      lr: [E] float32: the step size used in epoch e.
+      val_init: [] float32: mean validation loss of the input model (the 2SR start).
+      best_val: [] float32: the best mean validation loss (that of the returned parameters).
+      num_epochs: [] int32: epochs run.
+    """
+
+    train_loss: jax.Array
+    val_loss: jax.Array
+    lr: jax.Array
+    val_init: jax.Array
+    best_val: jax.Array
+    num_epochs: jax.Array
 
 
+@document_fields
 class TrajData(NamedTuple):
-    """Per-trajectory precomputed (frozen) features, [N, ...]."""
+    """Per-trajectory precomputed (frozen) features, [N, ...].
 
-    obs_feats: jax.Array  # [N, T-k, K_o] phi_o(o_t), t < T-k (steps needed for q_0..q_{T-k})
-    act_feats: jax.Array  # [N, T-k, K_a]
-    fut_act_feats: jax.Array  # [N, T-k+1, K_fa] phi_fa(a_{t..t+k-1})
-    targets: jax.Array  # [N, T-k+1, k*d_o] o_{t..t+k-1}
-    mask: jax.Array  # [N, T-k+1] float: t + k <= len
+    Attributes:
+      obs_feats: [N, T-k, K_o]: phi_o(o_t), t < T-k (the steps needed for q_0 .. q_{T-k}).
+      act_feats: [N, T-k, K_a]: phi_a(a_t).
+      fut_act_feats: [N, T-k+1, K_fa]: phi_fa(a_{t..t+k-1}).
+      targets: [N, T-k+1, k*d_o]: o_{t..t+k-1}.
+      mask: [N, T-k+1] float: 1 where t + k <= len.
+    """
+
+    obs_feats: jax.Array
+    act_feats: jax.Array
+    fut_act_feats: jax.Array
+    targets: jax.Array
+    mask: jax.Array
 
 
-def _trainable(model: RPSRModel) -> Trainable:
+def trainable(model: RPSRModel) -> Trainable:
+    """The parameters refinement trains, out of ``model``."""
     return Trainable(W_h=model.W_h, W_s2ex=model.filter.W_s2ex, W_s2oo=model.filter.W_s2oo,
                      q0=model.q0)
 
 
-def _with(model: RPSRModel, tp: Trainable) -> RPSRModel:
+def with_trainable(model: RPSRModel, tp: Trainable) -> RPSRModel:
+    """``model`` with the trained parameters ``tp`` put back."""
     filt = model.filter._replace(W_s2ex=tp.W_s2ex, W_s2oo=tp.W_s2oo)
     return model._replace(filter=filt, W_h=tp.W_h, q0=tp.q0)
+
+
+_trainable, _with = trainable, with_trainable  # the names RPSP imports
 
 
 def fut_len_of(model: RPSRModel) -> int:
@@ -189,7 +241,7 @@ def _traj_loss(model: RPSRModel, tp: Trainable, d: TrajData, chunk: int = 0, ski
     ``skip``: chunks past the last valid state are skipped (``states_upto``);
     False: every chunk runs.
     """
-    m = _with(model, tp)
+    m = with_trainable(model, tp)
     # mask_t = [t + k <= len]: a prefix, so the valid states are q_0 .. q_{n-1}
     n_valid = jnp.sum(d.mask > 0) if skip else None
     scan_fn = functools.partial(filter_scan, bptt=True)  # refinement's loss: the filter's BPTT solve
@@ -251,7 +303,7 @@ def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, chunk: int 
 def horizon_losses(model: RPSRModel, obs, act, lengths) -> tuple[jax.Array, jax.Array]:
     """Per-trajectory horizon loss of docs/method.md#refinement and number of valid t. -> ([N], [N])."""
     d = prepare(model, obs, act, lengths)
-    tp = _trainable(model)
+    tp = trainable(model)
     losses = jax.vmap(lambda dd: _traj_loss(model, tp, dd))(d)
     return losses, jnp.sum(d.mask, axis=1)
 
@@ -260,14 +312,16 @@ def _tree_where(c, a, b):
     return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
 
 
-def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
-           config: RefineConfig = RefineConfig()) -> tuple[RPSRModel, RefineHistory]:
-    """BPTT refinement of W_h, W_s2ex, W_s2oo, q0 (docs/method.md#refinement).
+def refine_bptt(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
+                config: RefineConfig = RefineConfig()) -> tuple[RPSRModel, RefineHistory]:
+    """BPTT refinement of W_h, W_s2ex, W_s2oo, q0 (docs/method.md#refinement); W_1s untouched.
 
     One Adam step per training trajectory (trajectories without a valid t are
     skipped), validation on the last `num_val` trajectories every
-    `check_every` epochs with the halve-and-revert / stop schedule; the best
-    parameters are returned. Jittable (config static) and vmappable.
+    `check_every` epochs and after the last epoch, with the halve-and-revert /
+    stop schedule; the best parameters are returned. The schedule compares
+    sums over the validation trajectories; the history reports means
+    (`RefineHistory`), the same decisions. Jittable (config static) and vmappable.
 
     Args:
       model: fitted RPSRModel.
@@ -286,6 +340,7 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     val = jax.tree.map(lambda x: x[n - cfg.num_val:], data)
     usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]
     n_usable = jnp.maximum(jnp.sum(usable), 1)
+    n_val = jnp.maximum(jnp.sum(jnp.sum(val.mask, axis=1) > 0), 1).astype(jnp.float32)
     adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
     def loss_grad(tp, d):
         return traj_loss_and_grad(model, tp, d, cfg.chunk, cfg.growth)
@@ -305,7 +360,7 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
         (tp, opt), losses = jax.lax.scan(step, (tp, opt), (train, usable))
         return tp, opt, jnp.sum(losses) / n_usable
 
-    tp0 = _trainable(model)
+    tp0 = trainable(model)
     v0 = val_loss(tp0)
     e_max = cfg.max_epochs
     nan = jnp.full((e_max,), jnp.nan, jnp.float32)
@@ -318,7 +373,7 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     def body(s):
         e = s["e"]
         tp, opt, tr = epoch(s["tp"], s["opt"], s["lr"])
-        check = (e + 1) % cfg.check_every == 0
+        check = ((e + 1) % cfg.check_every == 0) | (e + 1 == e_max)
         v = jax.lax.cond(check, val_loss, lambda _: jnp.float32(jnp.nan), tp)
         rise = check & (v > s["best_val"] * (1.0 + cfg.tol))
         improve = check & ~rise & (v < s["best_val"])
@@ -335,9 +390,9 @@ def refine(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
                     lrs=s["lrs"].at[e].set(s["lr"]))
 
     s = jax.lax.while_loop(cond, body, state0)
-    hist = RefineHistory(train_loss=s["tr"], val_loss=s["va"], lr=s["lrs"], val_init=v0,
-                         best_val=s["best_val"], num_epochs=s["e"])
-    return _with(model, s["best"]), hist
+    hist = RefineHistory(train_loss=s["tr"], val_loss=s["va"] / n_val, lr=s["lrs"], val_init=v0 / n_val,
+                         best_val=s["best_val"] / n_val, num_epochs=s["e"])
+    return with_trainable(model, s["best"]), hist
 
 
-refine_jit = jax.jit(refine, static_argnames=("config",))
+refine_jit = jax.jit(refine_bptt, static_argnames=("config",))  # BPTT alone, jitted

@@ -1,0 +1,74 @@
+"""The one-step read-out refit on the filter's own states (docs/psr.md#one-step-read-out).
+
+The 2SR fit estimates W_1s on stage-1 states (docs/method.md#two-stage-regression),
+which are not the states the recursive filter produces, and refinement trains
+the filter without it. `one_step_readout` refits it by one ridge regression on
+the states the filter (as it is) produces on the training episodes:
+
+    W_1s = ridge(kron(q_t, phi_a(a_t)), o_t),   over 1 <= t < len,
+
+with q_t the filter's pre-state of step t (docs/method.md#filter: it has seen
+(a_0, o_0) .. (a_{t-1}, o_{t-1})), the same absolute lambda as the fit, and
+directly onto the raw observation (no chain through phi_o). t = 0 (q_t the
+initial state q0, before any observation) is left out, as in the reported
+one-step errors. Rows whose state is not finite are left out. The normal
+equations are summed ``block_rows`` rows at a time.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from rpsr_jax.psr.features import BLOCK_ROWS, apply_features_blocked, kron_rows, sum_row_blocks
+from rpsr_jax.psr.filter import filter_scan
+from rpsr_jax.psr.linalg import spd_solve
+
+
+def pre_states(model, obs: jax.Array, act: jax.Array, block_rows: int = BLOCK_ROWS):
+    """The filter's pre-states over padded episodes. obs [N, T, d_o], act [N, T, d_a] ->
+
+    (states [N, T+1, p] with states[:, t] the pre-state q_t of docs/method.md#filter
+    (states[:, 0] = q0), phi_a(act) [N, T, K_a]). Steps past an episode's end
+    run on its padding: mask them.
+    """
+    obs = obs.astype(jnp.float32)
+    act = act.astype(jnp.float32)
+    po = apply_features_blocked(model.obs_map, obs, block_rows)
+    pa = apply_features_blocked(model.act_map, act, block_rows)
+    states = jax.vmap(lambda o, a: filter_scan(model.filter, model.q0, o, a))(po, pa)
+    return states, pa
+
+
+def one_step_readout(model, obs: jax.Array, act: jax.Array, lengths: jax.Array, reg,
+                     block_rows: int = BLOCK_ROWS) -> jax.Array:
+    """W_1s [p*K_a, d_o] refit on ``model``'s filter states of the episodes (module docstring).
+
+    Jittable and vmappable; ``reg`` may be traced (the model's ``filter.reg``).
+    """
+    obs = obs.astype(jnp.float32)
+    n, t_max, d_o = obs.shape
+    states, pa = pre_states(model, obs, act, block_rows)
+    t = jnp.arange(1, t_max)
+    valid = (t[None, :] < lengths[:, None])  # [N, T-1]: targets o_t, t = 1 .. T-1
+    q = states[:, 1:t_max]  # q_t
+    ok = valid & jnp.all(jnp.isfinite(q), axis=-1)
+    q = jnp.where(ok[..., None], q, 0.0).reshape(-1, q.shape[-1])
+    a_f = pa[:, 1:].reshape(-1, pa.shape[-1])
+    y = jnp.where(ok[..., None], obs[:, 1:], 0.0).reshape(-1, d_o)
+    m = ok.reshape(-1).astype(jnp.float32)
+    width = q.shape[1] * a_f.shape[1]
+
+    def normal_eqs(blk):  # X^T [X, Y] of a block; zero for masked rows
+        qb, ab, yb, mb = blk
+        x = kron_rows(qb, ab) * mb[:, None]
+        return x.T @ jnp.concatenate([x, yb], axis=1)
+
+    g = sum_row_blocks(normal_eqs, (q, a_f, y, m), max(1, int(block_rows)))
+    gram = g[:, :width] + reg * jnp.eye(width, dtype=g.dtype)
+    return spd_solve(gram, g[:, width:])
+
+
+def with_one_step_readout(model, obs, act, lengths, reg, block_rows: int = BLOCK_ROWS):
+    """``model`` with W_1s replaced by `one_step_readout` on these episodes."""
+    return model._replace(W_1s=one_step_readout(model, obs, act, lengths, reg, block_rows))

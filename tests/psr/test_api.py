@@ -1,0 +1,257 @@
+"""The public API of rpsr_jax.psr (docs/psr.md): exports, input checks, conventions, read-out refit, save/load."""
+
+import importlib
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rpsr_jax import psr
+from rpsr_jax.psr import bptt, readout, regression
+from tests.psr._helpers import linear_gaussian
+
+SMALL = psr.PSRConfig(p=4, K_h=5, K_o=6, K_a=3, K_fo=7, K_fa=2, K_efo=8, K_efa=5, K_oo=9,
+                      num_rff=40, max_bandwidth_rows=300, past_len=3, fut_len=2)
+
+
+@pytest.fixture(scope="module")
+def small():
+    obs, act, lengths, _ = linear_gaussian(1, 24, 20, min_len=8)
+    model = psr.fit(jax.random.key(0), obs, act, lengths, SMALL)
+    return dict(obs=obs, act=act, lengths=lengths, model=model)
+
+
+# ----------------------------------------------------------------------------
+# The package
+
+
+def test_package_exports_only_the_documented_api():
+    assert sorted(dir(psr)) == sorted(psr.__all__)
+    for name in psr.__all__:
+        obj = getattr(psr, name)
+        doc = (obj.__doc__ or "").strip()
+        assert doc and doc.splitlines()[0].strip(), name
+        assert f"  {name} " in psr.__doc__, f"{name} is not listed in the package docstring"
+    # no public name is also a submodule's name
+    import pkgutil
+    modules = {m.name for m in pkgutil.iter_modules(psr.__path__)}
+    assert not modules & set(psr.__all__), modules & set(psr.__all__)
+    assert callable(psr.refine) and psr.refine.__module__ == "rpsr_jax.psr.api"
+    with pytest.raises(ModuleNotFoundError):  # no module shadows the function refine
+        importlib.import_module("rpsr_jax.psr.refine")
+    with pytest.raises(AttributeError):
+        psr.no_such_name  # noqa: B018
+
+
+def test_help_shows_field_docs():
+    for cls in (psr.RPSRModel, psr.FilterParams, psr.FeatureMap, psr.FilterOutput, psr.RefineHistory,
+                psr.Trainable):
+        for f in cls._fields:
+            doc = getattr(cls, f).__doc__
+            assert doc and not doc.startswith("Alias for field"), (cls.__name__, f)
+            assert "[" in doc or doc.startswith(("FeatureMap", "FilterParams")), (cls.__name__, f, doc)  # a shape
+    for cls in (psr.PSRConfig, psr.RefineConfig):
+        import dataclasses
+        for f in dataclasses.fields(cls):
+            assert f"  {f.name}: " in cls.__doc__, (cls.__name__, f.name)
+
+
+# ----------------------------------------------------------------------------
+# Input checks
+
+
+def test_fit_checks_its_inputs_and_names_the_argument():
+    obs, act, lengths, _ = linear_gaussian(0, 5, 30)
+    key = jax.random.key(0)
+    cfg = psr.PSRConfig(p=4)
+    cases = [
+        ((obs[..., 0], act, lengths), ValueError, r"fit: obs must have rank 3"),
+        ((obs, act[..., 0], lengths), ValueError, r"fit: act must have rank 3"),
+        ((obs[:4], act, lengths), ValueError, r"fit: mismatched N"),
+        ((obs[:, :20], act, lengths), ValueError, r"fit: mismatched T"),
+        ((obs, act, lengths.astype(np.float32)), TypeError, r"fit: lengths must be integers"),
+        ((obs.astype(np.complex64), act, lengths), TypeError, r"fit: obs must hold real numbers"),
+        ((obs[:, :20], act[:, :20], np.minimum(lengths, 20)), ValueError, r"fit: T=20 must exceed"),
+        ((obs, act, lengths + 100), ValueError, r"fit: lengths must lie in \[0, T=30\]"),
+        ((obs, act, np.full(5, 20, np.int32)), ValueError, r"fit: no usable window"),
+    ]
+    bad = obs.copy()
+    bad[1, 3, 0] = np.inf
+    cases.append(((bad, act, lengths), ValueError, r"fit: obs is not finite within the valid steps.*\[1, 3\]"))
+    a0 = act.copy()
+    a0[2, 0, 0] = 0.5
+    cases.append(((obs, a0, lengths), ValueError, r"fit: act\[2, 0\] = .* must be zero"))
+    for args, err, msg in cases:
+        with pytest.raises(err, match=msg):
+            psr.fit(key, *args, cfg)
+    with pytest.raises(TypeError, match="fit: key must be one PRNG key"):
+        psr.fit(jax.random.split(key, 2), obs, act, lengths, cfg)
+    with pytest.raises(TypeError, match="fit: config must be a PSRConfig"):
+        psr.fit(key, obs, act, lengths, psr.RefineConfig())
+    # the checks behind them, as `validate_data` (the benchmark's window count)
+    info = regression.validate_data(obs, act, lengths, cfg)
+    assert info["num_windows"] == int(np.maximum(lengths - 20, 0).sum())
+
+
+def test_nan_padding_past_the_episodes_is_ignored(small):
+    obs, act, lengths = small["obs"].copy(), small["act"].copy(), small["lengths"]
+    pad = np.arange(obs.shape[1])[None] >= lengths[:, None]
+    assert pad.any()
+    obs[pad], act[pad] = np.nan, np.nan
+    model = psr.fit(jax.random.key(0), obs, act, lengths, SMALL)
+    for a, b in zip(jax.tree.leaves(model), jax.tree.leaves(small["model"])):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    out = psr.filter_episodes(model, obs, act, lengths)
+    assert np.all(np.isfinite(np.asarray(out.states))) and np.all(np.isfinite(np.asarray(out.predictions)))
+
+
+def test_other_functions_check_against_the_model(small):
+    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+    with pytest.raises(ValueError, match=r"filter_episodes: obs has d_o = 2 values per step, the model was fitted on 1"):
+        psr.filter_episodes(m, np.concatenate([obs, obs], -1), act, lengths)
+    with pytest.raises(ValueError, match=r"refine: needs more than RefineConfig.num_val=10"):
+        psr.refine(m, obs[:10], act[:10], lengths[:10])
+    with pytest.raises(TypeError, match="refine: model must be an RPSRModel"):
+        psr.refine(m.filter, obs, act, lengths)
+    batched = jax.tree.map(lambda x: jnp.stack([x, x]), m)
+    with pytest.raises(ValueError, match="filter_episodes: model has a leading batch axis"):
+        psr.filter_episodes(batched, obs, act, lengths)
+    with pytest.raises(ValueError, match=r"update: q must be \[4\]"):
+        psr.update(m, jnp.zeros((2, 4)), jnp.zeros(1), jnp.zeros(1))
+    with pytest.raises(ValueError, match=r"init: o0 must be \[1\]"):
+        psr.init(m, jnp.zeros(3))
+    with pytest.raises(ValueError, match=r"predict: future_actions must be \[h, d_a=1\] with 1 <= h <= k=2"):
+        psr.predict(m, m.q0, jnp.zeros((3, 1)))
+
+
+# ----------------------------------------------------------------------------
+# Conventions
+
+
+def test_filter_episodes_states_are_init_then_update_and_predictions_predict(small):
+    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+    out = psr.filter_episodes(m, obs, act, lengths)
+    n, t_max, _ = obs.shape
+    assert out.states.shape == (n, t_max, SMALL.p) and out.predictions.shape == obs.shape
+    np.testing.assert_array_equal(out.mask, np.arange(t_max)[None] < lengths[:, None])
+    i = int(np.argmin(lengths))  # an episode with padding
+    q = psr.init(m, jnp.asarray(obs[i, 0]))
+    np.testing.assert_allclose(out.states[i, 0], q, rtol=1e-4, atol=1e-5)
+    for t in range(1, lengths[i]):
+        q = psr.update(m, q, jnp.asarray(act[i, t]), jnp.asarray(obs[i, t]))
+        np.testing.assert_allclose(out.states[i, t], q, rtol=1e-3, atol=1e-4)
+        # the prediction of o_t made at t - 1 from the next action
+        want = psr.predict(m, out.states[i, t - 1], jnp.asarray(act[i, t:t + 1]))[0]
+        np.testing.assert_allclose(out.predictions[i, t - 1], want, rtol=1e-4, atol=1e-5)
+    assert np.all(np.asarray(out.states[i, lengths[i]:]) == 0)
+    assert np.all(np.asarray(out.predictions[i, lengths[i] - 1:]) == 0)
+    # embed_action + update_embedded is update
+    e = psr.embed_action(m, jnp.asarray(act[i, 1]))
+    np.testing.assert_array_equal(psr.update_embedded(m, q, e, jnp.asarray(obs[i, 1])),
+                                  psr.update(m, q, jnp.asarray(act[i, 1]), jnp.asarray(obs[i, 1])))
+    # predict over the full horizon is the horizon read-out; shorter horizons pad with the last action
+    from rpsr_jax.psr.filter import predict_horizon
+    a_k = jnp.asarray(act[i, 1:1 + 2])
+    np.testing.assert_allclose(psr.predict(m, q, a_k), predict_horizon(m, q, a_k), rtol=1e-6)
+
+
+def test_trainable_round_trip(small):
+    m = small["model"]
+    tp = psr.trainable(m)
+    assert isinstance(tp, psr.Trainable) and tp.W_s2ex is m.filter.W_s2ex
+    moved = psr.with_trainable(m, tp._replace(q0=tp.q0 + 1.0))
+    np.testing.assert_allclose(moved.q0, m.q0 + 1.0)
+    assert moved.filter.U_st is m.filter.U_st and moved.W_1s is m.W_1s
+
+
+# ----------------------------------------------------------------------------
+# fit = the 2SR, then the one-step read-out on the filter's states
+
+
+def test_fit_is_the_2sr_plus_the_readout_refit(small):
+    obs, act, lengths, m = small["obs"], small["act"], small["lengths"], small["model"]
+    two = regression.fit_jit(jax.random.key(0), obs, act, lengths, SMALL)
+    # everything but W_1s is the 2SR's, bit for bit: the filter the agents use is unchanged
+    for name in psr.RPSRModel._fields:
+        if name != "W_1s":
+            for a, b in zip(jax.tree.leaves(getattr(m, name)), jax.tree.leaves(getattr(two, name))):
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
+    w = jax.jit(readout.one_step_readout)(two, obs, act, lengths, SMALL.reg)
+    np.testing.assert_allclose(m.W_1s, w, rtol=1e-4, atol=1e-5)
+    assert not np.allclose(m.W_1s, two.W_1s)
+
+
+def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
+    """The refit W_1s is the ridge solution on the filter's own states (NumPy, float64)."""
+    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+    from rpsr_jax.psr.filter import act_features
+    states, _ = readout.pre_states(m, jnp.asarray(obs), jnp.asarray(act))
+    pa = np.asarray(jax.vmap(jax.vmap(lambda a: act_features(m, a)))(jnp.asarray(act)), np.float64)
+    q = np.asarray(states, np.float64)[:, 1:obs.shape[1]]
+    valid = np.arange(1, obs.shape[1])[None] < lengths[:, None]
+    x = (q[..., :, None] * pa[:, 1:, None, :]).reshape(*q.shape[:2], -1)[valid]
+    y = obs[:, 1:][valid].astype(np.float64)
+    w = np.linalg.solve(x.T @ x + SMALL.reg * np.eye(x.shape[1]), x.T @ y)
+    np.testing.assert_allclose(m.W_1s, w, rtol=2e-3, atol=2e-3 * np.abs(w).max())
+
+
+# ----------------------------------------------------------------------------
+# refine
+
+
+def test_refine_validates_at_the_last_epoch_and_refits_the_readout(small):
+    obs, act, lengths, m = small["obs"], small["act"], small["lengths"], small["model"]
+    # 3 epochs < check_every = 5: validated after the last one, so the epochs count
+    refined, hist = psr.refine(m, obs, act, lengths, psr.RefineConfig(max_epochs=3, lr=1e-2))
+    assert int(hist.num_epochs) == 3
+    va = np.asarray(hist.val_loss)
+    assert np.isnan(va[:2]).all() and np.isfinite(va[2])
+    assert float(hist.best_val) < float(hist.val_init)  # it improved, and the improvement is returned
+    assert not np.allclose(refined.filter.W_s2ex, m.filter.W_s2ex)
+    # the loss unit: a mean over trajectories, the same as the validation trajectories' horizon losses
+    losses, _ = bptt.horizon_losses(m, obs[-10:], act[-10:], lengths[-10:])
+    np.testing.assert_allclose(hist.val_init, np.mean(np.asarray(losses)), rtol=1e-4)
+    # the one-step read-out is refit on the refined filter's states
+    w = jax.jit(readout.one_step_readout)(refined, obs, act, lengths, SMALL.reg)
+    np.testing.assert_allclose(refined.W_1s, w, rtol=1e-4, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------
+# save / load
+
+
+def test_save_load_round_trip_and_version_refused(small, tmp_path):
+    m = small["model"]
+    path = tmp_path / "model.rpsr"  # written exactly there, no suffix added
+    psr.save(m, path, SMALL)
+    back = psr.load(path)
+    assert isinstance(back, psr.RPSRModel)
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(m)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert jax.tree.structure(back) == jax.tree.structure(m)
+    assert psr.load_config(path) == SMALL
+    psr.save(m, tmp_path / "bare.npz")
+    assert psr.load_config(tmp_path / "bare.npz") is None
+    out_a = psr.filter_episodes(back, small["obs"], small["act"], small["lengths"])
+    out_b = psr.filter_episodes(m, small["obs"], small["act"], small["lengths"])
+    np.testing.assert_array_equal(out_a.states, out_b.states)
+
+    # another format version
+    with np.load(path) as d:
+        arrays = {k: d[k] for k in d.files}
+    meta = json.loads(str(arrays["__meta__"]))
+    meta["version"] = 99
+    arrays["__meta__"] = np.array(json.dumps(meta))
+    with open(tmp_path / "v99.npz", "wb") as f:
+        np.savez(f, **arrays)
+    with pytest.raises(ValueError, match="format version 99; this rpsr_jax reads version 1"):
+        psr.load(tmp_path / "v99.npz")
+    # not a model file
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="not an rpsr_jax.psr.RPSRModel file"):
+        psr.load(tmp_path / "other.npz")
+    batched = jax.tree.map(lambda x: jnp.stack([x, x]), m)
+    with pytest.raises(ValueError, match="save: model has a leading batch axis"):
+        psr.save(batched, tmp_path / "b.npz")
