@@ -14,7 +14,7 @@ def write_section(section: str, lines: list[str], md_path: str = RESULTS_MD) -> 
     if section + "\n" in text:
         head, rest = text.split(section + "\n", 1)
         nxt = rest.find("\n## ")
-        text = head + block + ("\n" + rest[nxt + 1:] if nxt >= 0 else "")
+        text = head + block + ("\n" + rest[nxt + 1 :] if nxt >= 0 else "")
     else:
         text = text.rstrip("\n") + "\n\n" + block
     with open(md_path, "w") as f:

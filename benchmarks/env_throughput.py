@@ -32,183 +32,246 @@ GYM_IDS = {"cartpole": "CartPole-v1", "swimmer": "Swimmer-v5", "reacher": "Reach
 
 
 def _enable_cache():
-  import jax
-  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-  jax.config.update("jax_compilation_cache_dir", os.environ.get("RPSR_JAX_CACHE_DIR", os.path.join(root, ".jax_cache")))
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-  jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    import jax
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    jax.config.update(
+        "jax_compilation_cache_dir", os.environ.get("RPSR_JAX_CACHE_DIR", os.path.join(root, ".jax_cache"))
+    )
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def bench_ours(task, batch, steps):
-  import jax
-  import jax.numpy as jnp
-  from rpsr_jax import envs
-  env = envs.make(task)
-  venv = envs.VectorEnv(env, batch)
+    import jax
+    import jax.numpy as jnp
 
-  @jax.jit
-  def run(key):
-    k0, k1 = jax.random.split(key)
-    s = venv.reset(k0)
-    def body(carry, k):
-      s = venv.step(carry, jax.random.randint(k, (batch,), 0, env.n_actions, jnp.int32))
-      return s, s.reward.sum()
-    s, r = jax.lax.scan(body, s, jax.random.split(k1, steps))
-    return s.obs, r.sum()
+    from rpsr_jax import envs
 
-  t0 = time.perf_counter()
-  jax.block_until_ready(run(jax.random.PRNGKey(0)))
-  first = time.perf_counter() - t0
-  times = []
-  for i in range(3):
+    env = envs.make(task)
+    venv = envs.VectorEnv(env, batch)
+
+    @jax.jit
+    def run(key):
+        k0, k1 = jax.random.split(key)
+        s = venv.reset(k0)
+
+        def body(carry, k):
+            s = venv.step(carry, jax.random.randint(k, (batch,), 0, env.n_actions, jnp.int32))
+            return s, s.reward.sum()
+
+        s, r = jax.lax.scan(body, s, jax.random.split(k1, steps))
+        return s.obs, r.sum()
+
     t0 = time.perf_counter()
-    jax.block_until_ready(run(jax.random.PRNGKey(i + 1)))
-    times.append(time.perf_counter() - t0)
-  t = min(times)
-  return {"steps_per_s": batch * steps / t, "first_call_s": first, "run_s": t}
+    jax.block_until_ready(run(jax.random.PRNGKey(0)))
+    first = time.perf_counter() - t0
+    times = []
+    for i in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(jax.random.PRNGKey(i + 1)))
+        times.append(time.perf_counter() - t0)
+    t = min(times)
+    return {"steps_per_s": batch * steps / t, "first_call_s": first, "run_s": t}
 
 
 def _gym_actions(task, n, rng):
-  if task == "cartpole":
-    return rng.integers(0, 2, size=n)
-  return rng.choice(np.round(np.arange(-7, 8) * 0.2, 10), size=(n, 2))
+    if task == "cartpole":
+        return rng.integers(0, 2, size=n)
+    return rng.choice(np.round(np.arange(-7, 8) * 0.2, 10), size=(n, 2))
 
 
 def bench_gym(task, batch, total_steps, asynchronous):
-  import gymnasium
-  fns = [lambda: gymnasium.make(GYM_IDS[task]) for _ in range(batch)]
-  venv = gymnasium.vector.AsyncVectorEnv(fns, context="spawn") if asynchronous else gymnasium.vector.SyncVectorEnv(fns)
-  venv.reset(seed=0)
-  rng = np.random.default_rng(0)
-  n = max(1, total_steps // batch)
-  acts = [_gym_actions(task, batch, rng) for _ in range(n)]
-  t0 = time.perf_counter()
-  for a in acts:
-    venv.step(a)
-  t = time.perf_counter() - t0
-  venv.close()
-  return {"steps_per_s": batch * n / t, "run_s": t, "num_envs": batch}
+    import gymnasium
+
+    fns = [lambda: gymnasium.make(GYM_IDS[task]) for _ in range(batch)]
+    venv = (
+        gymnasium.vector.AsyncVectorEnv(fns, context="spawn") if asynchronous else gymnasium.vector.SyncVectorEnv(fns)
+    )
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    n = max(1, total_steps // batch)
+    acts = [_gym_actions(task, batch, rng) for _ in range(n)]
+    t0 = time.perf_counter()
+    for a in acts:
+        venv.step(a)
+    t = time.perf_counter() - t0
+    venv.close()
+    return {"steps_per_s": batch * n / t, "run_s": t, "num_envs": batch}
 
 
 def drift(task, steps, seeds=5):
-  """Max rel err of our full obs vs gymnasium's along `steps` random actions (jax's current dtype)."""
-  import jax
-  import jax.numpy as jnp
-  import gymnasium
-  from rpsr_jax import envs
-  env = envs.make(task, max_steps=0)
-  av = np.asarray(env.action_values, np.float64)
-  rng = np.random.default_rng(0)
-  acts = rng.integers(0, env.n_actions, size=(seeds, steps)).astype(np.int32)
+    """Max rel err of our full obs vs gymnasium's along `steps` random actions (jax's current dtype)."""
+    import gymnasium
+    import jax
+    import jax.numpy as jnp
 
-  def one(key, a):
-    s0 = env.reset(key)
-    _, obs = jax.lax.scan(lambda s, x: (lambda n: (n, n.info["full_obs"]))(env.step(s, x)), s0, a)
-    phys = s0.pipeline_state if task == "cartpole" else jnp.concatenate([s0.pipeline_state.qpos, s0.pipeline_state.qvel])
-    return phys, obs
-  phys, obs = jax.device_get(jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(0), seeds), jnp.asarray(acts)))
-  g = gymnasium.make(GYM_IDS[task]).unwrapped
-  if task == "cartpole":
-    g.theta_threshold_radians = 15 * 2 * np.pi / 360
-  worst = []
-  for i in range(seeds):
-    g.reset(seed=i)
-    p = np.asarray(phys[i], np.float64)
+    from rpsr_jax import envs
+
+    env = envs.make(task, max_steps=0)
+    av = np.asarray(env.action_values, np.float64)
+    rng = np.random.default_rng(0)
+    acts = rng.integers(0, env.n_actions, size=(seeds, steps)).astype(np.int32)
+
+    def one(key, a):
+        s0 = env.reset(key)
+        _, obs = jax.lax.scan(lambda s, x: (lambda n: (n, n.info["full_obs"]))(env.step(s, x)), s0, a)
+        phys = (
+            s0.pipeline_state
+            if task == "cartpole"
+            else jnp.concatenate([s0.pipeline_state.qpos, s0.pipeline_state.qvel])
+        )
+        return phys, obs
+
+    phys, obs = jax.device_get(
+        jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(0), seeds), jnp.asarray(acts))
+    )
+    g = gymnasium.make(GYM_IDS[task]).unwrapped
     if task == "cartpole":
-      g.state = p.copy()
-    else:
-      g.set_state(p[: g.model.nq].copy(), p[g.model.nq:].copy())
-    errs = []
-    for t in range(steps):
-      if task == "cartpole":
-        _, _, term, _, _ = g.step(int(acts[i, t])); go = np.array(g.state)
-      else:
-        go, _, term, _, _ = g.step(av[acts[i, t]])
-      errs.append(float((np.abs(obs[i, t] - go) / np.maximum(np.abs(go), 1)).max()))
-      if task == "cartpole" and term:
-        break
-    worst.append(max(errs))
-  return {"dtype": str(env.dtype), "steps": steps, "seeds": seeds,
-          "max_rel_err": float(max(worst)), "median_over_seeds": float(np.median(worst))}
+        g.theta_threshold_radians = 15 * 2 * np.pi / 360
+    worst = []
+    for i in range(seeds):
+        g.reset(seed=i)
+        p = np.asarray(phys[i], np.float64)
+        if task == "cartpole":
+            g.state = p.copy()
+        else:
+            g.set_state(p[: g.model.nq].copy(), p[g.model.nq :].copy())
+        errs = []
+        for t in range(steps):
+            if task == "cartpole":
+                _, _, term, _, _ = g.step(int(acts[i, t]))
+                go = np.array(g.state)
+            else:
+                go, _, term, _, _ = g.step(av[acts[i, t]])
+            errs.append(float((np.abs(obs[i, t] - go) / np.maximum(np.abs(go), 1)).max()))
+            if task == "cartpole" and term:
+                break
+        worst.append(max(errs))
+    return {
+        "dtype": str(env.dtype),
+        "steps": steps,
+        "seeds": seeds,
+        "max_rel_err": float(max(worst)),
+        "median_over_seeds": float(np.median(worst)),
+    }
 
 
 def main(argv=None):
-  ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  ap.add_argument("--tasks", default="cartpole,swimmer,reacher")
-  ap.add_argument("--batch-sizes", default="1,16,256,4096", help="comma list, up to 65536 on GPU")
-  ap.add_argument("--steps", type=int, default=50, help="scan length per timed call")
-  ap.add_argument("--gym-steps", type=int, default=4000, help="env steps per gymnasium measurement")
-  ap.add_argument("--gym-max-batch", type=int, default=256)
-  ap.add_argument("--drift-steps", type=int, default=200)
-  ap.add_argument("--no-gym", action="store_true")
-  ap.add_argument("--no-drift", action="store_true")
-  ap.add_argument("--drift-only", action="store_true", help=argparse.SUPPRESS)
-  ap.add_argument("--out", default=None)
-  ap.add_argument("--machine-tag", default=None)
-  args = ap.parse_args(argv)
-  _enable_cache()
-  import jax
-  tasks = [t for t in args.tasks.split(",") if t]
-  if args.drift_only:
-    print(json.dumps({t: drift(t, args.drift_steps) for t in tasks}))
-    return
-  batches = [int(b) for b in args.batch_sizes.split(",") if b]
-  dev = jax.devices()[0]
-  tag = args.machine_tag or f"{dev.platform}{os.cpu_count()}core" if dev.platform == "cpu" else (args.machine_tag or dev.device_kind.replace(" ", "_"))
-  res = {"date": datetime.datetime.now().isoformat(timespec="seconds"), "host": socket.gethostname(),
-         "device": f"{dev.platform}: {dev.device_kind}", "cpu_count": os.cpu_count(),
-         "python": platform.python_version(), "jax": jax.__version__, "command": " ".join(sys.argv),
-         "args": vars(args), "ours": {}, "gym_sync": {}, "gym_async": {}, "drift": {}}
-  path = args.out or os.path.join("benchmarks", "results", f"env_throughput_{tag}.json")
-  os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tasks", default="cartpole,swimmer,reacher")
+    ap.add_argument("--batch-sizes", default="1,16,256,4096", help="comma list, up to 65536 on GPU")
+    ap.add_argument("--steps", type=int, default=50, help="scan length per timed call")
+    ap.add_argument("--gym-steps", type=int, default=4000, help="env steps per gymnasium measurement")
+    ap.add_argument("--gym-max-batch", type=int, default=256)
+    ap.add_argument("--drift-steps", type=int, default=200)
+    ap.add_argument("--no-gym", action="store_true")
+    ap.add_argument("--no-drift", action="store_true")
+    ap.add_argument("--drift-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--machine-tag", default=None)
+    args = ap.parse_args(argv)
+    _enable_cache()
+    import jax
 
-  def save():  # after every measurement, so that a run cut off by a time limit keeps what it measured
-    with open(path + ".tmp", "w") as f:
-      json.dump(res, f, indent=1)
-    os.replace(path + ".tmp", path)
+    tasks = [t for t in args.tasks.split(",") if t]
+    if args.drift_only:
+        print(json.dumps({t: drift(t, args.drift_steps) for t in tasks}))
+        return
+    batches = [int(b) for b in args.batch_sizes.split(",") if b]
+    dev = jax.devices()[0]
+    tag = (
+        args.machine_tag or f"{dev.platform}{os.cpu_count()}core"
+        if dev.platform == "cpu"
+        else (args.machine_tag or dev.device_kind.replace(" ", "_"))
+    )
+    res = {
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "host": socket.gethostname(),
+        "device": f"{dev.platform}: {dev.device_kind}",
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "command": " ".join(sys.argv),
+        "args": vars(args),
+        "ours": {},
+        "gym_sync": {},
+        "gym_async": {},
+        "drift": {},
+    }
+    path = args.out or os.path.join("benchmarks", "results", f"env_throughput_{tag}.json")
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
 
-  rows = []
-  for task in tasks:
-    res["ours"][task], res["gym_sync"][task] = {}, {}
-    for b in batches:
-      r = bench_ours(task, b, args.steps)
-      res["ours"][task][b] = r
-      g = None
-      if not args.no_gym and b <= args.gym_max_batch:
-        g = bench_gym(task, b, args.gym_steps, asynchronous=False)
-        res["gym_sync"][task][b] = g
-      rows.append((task, b, r["steps_per_s"], r["first_call_s"], g["steps_per_s"] if g else float("nan")))
-      save()
-      print(f"{task:9s} B={b:6d}  ours {r['steps_per_s']:12.0f} steps/s  first call {r['first_call_s']:6.1f} s  "
-            f"gym sync {rows[-1][4]:10.0f} steps/s", flush=True)
-    if not args.no_gym:
-      w = os.cpu_count() or 1
-      res["gym_async"][task] = bench_gym(task, w, args.gym_steps, asynchronous=True)
-      save()
-      print(f"{task:9s} gym AsyncVectorEnv ({w} workers): {res['gym_async'][task]['steps_per_s']:.0f} steps/s", flush=True)
-  if not args.no_drift:
+    def save():  # after every measurement, so that a run cut off by a time limit keeps what it measured
+        with open(path + ".tmp", "w") as f:
+            json.dump(res, f, indent=1)
+        os.replace(path + ".tmp", path)
+
+    rows = []
     for task in tasks:
-      res["drift"][task] = {"float32": drift(task, args.drift_steps)}
-    out = subprocess.run([sys.executable, "-m", "benchmarks.env_throughput", "--drift-only", "--tasks", args.tasks,
-                          "--drift-steps", str(args.drift_steps)], env=dict(os.environ, JAX_ENABLE_X64="1"),
-                         capture_output=True, text=True, check=True)
-    for task, d in json.loads(out.stdout.strip().splitlines()[-1]).items():
-      res["drift"][task]["float64"] = d
-  print("\n| task | batch | ours steps/s | first call s | gym Sync steps/s |\n|---|---|---|---|---|")
-  for task, b, s, f, g in rows:
-    print(f"| {task} | {b} | {s:.0f} | {f:.1f} | {'-' if g != g else f'{g:.0f}'} |")
-  if res["gym_async"]:
-    print("\n| task | gym AsyncVectorEnv steps/s (workers) |\n|---|---|")
-    for task, g in res["gym_async"].items():
-      print(f"| {task} | {g['steps_per_s']:.0f} ({g['num_envs']}) |")
-  if res["drift"]:
-    print(f"\n| task | drift vs gymnasium over {args.drift_steps} steps, max rel err float32 | float64 |\n|---|---|---|")
-    for task, d in res["drift"].items():
-      print(f"| {task} | {d['float32']['max_rel_err']:.2e} | {d.get('float64', {}).get('max_rel_err', float('nan')):.2e} |")
-  res["complete"] = True
-  save()
-  print(f"\nwrote {path}")
+        res["ours"][task], res["gym_sync"][task] = {}, {}
+        for b in batches:
+            r = bench_ours(task, b, args.steps)
+            res["ours"][task][b] = r
+            g = None
+            if not args.no_gym and b <= args.gym_max_batch:
+                g = bench_gym(task, b, args.gym_steps, asynchronous=False)
+                res["gym_sync"][task][b] = g
+            rows.append((task, b, r["steps_per_s"], r["first_call_s"], g["steps_per_s"] if g else float("nan")))
+            save()
+            print(
+                f"{task:9s} B={b:6d}  ours {r['steps_per_s']:12.0f} steps/s  first call {r['first_call_s']:6.1f} s  "
+                f"gym sync {rows[-1][4]:10.0f} steps/s",
+                flush=True,
+            )
+        if not args.no_gym:
+            w = os.cpu_count() or 1
+            res["gym_async"][task] = bench_gym(task, w, args.gym_steps, asynchronous=True)
+            save()
+            print(
+                f"{task:9s} gym AsyncVectorEnv ({w} workers): {res['gym_async'][task]['steps_per_s']:.0f} steps/s",
+                flush=True,
+            )
+    if not args.no_drift:
+        for task in tasks:
+            res["drift"][task] = {"float32": drift(task, args.drift_steps)}
+        out = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "benchmarks.env_throughput",
+                "--drift-only",
+                "--tasks",
+                args.tasks,
+                "--drift-steps",
+                str(args.drift_steps),
+            ],
+            env=dict(os.environ, JAX_ENABLE_X64="1"),
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        for task, d in json.loads(out.stdout.strip().splitlines()[-1]).items():
+            res["drift"][task]["float64"] = d
+    print("\n| task | batch | ours steps/s | first call s | gym Sync steps/s |\n|---|---|---|---|---|")
+    for task, b, s, f, g in rows:
+        print(f"| {task} | {b} | {s:.0f} | {f:.1f} | {'-' if g != g else f'{g:.0f}'} |")
+    if res["gym_async"]:
+        print("\n| task | gym AsyncVectorEnv steps/s (workers) |\n|---|---|")
+        for task, g in res["gym_async"].items():
+            print(f"| {task} | {g['steps_per_s']:.0f} ({g['num_envs']}) |")
+    if res["drift"]:
+        print(
+            f"\n| task | drift vs gymnasium over {args.drift_steps} steps, max rel err float32 | float64 |\n|---|---|---|"
+        )
+        for task, d in res["drift"].items():
+            print(
+                f"| {task} | {d['float32']['max_rel_err']:.2e} | {d.get('float64', {}).get('max_rel_err', float('nan')):.2e} |"
+            )
+    res["complete"] = True
+    save()
+    print(f"\nwrote {path}")
 
 
 if __name__ == "__main__":
-  main()
+    main()

@@ -17,8 +17,6 @@ import numpy as np
 from rpsr_jax.psr.filter import FilterParams, _check_params, _sizes
 
 
-
-
 def batched_cholesky_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     """Solve g x = rhs for a batch of small SPD matrices, batch on the minor axis.
 
@@ -74,8 +72,9 @@ def _planes_solve(g: jax.Array, rhs: jax.Array) -> jax.Array:
     return jnp.stack(x, axis=-1)  # [B, n]
 
 
-def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
-                          act_feat: jax.Array, *, solver: str = "unrolled") -> jax.Array:
+def filter_update_batched(
+    params: FilterParams, q: jax.Array, obs_feat: jax.Array, act_feat: jax.Array, *, solver: str = "unrolled"
+) -> jax.Array:
     """filter_update for a batch of streams, as large matrix products.
 
     Same maths as `filter_update` (docs/method.md#filter); the shared weight products
@@ -111,8 +110,7 @@ def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
     if solver == "unrolled":
         v = batched_cholesky_solve(g, rhs)
     elif solver == "lapack":
-        v = jax.vmap(lambda gg, rr: jax.scipy.linalg.cho_solve(
-            jax.scipy.linalg.cho_factor(gg, lower=True), rr))(g, rhs)
+        v = jax.vmap(lambda gg, rr: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(gg, lower=True), rr))(g, rhs)
     else:
         raise ValueError(f"solver must be 'unrolled' or 'lapack', got {solver!r}")
     u_efo = params.U_efo.reshape(k_fo, k_o, k_efo).transpose(1, 0, 2).reshape(k_o, k_fo * k_efo)
@@ -121,9 +119,15 @@ def filter_update_batched(params: FilterParams, q: jax.Array, obs_feat: jax.Arra
     return m.reshape(bsz, k_fo * k_fa) @ params.U_st
 
 
-def filter_scan_batched(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
-                        act_feats: jax.Array, *, solver: str = "unrolled",
-                        block: int | None = None) -> jax.Array:
+def filter_scan_batched(
+    params: FilterParams,
+    q0: jax.Array,
+    obs_feats: jax.Array,
+    act_feats: jax.Array,
+    *,
+    solver: str = "unrolled",
+    block: int | None = None,
+) -> jax.Array:
     """Batched scan. q0 [B, p]; obs_feats [T, B, K_o]; act_feats [T, B, K_a] -> final [B, p].
 
     solver: as in `filter_update_batched`.
@@ -148,8 +152,7 @@ def filter_scan_batched(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     q0, obs_feats, act_feats = _pad_streams(q0, obs_feats, act_feats, block)
     nb = q0.shape[0] // block
     split = lambda x: x.reshape(x.shape[0], nb, block, x.shape[-1]).swapaxes(0, 1)
-    out = jax.lax.map(lambda xs: scan(*xs), (q0.reshape(nb, block, -1), split(obs_feats),
-                                             split(act_feats)))
+    out = jax.lax.map(lambda xs: scan(*xs), (q0.reshape(nb, block, -1), split(obs_feats), split(act_feats)))
     return out.reshape(nb * block, -1)[:bsz]
 
 
@@ -158,8 +161,11 @@ def _pad_streams(q0, obs_feats, act_feats, multiple: int):
     pad = (-q0.shape[0]) % multiple
     if not pad:
         return q0, obs_feats, act_feats
-    return (jnp.pad(q0, ((0, pad), (0, 0))), jnp.pad(obs_feats, ((0, 0), (0, pad), (0, 0))),
-            jnp.pad(act_feats, ((0, 0), (0, pad), (0, 0))))
+    return (
+        jnp.pad(q0, ((0, pad), (0, 0))),
+        jnp.pad(obs_feats, ((0, 0), (0, pad), (0, 0))),
+        jnp.pad(act_feats, ((0, 0), (0, pad), (0, 0))),
+    )
 
 
 # Largest block of streams for solver="lapack" sharded over several CPU devices (see
@@ -167,8 +173,9 @@ def _pad_streams(q0, obs_feats, act_feats, multiple: int):
 _LAPACK_SHARDED_MAX_BLOCK = 64
 
 
-def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
-                        act_feats: jax.Array, *, devices=None, **kw) -> jax.Array:
+def filter_scan_sharded(
+    params: FilterParams, q0: jax.Array, obs_feats: jax.Array, act_feats: jax.Array, *, devices=None, **kw
+) -> jax.Array:
     """`filter_scan_batched` with the streams split evenly across devices.
 
     One `jax.shard_map` program over a 1-D mesh of `devices` (default: all of
@@ -190,23 +197,33 @@ def filter_scan_sharded(params: FilterParams, q0: jax.Array, obs_feats: jax.Arra
     Args: as `filter_scan_batched`; devices: a sequence of devices, or None.
     Returns: [B, p].
     """
-    from jax.sharding import Mesh, PartitionSpec as P
+    from jax.sharding import Mesh
+    from jax.sharding import PartitionSpec as P
 
     devs = list(jax.devices() if devices is None else devices)
     if not devs:
         raise ValueError("devices is empty")
     block = kw.get("block")
-    if (kw.get("solver") == "lapack" and len(devs) > 1 and any(d.platform == "cpu" for d in devs)
-            and (block is None or block > _LAPACK_SHARDED_MAX_BLOCK)):
+    if (
+        kw.get("solver") == "lapack"
+        and len(devs) > 1
+        and any(d.platform == "cpu" for d in devs)
+        and (block is None or block > _LAPACK_SHARDED_MAX_BLOCK)
+    ):
         raise ValueError(
             f"filter_scan_sharded: solver='lapack' across {len(devs)} CPU devices needs block <= "
             f"{_LAPACK_SHARDED_MAX_BLOCK}, got block={block!r} (a batched LAPACK Cholesky of 512+ "
             "streams a device deadlocked under jaxlib 0.10.2); use the default solver='unrolled', "
-            "the faster one sharded, or a small block")
+            "the faster one sharded, or a small block"
+        )
     bsz = q0.shape[0]
     q0, obs_feats, act_feats = _pad_streams(q0, obs_feats, act_feats, len(devs))
     mesh = Mesh(np.array(devs), ("stream",))
-    run = jax.shard_map(lambda q, o, a: filter_scan_batched(params, q, o, a, **kw), mesh=mesh,
-                        in_specs=(P("stream"), P(None, "stream"), P(None, "stream")),
-                        out_specs=P("stream"), check_vma=False)
+    run = jax.shard_map(
+        lambda q, o, a: filter_scan_batched(params, q, o, a, **kw),
+        mesh=mesh,
+        in_specs=(P("stream"), P(None, "stream"), P(None, "stream")),
+        out_specs=P("stream"),
+        check_vma=False,
+    )
     return run(q0, obs_feats, act_feats)[:bsz]

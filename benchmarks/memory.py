@@ -52,8 +52,7 @@ CASES = {
 }
 
 # A line of experiments.run's output -> the stage that starts with it.
-STAGES = (("compiling the run's programs", "compile"), ("preparing ", "preparation"),
-          ("prepared in ", "training"))
+STAGES = (("compiling the run's programs", "compile"), ("preparing ", "preparation"), ("prepared in ", "training"))
 
 
 def _machine() -> str:
@@ -68,29 +67,37 @@ def _machine() -> str:
 
 def analysis(overrides: list[str]) -> dict:
     """``train.dry_run=true`` in a child process: the compiled programs' bytes and the estimate."""
-    code = ("import json, sys\n"
-            "from experiments.run import build_config\n"
-            "from hydra import compose, initialize_config_module\n"
-            "from omegaconf import OmegaConf\n"
-            "with initialize_config_module('experiments.configs', version_base='1.3'):\n"
-            "    d = OmegaConf.to_container(compose('config', overrides=sys.argv[1:]), resolve=True)\n"
-            "d.pop('hydra', None)\n"
-            "from rpsr_jax.train.config import from_dict, resolve\n"
-            "from rpsr_jax.train.loop import dry_run\n"
-            "out = dry_run(resolve(from_dict(d)))\n"
-            "print('RESULT ' + json.dumps(out))\n")
-    p = subprocess.run([sys.executable, "-c", code, *overrides, "train.dry_run=true"], capture_output=True,
-                       text=True)
+    code = (
+        "import json, sys\n"
+        "from experiments.run import build_config\n"
+        "from hydra import compose, initialize_config_module\n"
+        "from omegaconf import OmegaConf\n"
+        "with initialize_config_module('experiments.configs', version_base='1.3'):\n"
+        "    d = OmegaConf.to_container(compose('config', overrides=sys.argv[1:]), resolve=True)\n"
+        "d.pop('hydra', None)\n"
+        "from rpsr_jax.train.config import from_dict, resolve\n"
+        "from rpsr_jax.train.loop import dry_run\n"
+        "out = dry_run(resolve(from_dict(d)))\n"
+        "print('RESULT ' + json.dumps(out))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code, *overrides, "train.dry_run=true"], capture_output=True, text=True)
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
     if p.returncode != 0 or not lines:
         raise RuntimeError(f"dry run of {overrides} failed:\n{p.stdout[-2000:]}\n{p.stderr[-4000:]}")
-    return json.loads(lines[-1][len("RESULT "):])
+    return json.loads(lines[-1][len("RESULT ") :])
 
 
 def run(overrides: list[str], run_dir: str, interval: float = 0.2) -> dict:
     """A real run in a child process, its resident memory sampled with the stage of each sample."""
-    cmd = [sys.executable, "-m", "experiments.run", *overrides, f"run_dir={run_dir}", "overwrite=true",
-           "train.progress=false"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiments.run",
+        *overrides,
+        f"run_dir={run_dir}",
+        "overwrite=true",
+        "train.progress=false",
+    ]
     t0 = time.time()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
     stage, log = ["start"], []
@@ -119,9 +126,15 @@ def run(overrides: list[str], run_dir: str, interval: float = 0.2) -> dict:
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{''.join(log[-40:])}")
     summary = json.load(open(os.path.join(run_dir, "summary.json")))
-    return {"peak_rss_bytes": max(peaks.values()), "peak_rss_by_stage": peaks, "seconds_by_stage": seconds,
-            "wall_seconds": time.time() - t0, "summary_wall_seconds": summary.get("wall_seconds"),
-            "prepare_seconds": summary.get("prepare_seconds"), "compile_seconds": summary.get("compile_seconds")}
+    return {
+        "peak_rss_bytes": max(peaks.values()),
+        "peak_rss_by_stage": peaks,
+        "seconds_by_stage": seconds,
+        "wall_seconds": time.time() - t0,
+        "summary_wall_seconds": summary.get("wall_seconds"),
+        "prepare_seconds": summary.get("prepare_seconds"),
+        "compile_seconds": summary.get("compile_seconds"),
+    }
 
 
 def _gb(b) -> str:
@@ -129,10 +142,12 @@ def _gb(b) -> str:
 
 
 def table(cases: dict) -> list[str]:
-    rows = ["| case | overrides | preparation temp / args / outputs per device (GB) | chunk temp (GB) | "
-            "estimated peak (GB) | peak RSS (GB): compile / preparation / training | peak RSS (GB) | "
-            "wall s (preparation s, of it compiling s) | training episodes | date, commit |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| case | overrides | preparation temp / args / outputs per device (GB) | chunk temp (GB) | "
+        "estimated peak (GB) | peak RSS (GB): compile / preparation / training | peak RSS (GB) | "
+        "wall s (preparation s, of it compiling s) | training episodes | date, commit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, c in cases.items():
         a, r = c.get("analysis"), c.get("run")
         prep = a["memory"]["prepare"] if a else None
@@ -143,23 +158,31 @@ def table(cases: dict) -> list[str]:
             st = r["peak_rss_by_stage"]
             by = " / ".join(_gb(st.get(k)) for k in ("compile", "preparation", "training"))
             peak = _gb(r["peak_rss_bytes"])
-            wall = (f"{r['summary_wall_seconds']:.0f} ({r['prepare_seconds']:.0f}, {r['compile_seconds']:.0f})"
-                    if r.get("summary_wall_seconds") is not None else "-")
+            wall = (
+                f"{r['summary_wall_seconds']:.0f} ({r['prepare_seconds']:.0f}, {r['compile_seconds']:.0f})"
+                if r.get("summary_wall_seconds") is not None
+                else "-"
+            )
         else:
             by = peak = wall = "-"
         eps = c.get("train_episodes") or "all"
-        rows.append(f"| {name} | `{' '.join(c['overrides']) or '(none)'}` | {prep_s} | {chunk_s} | {est} | {by} | "
-                    f"{peak} | {wall} | {eps} | {c['date']}, {c['commit']} |")
+        rows.append(
+            f"| {name} | `{' '.join(c['overrides']) or '(none)'}` | {prep_s} | {chunk_s} | {est} | {by} | "
+            f"{peak} | {wall} | {eps} | {c['date']}, {c['commit']} |"
+        )
     return rows
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", default="default,default_kframes",
-                    help=f"comma-separated, of: {', '.join(CASES)}")
+    ap.add_argument("--cases", default="default,default_kframes", help=f"comma-separated, of: {', '.join(CASES)}")
     ap.add_argument("--parts", default="analysis,run", help="analysis, run or both")
-    ap.add_argument("--train-episodes", type=int, default=None,
-                    help="cut each run's training to this many episodes a seed (default: the budget's)")
+    ap.add_argument(
+        "--train-episodes",
+        type=int,
+        default=None,
+        help="cut each run's training to this many episodes a seed (default: the budget's)",
+    )
     ap.add_argument("--run-root", default="/tmp/rpsr_memory_runs")
     ap.add_argument("--out", default=OUT)
     ap.add_argument("--record", action="store_true", help="rewrite RESULTS.md's section from --out")
@@ -167,8 +190,11 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     cases = json.load(open(args.out)) if os.path.exists(args.out) else {}
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "rpsr_jax", "experiments",
-                            "pyproject.toml"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no", "--", "rpsr_jax", "experiments", "pyproject.toml"],
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
     commit += "+changes" if dirty else ""  # the code run differed from the commit's
     parts = set(args.parts.split(","))
     for name in [c for c in args.cases.split(",") if c]:
@@ -177,9 +203,14 @@ def main(argv=None):
         ov = list(CASES[name])
         if args.train_episodes is not None:
             ov.append(f"train.episodes={args.train_episodes}")
-        entry = {"overrides": ov, "command": "python -m benchmarks.memory " + " ".join(argv),
-                 "machine": _machine(), "date": datetime.date.today().isoformat(), "commit": commit,
-                 "train_episodes": args.train_episodes}
+        entry = {
+            "overrides": ov,
+            "command": "python -m benchmarks.memory " + " ".join(argv),
+            "machine": _machine(),
+            "date": datetime.date.today().isoformat(),
+            "commit": commit,
+            "train_episodes": args.train_episodes,
+        }
         if "analysis" in parts:
             print(f"[{name}] dry run", flush=True)
             entry["analysis"] = analysis(ov)
@@ -197,18 +228,22 @@ def main(argv=None):
 
         machines = sorted({c["machine"] for c in cases.values()})
         commands = sorted({c["command"] for c in cases.values()})
-        write_section(SECTION, [
-            f"Generated by `benchmarks/memory.py` from `{args.out}`; commands: "
-            + "; ".join(f"`{c}`" for c in commands) + f"; machine: {'; '.join(machines)}.",
-            "Preparation and chunk bytes: XLA's `memory_analysis()` of the compiled programs, per device "
-            "(`train.dry_run=true`); estimated peak: the run's preflight estimate (rpsr_jax/train/memory.py). "
-            "Peak RSS: the run's child process sampled every 0.2 s, by the stage its output was in; wall, "
-            "preparation (compile included) and compile seconds from its summary.json. "
-            "'training episodes': the training cut to that many episodes a seed (the replay buffers are "
-            "allocated whole at its start), or the budget's.",
-            "",
-            *rows,
-        ])
+        write_section(
+            SECTION,
+            [
+                f"Generated by `benchmarks/memory.py` from `{args.out}`; commands: "
+                + "; ".join(f"`{c}`" for c in commands)
+                + f"; machine: {'; '.join(machines)}.",
+                "Preparation and chunk bytes: XLA's `memory_analysis()` of the compiled programs, per device "
+                "(`train.dry_run=true`); estimated peak: the run's preflight estimate (rpsr_jax/train/memory.py). "
+                "Peak RSS: the run's child process sampled every 0.2 s, by the stage its output was in; wall, "
+                "preparation (compile included) and compile seconds from its summary.json. "
+                "'training episodes': the training cut to that many episodes a seed (the replay buffers are "
+                "allocated whole at its start), or the budget's.",
+                "",
+                *rows,
+            ],
+        )
 
 
 if __name__ == "__main__":

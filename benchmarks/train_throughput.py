@@ -34,8 +34,7 @@ def _cache():
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
-def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, overrides: dict,
-            devices: int = 1) -> dict:
+def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, overrides: dict, devices: int = 1) -> dict:
     """One row; ``devices`` > 1: the seeds split over that many devices (``distributed.seed_mesh``),
     as ``experiments.run`` does."""
     d = {"env": {"name": task}, "algo": {"name": algo}, "seeds": seeds, "train": {"chunk_steps": chunk_steps}}
@@ -52,8 +51,7 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
     if mesh is not None:
         k_prep, k_agent = distributed.put((k_prep, k_agent), mesh)
     t0 = time.perf_counter()
-    prepare = (loop.PrepareOnCPU(setup, seeds, mesh) if cfg.train.prepare_on == "cpu"
-               else loop.make_prepare(setup, mesh))
+    prepare = loop.PrepareOnCPU(setup, seeds, mesh) if cfg.train.prepare_on == "cpu" else loop.make_prepare(setup, mesh)
     enc, _ = prepare(k_prep)
     state = loop.make_init(setup, mesh)(k_agent, enc)
     jax.block_until_ready(state)
@@ -120,19 +118,31 @@ def record(json_paths, md_path: str = RESULTS_MD, note: str = "", section: str =
         f"the overrides {meta['overrides']} (they change preparation only, not the per-step work).",
     ]
     if incomplete:
-        lines += ["", f"Cut off by its time limit before the last configuration (rows measured before it are kept): "
-                      f"{', '.join(incomplete)}."]
+        lines += [
+            "",
+            f"Cut off by its time limit before the last configuration (rows measured before it are kept): "
+            f"{', '.join(incomplete)}.",
+        ]
     if note:
         lines += ["", note]
-    lines += ["", "| task | seeds | devices | envs/seed | updates/vector step | prepare s | first chunk (compile) s | env steps/s "
-              "| per seed | paper budget's training steps at this rate (projection) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "| task | seeds | devices | envs/seed | updates/vector step | prepare s | first chunk (compile) s | env steps/s "
+        "| per seed | paper budget's training steps at this rate (projection) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         steps = paper_budget_steps(r["task"])
-        proj = f"{steps / r['steps_per_s_per_seed'] / 60:.1f} min ({steps} steps a seed)" if steps else "- (episodes end early)"
-        lines.append(f"| {r['task']} | {r['seeds']} | {r.get('devices', 1)} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
-                     f"{r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
-                     f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} | {proj} |")
+        proj = (
+            f"{steps / r['steps_per_s_per_seed'] / 60:.1f} min ({steps} steps a seed)"
+            if steps
+            else "- (episodes end early)"
+        )
+        lines.append(
+            f"| {r['task']} | {r['seeds']} | {r.get('devices', 1)} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
+            f"{r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
+            f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} | {proj} |"
+        )
     write_section(section, lines, md_path)
 
 
@@ -141,13 +151,21 @@ def main(argv=None):
     ap.add_argument("--tasks", default="cartpole,reacher")
     ap.add_argument("--seeds", default="1,8")
     ap.add_argument("--algo", default="rpsr_dqn")
-    ap.add_argument("--devices", default="1",
-                    help="device counts to split the seeds over, e.g. 1,2 (on a CPU: that many CPU devices "
-                         "are made of the cores; a count that does not divide the seeds is skipped)")
+    ap.add_argument(
+        "--devices",
+        default="1",
+        help="device counts to split the seeds over, e.g. 1,2 (on a CPU: that many CPU devices "
+        "are made of the cores; a count that does not divide the seeds is skipped)",
+    )
     ap.add_argument("--chunk-steps", type=int, default=1000)
     ap.add_argument("--chunks", type=int, default=5)
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="config override, e.g. algo.psr.explore_episodes=200 (repeatable)")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override, e.g. algo.psr.explore_episodes=200 (repeatable)",
+    )
     ap.add_argument("--out", default="benchmarks/results/train_throughput_cpu.json")
     ap.add_argument("--record", metavar="JSON", nargs="+", help="only write a RESULTS.md section from these JSONs")
     ap.add_argument("--section", default=SECTION, help="the RESULTS.md section --record writes")
@@ -163,10 +181,14 @@ def main(argv=None):
     overrides = {}
     for kv in args.set:
         k, v = kv.split("=", 1)
-        overrides[k] = json.loads(v) if v[:1] in "0123456789-[{tf" and v not in ("true", "false") else (
-            v == "true" if v in ("true", "false") else v)
+        overrides[k] = (
+            json.loads(v)
+            if v[:1] in "0123456789-[{tf" and v not in ("true", "false")
+            else (v == "true" if v in ("true", "false") else v)
+        )
     meta = {
-        "command": "python -m benchmarks.train_throughput " + " ".join(argv if argv is not None else __import__("sys").argv[1:]),
+        "command": "python -m benchmarks.train_throughput "
+        + " ".join(argv if argv is not None else __import__("sys").argv[1:]),
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "devices": [str(d) for d in jax.devices()],
         "platform": platform.platform(),
@@ -185,8 +207,11 @@ def main(argv=None):
     for task in args.tasks.split(","):
         for s, n in [(int(x), n) for x in args.seeds.split(",") for n in devs]:
             if s % n or n > len(jax.devices()):
-                print(f"{task:9s} seeds={s:<3d} devices={n}: skipped (needs a divisor of the seeds, "
-                      f"at most the {len(jax.devices())} devices there are)", flush=True)
+                print(
+                    f"{task:9s} seeds={s:<3d} devices={n}: skipped (needs a divisor of the seeds, "
+                    f"at most the {len(jax.devices())} devices there are)",
+                    flush=True,
+                )
                 continue
             r = measure(task, s, args.algo, args.chunk_steps, args.chunks, overrides, n)
             rows.append(r)
@@ -201,8 +226,10 @@ def main(argv=None):
     print("\n| task | seeds | devices | prepare s | first chunk s | env steps/s | per seed |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['task']} | {r['seeds']} | {r['devices']} | {r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
-              f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} |")
+        print(
+            f"| {r['task']} | {r['seeds']} | {r['devices']} | {r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
+            f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -65,12 +65,22 @@ def one_step_errors(model, obs, act, lengths, train_mean) -> dict:
     valid = np.asarray(out.mask)[:, 1:]  # o_{t+1} exists
     target = obs[:, 1:][valid]
     err = lambda pred: float(np.mean((pred - target) ** 2))  # noqa: E731
-    return dict(filter=err(np.asarray(out.predictions)[:, :-1][valid]), persistence=err(obs[:, :-1][valid]),
-                mean=err(train_mean))
+    return dict(
+        filter=err(np.asarray(out.predictions)[:, :-1][valid]),
+        persistence=err(obs[:, :-1][valid]),
+        mean=err(train_mean),
+    )
 
 
-def run(episodes: int = 200, steps: int = 100, test_episodes: int = 50, epochs: int = 20,
-        config: psr.PSRConfig = psr.PSRConfig(p=20), seed: int = 0, verbose: bool = True) -> dict:
+def run(
+    episodes: int = 200,
+    steps: int = 100,
+    test_episodes: int = 50,
+    epochs: int = 20,
+    config: psr.PSRConfig = psr.PSRConfig(p=20),
+    seed: int = 0,
+    verbose: bool = True,
+) -> dict:
     """Collect, fit, refine and judge (module docstring). Returns the figures as a dict."""
     say = print if verbose else (lambda *a, **k: None)
     obs, act, lengths, vel = collect(episodes, steps, seed)
@@ -81,10 +91,13 @@ def run(episodes: int = 200, steps: int = 100, test_episodes: int = 50, epochs: 
     fit_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     refined, history = jax.block_until_ready(
-        psr.refine(model, obs, act, lengths, psr.RefineConfig(max_epochs=epochs, chunk=0)))
+        psr.refine(model, obs, act, lengths, psr.RefineConfig(max_epochs=epochs, chunk=0))
+    )
     refine_s = time.perf_counter() - t0
-    say(f"fit {fit_s:.1f} s, refine {int(history.num_epochs)} epochs {refine_s:.1f} s (compile included); "
-        f"validation loss per episode {float(history.val_init):.3f} -> {float(history.best_val):.3f}")
+    say(
+        f"fit {fit_s:.1f} s, refine {int(history.num_epochs)} epochs {refine_s:.1f} s (compile included); "
+        f"validation loss per episode {float(history.val_init):.3f} -> {float(history.best_val):.3f}"
+    )
 
     # theta_dot read out from the state at t (after o_t) and from o_t alone, held out.
     def rows(m, o, a, ln, v):
@@ -97,12 +110,17 @@ def run(episodes: int = 200, steps: int = 100, test_episodes: int = 50, epochs: 
     for name, m in (("fitted", model), ("refined", refined)):
         q_tr, o_tr, v_tr = rows(m, obs, act, lengths, vel)
         q_te, o_te, v_te = rows(m, obs_te, act_te, len_te, vel_te)
-        figures[name] = dict(r2_state=ridge_r2(q_tr, v_tr, q_te, v_te), r2_obs=ridge_r2(o_tr, v_tr, o_te, v_te),
-                             one_step=one_step_errors(m, obs_te, act_te, len_te, train_mean))
+        figures[name] = dict(
+            r2_state=ridge_r2(q_tr, v_tr, q_te, v_te),
+            r2_obs=ridge_r2(o_tr, v_tr, o_te, v_te),
+            one_step=one_step_errors(m, obs_te, act_te, len_te, train_mean),
+        )
         f = figures[name]
-        say(f"{name:>8}: theta_dot R^2 from the state {f['r2_state']:.3f}, from the observation "
+        say(
+            f"{name:>8}: theta_dot R^2 from the state {f['r2_state']:.3f}, from the observation "
             f"{f['r2_obs']:.3f}; one-step MSE filter {f['one_step']['filter']:.4f}, persistence "
-            f"{f['one_step']['persistence']:.4f}, training mean {f['one_step']['mean']:.4f}")
+            f"{f['one_step']['persistence']:.4f}, training mean {f['one_step']['mean']:.4f}"
+        )
     return figures
 
 

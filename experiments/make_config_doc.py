@@ -83,15 +83,19 @@ def _cell(text: str) -> str:
 
 
 def _table(cls: type, prefix: str) -> list[str]:
-    lines = ["| option | type | default | per-task default (null) | allowed | description |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| option | type | default | per-task default (null) | allowed | description |",
+        "|---|---|---|---|---|---|",
+    ]
     for f in dataclasses.fields(cls):
         if dataclasses.is_dataclass(C._hints(cls)[f.name]):
             continue  # a section of its own
         dotted = f"{prefix}{f.name}"
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        lines.append(f"| `{dotted}` | {_type(cls, f.name)} | `{_value(default)}` | {_cell(_per_task(dotted))} "
-                     f"| {_cell(C.allowed(cls, f.name))} | {_cell(f.metadata['help'])} |")
+        lines.append(
+            f"| `{dotted}` | {_type(cls, f.name)} | `{_value(default)}` | {_cell(_per_task(dotted))} "
+            f"| {_cell(C.allowed(cls, f.name))} | {_cell(f.metadata['help'])} |"
+        )
     return lines
 
 
@@ -128,7 +132,7 @@ def render() -> str:
         "",
         "A default of `null` for a task-dependent option means the task's value, filled in by "
         "`rpsr_jax.train.config.resolve` from the per-task table `TASK_DEFAULTS` (column "
-        "\"per-task default\"); `budget=cpu` (the default) first applies `BUDGET_DEFAULTS`' smaller values "
+        '"per-task default"); `budget=cpu` (the default) first applies `BUDGET_DEFAULTS`\' smaller values '
         "where a task has them. A value given explicitly always wins. "
         "[method.md#hyperparameters](method.md#hyperparameters) explains the values.",
         "",

@@ -124,8 +124,10 @@ def _run(dcfg: DictConfig) -> dict:
     multirun_dir = hc.runtime.output_dir if hc.mode == RunMode.MULTIRUN else None
     chosen, name = hc.runtime.choices.get("algo"), (container.get("algo") or {}).get("name")
     if chosen is not None and name != chosen:  # the schema is the group's: the name cannot change it
-        _fail(f"algo.name must be {chosen!r}, the algorithm selected (another one is selected with algo=<name>, "
-              f"one of {list(ALGO_NAMES)}), got {name!r}")
+        _fail(
+            f"algo.name must be {chosen!r}, the algorithm selected (another one is selected with algo=<name>, "
+            f"one of {list(ALGO_NAMES)}), got {name!r}"
+        )
     from rpsr_jax.train import distributed
 
     try:

@@ -32,8 +32,16 @@ from rpsr_jax.report import compare
 
 EXIT_USAGE = 2
 # Config keys whose differences do not make runs incomparable.
-IGNORED_KEYS = {"seed", "seeds", "run_dir", "resume", "overwrite", "train.progress", "train.checkpoint_every",
-                "train.chunk_steps"}
+IGNORED_KEYS = {
+    "seed",
+    "seeds",
+    "run_dir",
+    "resume",
+    "overwrite",
+    "train.progress",
+    "train.checkpoint_every",
+    "train.chunk_steps",
+}
 
 
 class NoRunsError(RuntimeError):
@@ -115,8 +123,10 @@ def load_groups(run_dirs: list[Path], max_episodes: int | None = None) -> tuple[
         short = sorted(s for s, (r, _) in eps.items() if max_episodes is not None and len(r) < max_episodes)
         if short:
             fewest = min(len(eps[s][0]) for s in short)
-            warnings.append(f"{d}: seed(s) {short} have fewer than --episodes={max_episodes} episodes "
-                            f"(fewest {fewest}); used as they are")
+            warnings.append(
+                f"{d}: seed(s) {short} have fewer than --episodes={max_episodes} episodes "
+                f"(fewest {fewest}); used as they are"
+            )
         key = (env, algo)
         g = groups.setdefault(key, compare.Group(env, algo))
         flat = {k: v for k, v in _flat(cfg).items() if k not in IGNORED_KEYS}
@@ -154,13 +164,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="results", help="output directory (default: results)")
     ap.add_argument("--fraction", type=float, default=0.9, help="fraction of the target (default 0.9)")
     ap.add_argument("--window", type=int, default=25, help="running-mean window, curves and speed (default 25)")
-    ap.add_argument("--target", action="append", default=[], metavar="TASK=VALUE",
-                    help="learning-speed target of a task (default: best last-25 mean over algorithms)")
-    ap.add_argument("--baseline", action="append", default=[], metavar="TASK=VALUE",
-                    help="learning-speed baseline of a task (default: 0, or the start level for a negative target)")
-    ap.add_argument("--episodes", type=int, default=None, metavar="N",
-                    help="use each seed's first N episodes only: runs cut off at different points "
-                         "compared on one budget (default: every finished episode)")
+    ap.add_argument(
+        "--target",
+        action="append",
+        default=[],
+        metavar="TASK=VALUE",
+        help="learning-speed target of a task (default: best last-25 mean over algorithms)",
+    )
+    ap.add_argument(
+        "--baseline",
+        action="append",
+        default=[],
+        metavar="TASK=VALUE",
+        help="learning-speed baseline of a task (default: 0, or the start level for a negative target)",
+    )
+    ap.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="use each seed's first N episodes only: runs cut off at different points "
+        "compared on one budget (default: every finished episode)",
+    )
     ap.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     args = ap.parse_args(argv)
     try:
@@ -189,9 +214,14 @@ def main(argv: list[str] | None = None) -> int:
 
     result = compare.compare(groups, args.fraction, args.window, targets, baselines)
     result["warnings"] = warnings
-    result["args"] = {"run_dirs": args.run_dirs, "episodes": args.episodes, "fraction": args.fraction,
-                      "window": args.window,
-                      "targets": targets, "baselines": baselines}
+    result["args"] = {
+        "run_dirs": args.run_dirs,
+        "episodes": args.episodes,
+        "fraction": args.fraction,
+        "window": args.window,
+        "targets": targets,
+        "baselines": baselines,
+    }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     texts = {
@@ -200,21 +230,30 @@ def main(argv: list[str] | None = None) -> int:
         "table1.tex": compare.render_latex(result["table1_best"], "best"),
         "table2.tex": compare.render_latex(result["table2_last25_mean"], "last25_mean"),
         "speed.md": compare.render_speed_markdown(
-            result["learning_speed"]["per_task"], result["learning_speed"]["thresholds"], args.window),
+            result["learning_speed"]["per_task"], result["learning_speed"]["thresholds"], args.window
+        ),
         "claims.md": compare.render_claims(result["claims"], result["tasks"]),
     }
     for name, text in texts.items():
         (out / name).write_text(text, encoding="utf-8")
     (out / "comparison.json").write_text(
-        json.dumps(compare.jsonable(result), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        json.dumps(compare.jsonable(result), indent=2, allow_nan=False) + "\n", encoding="utf-8"
+    )
     if not args.no_plots:
         for task in result["tasks"]:
-            compare.plot_task_curves(task, {a: g for (e, a), g in groups.items() if e == task}, out, args.window,
-                                     result["learning_speed"]["thresholds"][task]["threshold"])
+            compare.plot_task_curves(
+                task,
+                {a: g for (e, a), g in groups.items() if e == task},
+                out,
+                args.window,
+                result["learning_speed"]["thresholds"][task]["threshold"],
+            )
     for name in ("table1.md", "table2.md", "speed.md", "claims.md"):
         print(texts[name])
-    print(f"wrote {out}/: {', '.join(sorted(texts))}, comparison.json"
-          + ("" if args.no_plots else ", curves_<task>_{episodes,steps}.png"))
+    print(
+        f"wrote {out}/: {', '.join(sorted(texts))}, comparison.json"
+        + ("" if args.no_plots else ", curves_<task>_{episodes,steps}.png")
+    )
     return 0
 
 

@@ -23,7 +23,7 @@ def time_v(log: str) -> dict:
     out = {}
     m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", log)
     if m:
-        out["rss_gib"] = int(m[1]) / 2 ** 20
+        out["rss_gib"] = int(m[1]) / 2**20
     m = re.search(r"Command being timed: \"(.*)\"", log)
     if m:
         out["command"] = m[1]
@@ -70,15 +70,19 @@ def wall(here: pathlib.Path, task: str, algo: str, s: dict) -> str:
     if got is None:
         return this + " (the first process's time is not known)"
     prep, n, bar = got
-    return (f"&ge; {s['wall_seconds_this_process'] + prep + bar:.0f} s: {this}, after a first process's "
-            f"{prep:.0f} s of preparation and {bar:.0f} s to episode {n} (`logs/{part.name}`; its time "
-            f"before the preparation is not in the log)")
+    return (
+        f"&ge; {s['wall_seconds_this_process'] + prep + bar:.0f} s: {this}, after a first process's "
+        f"{prep:.0f} s of preparation and {bar:.0f} s to episode {n} (`logs/{part.name}`; its time "
+        f"before the preparation is not in the log)"
+    )
 
 
 def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, list[str]]:
     """The table of runs (episodes, env steps, wall time, RSS, command) and the algorithms found."""
-    rows = ["| run | episodes a seed | env steps a seed (min-max) | wall time (preparation) | peak RSS | command |",
-            "|---|---|---|---|---|---|"]
+    rows = [
+        "| run | episodes a seed | env steps a seed (min-max) | wall time (preparation) | peak RSS | command |",
+        "|---|---|---|---|---|---|",
+    ]
     found = []
     for algo in ORDER:
         d = here / "runs" / f"{task}-{algo}"
@@ -91,8 +95,10 @@ def runs(here: pathlib.Path, task: str, shared: dict[str, str]) -> tuple[str, li
         cmd = re.sub(r"^timeout \d+ ", "", t.get("command", "?"))  # the runs' own time limits
         # the run directory as this folder holds it, not the path of the machine it ran on
         cmd = re.sub(r"run_dir=\S+", f"run_dir=runs/{task}-{algo}", cmd)
-        rows.append(f"| {task}-{algo} | {eps} | {span(steps)} | {wall(here, task, algo, s)} | "
-                    f"{t.get('rss_gib', float('nan')):.1f} GiB | `{cmd}` |")
+        rows.append(
+            f"| {task}-{algo} | {eps} | {span(steps)} | {wall(here, task, algo, s)} | "
+            f"{t.get('rss_gib', float('nan')):.1f} GiB | `{cmd}` |"
+        )
         found.append(algo)
     notes = [shared[a] for a in found if a in shared]
     return "\n".join(rows) + ("\n\n" + "\n".join(notes) if notes else ""), found
@@ -108,13 +114,15 @@ def refine_line(here: pathlib.Path, task: str, horizon: int) -> str:
     b, a = f["before_refine"]["horizon"], f["after_refine"]["horizon"]
     med = lambda v: sorted(v)[len(v) // 2]
     n = len(ep)
-    return (f"RPSR-DQN's filter (`runs/{task}-rpsr_dqn/filter_errors.json`): {span(f['usable_episodes'])}"
-            f" usable exploration episodes of {max(f['explore_episodes']):,} a seed; "
-            f"refinement stopped after "
-            f"{span(ep)} epochs, each seed on its own (on the CPU the seeds are a scan, `loop.over_seeds`, so a "
-            f"device's preparation time is the sum of its seeds'); the {horizon}-step "
-            f"horizon prediction error fell from a median of {med(b):.2g} to {med(a):.2g} over the {n} seeds "
-            f"(holding the last observation: {med(f['after_refine']['horizon_persistence']):.2g}).")
+    return (
+        f"RPSR-DQN's filter (`runs/{task}-rpsr_dqn/filter_errors.json`): {span(f['usable_episodes'])}"
+        f" usable exploration episodes of {max(f['explore_episodes']):,} a seed; "
+        f"refinement stopped after "
+        f"{span(ep)} epochs, each seed on its own (on the CPU the seeds are a scan, `loop.over_seeds`, so a "
+        f"device's preparation time is the sum of its seeds'); the {horizon}-step "
+        f"horizon prediction error fell from a median of {med(b):.2g} to {med(a):.2g} over the {n} seeds "
+        f"(holding the last observation: {med(f['after_refine']['horizon_persistence']):.2g})."
+    )
 
 
 def epsilon_line(here: pathlib.Path, task: str) -> str:
@@ -123,11 +131,13 @@ def epsilon_line(here: pathlib.Path, task: str) -> str:
     d, env = c["algo"]["dqn"], c["env"]
     per_episode = env["max_steps"] * d["replay_ratio"]  # updates a seed makes per episode of each env
     end = d["learning_starts_episodes"] + d["eps_decay_updates"] / per_episode
-    return (f"Every {task} episode lasts {env['max_steps']} steps, so the DQN-family algorithms' epsilon "
-            f"schedule (from 1 to {d['eps_min']:g} over {d['eps_decay_updates']:,} updates, after "
-            f"{d['learning_starts_episodes']} episodes, {d['replay_ratio']} update a step) ends at episode "
-            f"{end:,.0f}: until then the curves mostly follow the schedule, and the episodes to the threshold "
-            f"below measure it as much as the algorithms.")
+    return (
+        f"Every {task} episode lasts {env['max_steps']} steps, so the DQN-family algorithms' epsilon "
+        f"schedule (from 1 to {d['eps_min']:g} over {d['eps_decay_updates']:,} updates, after "
+        f"{d['learning_starts_episodes']} episodes, {d['replay_ratio']} update a step) ends at episode "
+        f"{end:,.0f}: until then the curves mostly follow the schedule, and the episodes to the threshold "
+        f"below measure it as much as the algorithms."
+    )
 
 
 def claims(here: pathlib.Path, task: str) -> str:
@@ -139,14 +149,25 @@ def claims(here: pathlib.Path, task: str) -> str:
         lines = body.splitlines()
         at = [i for i, l in enumerate(lines) if l.startswith(f"- {task}:")]
         if at:
-            keep.append(f"- {title}: {lines[at[0]][len(f'- {task}: '):]}")
-            keep += [l for l in lines[at[0] + 1:] if l.startswith("  - ")][:2]  # its tests, if any
+            keep.append(f"- {title}: {lines[at[0]][len(f'- {task}: ') :]}")
+            keep += [l for l in lines[at[0] + 1 :] if l.startswith("  - ")][:2]  # its tests, if any
     return "\n".join(keep)
 
 
-def write(here: pathlib.Path, *, task: str, title: str, date: str, budget: str, horizon: int,
-          section: str, shared: dict[str, str] | None = None, before: str = "## Layout",
-          fixed_length: bool = False, notes: str = "") -> None:
+def write(
+    here: pathlib.Path,
+    *,
+    task: str,
+    title: str,
+    date: str,
+    budget: str,
+    horizon: int,
+    section: str,
+    shared: dict[str, str] | None = None,
+    before: str = "## Layout",
+    fixed_length: bool = False,
+    notes: str = "",
+) -> None:
     """Writes `here`/README.md (the project README's summary is results/make_summary.py's).
 
     ``fixed_length``: the task's episodes never end early (Reacher), so where the epsilon
@@ -195,14 +216,15 @@ def claim_summary(here: pathlib.Path) -> str:
     rows = ["| claim | task | verdict | tests (one-sided Welch p, its alternative) |", "|---|---|---|---|"]
     for c in json.loads((here / "comparison.json").read_text())["claims"]:
         verdict = c["verdict"] + (f" ({c['reason']})" if c["reason"] else "")
-        tests = "; ".join(f"{t['metric']}: {t['verdict']} (p = {t['p']:.3g} for RPSR-DQN {side[t['alternative']]})"
-                          for t in c["tests"])
+        tests = "; ".join(
+            f"{t['metric']}: {t['verdict']} (p = {t['p']:.3g} for RPSR-DQN {side[t['alternative']]})"
+            for t in c["tests"]
+        )
         rows.append(f"| Claim {c['claim']}: {c['statement']} | {c['task']} | {verdict} | {tests} |")
     return "\n".join(rows)
 
 
-def write_combined(here: pathlib.Path, *, folders: list[str], date: str, section: str,
-                   before: str) -> None:
+def write_combined(here: pathlib.Path, *, folders: list[str], date: str, section: str, before: str) -> None:
     """`here`/README.md: the paper's Tables 1 and 2 over several task folders' CPU runs.
 
     ``here`` holds ``python -m experiments.table <folder>/runs ... --out here``'s output.

@@ -71,12 +71,12 @@ def devices(run: pathlib.Path, s: dict) -> str:
     if isinstance(s.get("devices"), list):
         devs = list(s["devices"])
     else:
-        devs = [d for i in range(procs)
-                for d in json.loads((run / f"process_{i}" / "summary.json").read_text())["devices"]]
+        devs = [
+            d for i in range(procs) for d in json.loads((run / f"process_{i}" / "summary.json").read_text())["devices"]
+        ]
     kinds = sorted({d.split(":")[0] for d in devs})
     kind = "/".join("CPU" if k == "cpu" else "GPU" if k in ("cuda", "gpu", "rocm") else k for k in kinds)
-    return (f"{len(devs)} {kind} device{'s' if len(devs) != 1 else ''}, "
-            f"{procs} process{'es' if procs != 1 else ''}")
+    return f"{len(devs)} {kind} device{'s' if len(devs) != 1 else ''}, {procs} process{'es' if procs != 1 else ''}"
 
 
 def pooled(runs: list[pathlib.Path], metric: str) -> dict:
@@ -99,9 +99,11 @@ def group_info(comp: dict, task: str, algo: str) -> dict | None:
     last25 = comp["table2_last25_mean"][task][algo]
     check = pooled(runs, "last25_mean")
     if check["n"] != last25["n"] or abs(check["mean"] - last25["mean"]) > 1e-9 * max(1.0, abs(last25["mean"])):
-        raise SystemExit(f"{task}/{algo}: {rel(COMPARISON)} and the runs' summary.json disagree on the last-25 "
-                         f"mean ({last25['mean']} n={last25['n']} against {check['mean']} n={check['n']}); "
-                         f"rerun python -m experiments.table")
+        raise SystemExit(
+            f"{task}/{algo}: {rel(COMPARISON)} and the runs' summary.json disagree on the last-25 "
+            f"mean ({last25['mean']} n={last25['n']} against {check['mean']} n={check['n']}); "
+            f"rerun python -m experiments.table"
+        )
     cfgs = [json.loads((r / "config.json").read_text())["config"] for r in runs]
     eps = g["episodes_per_seed"]
     return {
@@ -110,8 +112,9 @@ def group_info(comp: dict, task: str, algo: str) -> dict | None:
         "best_rm": pooled(runs, "best_running_mean"),
         "window": windows.pop(),
         "folders": sorted({folder_of(src) for src in g["sources"]}),
-        "where": "; ".join(sorted({f"{machine(folder_of(src))}, {devices(r, s)}"
-                                   for src, r, s in zip(g["sources"], runs, sums)})),
+        "where": "; ".join(
+            sorted({f"{machine(folder_of(src))}, {devices(r, s)}" for src, r, s in zip(g["sources"], runs, sums)})
+        ),
         "budget": "/".join(sorted({c["budget"] for c in cfgs})),
         "seeds": g["n_seeds"],
         "episodes": f"{min(eps):,}" if min(eps) == max(eps) else f"{min(eps):,}-{max(eps):,}",
@@ -129,26 +132,32 @@ def task_table(comp: dict, task: str) -> str:
     found = [a for a in algos if info[a] is not None]
     windows = sorted({info[a]["window"] for a in found})
     w = "/".join(map(str, windows))
-    lines = [f"#### {TITLES.get(task, task)}", "",
-             f"| algorithm | last-25 mean ± 95 % CI | paper, Table 2 | best running mean ({w} episodes) ± 95 % CI "
-             f"| best episode ± 95 % CI | paper, Table 1 | results folder |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"#### {TITLES.get(task, task)}",
+        "",
+        f"| algorithm | last-25 mean ± 95 % CI | paper, Table 2 | best running mean ({w} episodes) ± 95 % CI "
+        f"| best episode ± 95 % CI | paper, Table 1 | results folder |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for a in algos:
         i = info[a]
         if i is None:
-            lines.append(f"| {compare.display_name(a)} | not run | {paper(comp, 'last25_mean', task, a)} | not run "
-                         f"| not run | {paper(comp, 'best', task, a)} | |")
+            lines.append(
+                f"| {compare.display_name(a)} | not run | {paper(comp, 'last25_mean', task, a)} | not run "
+                f"| not run | {paper(comp, 'best', task, a)} | |"
+            )
             continue
         links = ", ".join(f"[`{f.name}`]({rel(f)}/README.md)" for f in i["folders"])
-        lines.append(f"| {compare.display_name(a)} | {compare.format_cell(i['last25'])} "
-                     f"| {paper(comp, 'last25_mean', task, a)} | {compare.format_cell(i['best_rm'])} "
-                     f"| {compare.format_cell(i['best'])} | {paper(comp, 'best', task, a)} | {links} |")
+        lines.append(
+            f"| {compare.display_name(a)} | {compare.format_cell(i['last25'])} "
+            f"| {paper(comp, 'last25_mean', task, a)} | {compare.format_cell(i['best_rm'])} "
+            f"| {compare.format_cell(i['best'])} | {paper(comp, 'best', task, a)} | {links} |"
+        )
     # where and how the rows ran: one sentence when every row agrees, else per algorithm
     facts: dict[str, list[str]] = {}
     for a in found:
         i = info[a]
-        key = (f"{i['seeds']} seeds, `budget={i['budget']}` ({i['episodes']} episodes a seed), "
-               f"on {i['where']}")
+        key = f"{i['seeds']} seeds, `budget={i['budget']}` ({i['episodes']} episodes a seed), on {i['where']}"
         facts.setdefault(key, []).append(compare.display_name(a))
     if len(facts) == 1:
         where = f"Every row: {next(iter(facts))}."
@@ -165,8 +174,7 @@ def claim_lines(comp: dict) -> list[str]:
     out = []
     for num in sorted(by_claim):
         e = by_claim[num]
-        verdicts = "; ".join(f"{TITLES.get(t, t)} **{e['tasks'][t]}**"
-                             for t in compare.order_tasks(e["tasks"]))
+        verdicts = "; ".join(f"{TITLES.get(t, t)} **{e['tasks'][t]}**" for t in compare.order_tasks(e["tasks"]))
         out.append(f"- Claim {num}, {e['statement']}: {verdicts}.")
     return out
 
@@ -174,7 +182,7 @@ def claim_lines(comp: dict) -> list[str]:
 def block() -> str:
     comp = json.loads(COMPARISON.read_text())
     here = rel(COMPARISON.parent)
-    cmd = ("python -m experiments.table " + " ".join(comp["args"]["run_dirs"]) + f" --out {here}")
+    cmd = "python -m experiments.table " + " ".join(comp["args"]["run_dirs"]) + f" --out {here}"
     parts = [
         START,
         f"<!-- Generated by `python results/make_summary.py` from {here}/comparison.json and the runs' "
@@ -213,17 +221,22 @@ def replaced(readme: str, new: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true",
-                    help="exit 1 if README.md's block differs from what would be written; write nothing")
+    ap.add_argument(
+        "--check",
+        action="store_true",
+        help="exit 1 if README.md's block differs from what would be written; write nothing",
+    )
     args = ap.parse_args(argv)
     old = README.read_text()
     new = replaced(old, block())
     if args.check:
         if new != old:
-            sys.stdout.writelines(difflib.unified_diff(old.splitlines(True), new.splitlines(True),
-                                                       "README.md", "README.md (generated)"))
-            print(f"{rel(README)}'s results summary is not current: run python results/make_summary.py",
-                  file=sys.stderr)
+            sys.stdout.writelines(
+                difflib.unified_diff(old.splitlines(True), new.splitlines(True), "README.md", "README.md (generated)")
+            )
+            print(
+                f"{rel(README)}'s results summary is not current: run python results/make_summary.py", file=sys.stderr
+            )
             return 1
         print(f"{rel(README)}'s results summary is current")
         return 0

@@ -15,7 +15,9 @@ import cpu_readme  # noqa: E402  (results/cpu_readme.py)
 
 if __name__ == "__main__":
     cpu_readme.write_combined(
-        HERE, folders=["results/cartpole_cpu_2026-12-17", "results/reacher_cpu_2026-12-17",
-                          "results/swimmer_cpu_2026-12-17"], date="2026-12-17",
+        HERE,
+        folders=["results/cartpole_cpu_2026-12-17", "results/reacher_cpu_2026-12-17", "results/swimmer_cpu_2026-12-17"],
+        date="2026-12-17",
         section="## The paper's tables on the 2-core CPU (CartPole, Reacher, Swimmer)",
-        before="## Results so far: Reacher on one H100 (not the full comparison)")
+        before="## Results so far: Reacher on one H100 (not the full comparison)",
+    )

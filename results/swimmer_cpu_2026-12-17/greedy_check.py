@@ -23,8 +23,13 @@ from rpsr_jax import envs
 from rpsr_jax.agents.networks import QNetwork
 
 HERE = pathlib.Path(__file__).resolve().parent
-RUNS = ("runs/swimmer-dqn_full", "runs/swimmer-dqn_1frame", "checks/swimmer-dqn_full-150ep",
-        "checks/swimmer-dqn_full-150ep-lr1e-5", "checks/swimmer-dqn_full-lr1e-5")
+RUNS = (
+    "runs/swimmer-dqn_full",
+    "runs/swimmer-dqn_1frame",
+    "checks/swimmer-dqn_full-150ep",
+    "checks/swimmer-dqn_full-150ep-lr1e-5",
+    "checks/swimmer-dqn_full-lr1e-5",
+)
 EPSILONS = (0.0, 0.1)
 KEY = 123  # rollout keys: split(PRNGKey(KEY), seeds); the same for every run
 
@@ -36,7 +41,7 @@ def load_params(path: pathlib.Path) -> dict:
     for name in z.files:
         if not name.startswith("q['params']"):
             continue
-        layer, leaf = (part.strip("[]'") for part in name[len("q['params']"):].split("]["))
+        layer, leaf = (part.strip("[]'") for part in name[len("q['params']") :].split("]["))
         tree["params"].setdefault(layer, {})[leaf] = jnp.asarray(z[name])
     return tree
 
@@ -44,8 +49,12 @@ def load_params(path: pathlib.Path) -> dict:
 def check(run: pathlib.Path) -> dict:
     cfg = json.loads((run / "config.json").read_text())["config"]
     algo = cfg["algo"]["name"]
-    env = envs.make("swimmer", obs_mask="full" if algo == "dqn_full" else cfg["env"]["obs_mask"],
-                    actions=cfg["env"]["actions"], max_steps=cfg["env"]["max_steps"])
+    env = envs.make(
+        "swimmer",
+        obs_mask="full" if algo == "dqn_full" else cfg["env"]["obs_mask"],
+        actions=cfg["env"]["actions"],
+        max_steps=cfg["env"]["max_steps"],
+    )
     net = QNetwork(hidden=tuple(cfg["algo"]["dqn"]["hidden"]), n_actions=env.n_actions)
     gamma = float(cfg["algo"]["dqn"]["gamma"])
     params = load_params(run / "final_params.npz")
@@ -58,20 +67,28 @@ def check(run: pathlib.Path) -> dict:
         def body(st, k):
             q = net.apply(p, st.obs)
             k_act, k_eps = jax.random.split(k)
-            a = jnp.where(jax.random.uniform(k_eps) < eps,
-                          jax.random.randint(k_act, (), 0, env.n_actions), jnp.argmax(q))
+            a = jnp.where(
+                jax.random.uniform(k_eps) < eps, jax.random.randint(k_act, (), 0, env.n_actions), jnp.argmax(q)
+            )
             nxt = env.step(st, a)
             return nxt, (nxt.reward, nxt.info["full_obs"], jnp.max(q))
 
         _, (r, full_obs, qmax) = jax.lax.scan(body, state, jax.random.split(key, steps))
         return r, full_obs, qmax
 
-    out = {"algo": algo, "lr": float(cfg["algo"]["dqn"]["lr"]), "episodes": int(cfg["train"]["episodes"]),
-           "gamma": gamma, "seeds": seeds, "steps": steps, "key": KEY, "by_epsilon": {}}
+    out = {
+        "algo": algo,
+        "lr": float(cfg["algo"]["dqn"]["lr"]),
+        "episodes": int(cfg["train"]["episodes"]),
+        "gamma": gamma,
+        "seeds": seeds,
+        "steps": steps,
+        "key": KEY,
+        "by_epsilon": {},
+    }
     keys = jax.random.split(jax.random.PRNGKey(KEY), seeds)
     for eps in EPSILONS:
-        r, full_obs, qmax = (np.asarray(x) for x in
-                             jax.jit(jax.vmap(lambda p, k: episode(p, k, eps)))(params, keys))
+        r, full_obs, qmax = (np.asarray(x) for x in jax.jit(jax.vmap(lambda p, k: episode(p, k, eps)))(params, keys))
         disc = (gamma ** np.arange(steps) * r).sum(1)
         out["by_epsilon"][str(eps)] = {
             "return": r.sum(1).tolist(),
@@ -87,14 +104,18 @@ def main() -> None:
     results = {name: check(HERE / name) for name in RUNS if (HERE / name / "final_params.npz").exists()}
     path = HERE / "tables" / "greedy_check.json"
     path.write_text(json.dumps(results, indent=1) + "\n")
-    print(f"{'run':<34} {'eps':>4} {'return (median)':>16} {'disc. return (median)':>22} "
-          f"{'max Q at start (median)':>24} {'mean max Q (min-max)':>22}")
+    print(
+        f"{'run':<34} {'eps':>4} {'return (median)':>16} {'disc. return (median)':>22} "
+        f"{'max Q at start (median)':>24} {'mean max Q (min-max)':>22}"
+    )
     for name, res in results.items():
         for eps, row in res["by_epsilon"].items():
             mq = np.asarray(row["mean_max_q"])
-            print(f"{name:<34} {eps:>4} {np.median(row['return']):>16.4g} "
-                  f"{np.median(row['discounted_return_from_start']):>22.4g} "
-                  f"{np.median(row['max_q_at_start']):>24.4g} {f'{mq.min():.4g}-{mq.max():.4g}':>22}")
+            print(
+                f"{name:<34} {eps:>4} {np.median(row['return']):>16.4g} "
+                f"{np.median(row['discounted_return_from_start']):>22.4g} "
+                f"{np.median(row['max_q_at_start']):>24.4g} {f'{mq.min():.4g}-{mq.max():.4g}':>22}"
+            )
     print(f"wrote {path.relative_to(HERE.parent.parent)}")
 
 

@@ -1,7 +1,7 @@
 """Writes this folder's README.md and the README's Swimmer CPU section from the run files (no figure typed).
 
-    python -m experiments.table results/swimmer_cpu_2026-12-17/runs --out results/swimmer_cpu_2026-12-17/tables
-    python results/swimmer_cpu_2026-12-17/make_readme.py
+python -m experiments.table results/swimmer_cpu_2026-12-17/runs --out results/swimmer_cpu_2026-12-17/tables
+python results/swimmer_cpu_2026-12-17/make_readme.py
 """
 
 import pathlib
@@ -14,30 +14,31 @@ import cpu_readme  # noqa: E402  (results/cpu_readme.py)
 # What else ran on the machine during a run (its wall time is then not a clean timing).
 SHARED: dict[str, str] = {
     "dqn_kframes": "DQN-kframes ran in two processes: the first (2026-12-17, 15:23-15:52 UTC) was stopped at "
-                   "the end of that session after its checkpoint at episode 250; the second resumed it "
-                   "(`resume=true`, 16:36-18:10 UTC). Its checkpoints predate the elapsed time kept in "
-                   "checkpoints, so summary.json's wall_seconds is null and the row adds the first log's "
-                   "figures. From 16:46 to 16:54 UTC an 8-minute CartPole measurement of checkpoint cost ran "
-                   "beside the second process on the same 2 cores, so its wall time is not a clean timing.",
+    "the end of that session after its checkpoint at episode 250; the second resumed it "
+    "(`resume=true`, 16:36-18:10 UTC). Its checkpoints predate the elapsed time kept in "
+    "checkpoints, so summary.json's wall_seconds is null and the row adds the first log's "
+    "figures. From 16:46 to 16:54 UTC an 8-minute CartPole measurement of checkpoint cost ran "
+    "beside the second process on the same 2 cores, so its wall time is not a clean timing.",
     "drqn": "DRQN ran in four processes, each stopped by SIGTERM a few seconds after a checkpoint had been "
-            "committed and resumed from it (`resume=true`): 2026-12-17 18:11-19:16 UTC (to episode 280), "
-            "19:37-20:04 (to 380), 21:53-22:19 (to 490) and 22:34 to 2026-12-18 00:08 UTC (to 1,000); their "
-            "logs are `run-swimmer-drqn.part1.log` to `.part3.log` and `run-swimmer-drqn.log`. summary.json's "
-            "wall_seconds adds each process's time up to its last checkpoint (kept in the checkpoints), so it "
-            "leaves out the episodes run after a checkpoint and lost at each stop. For about 20 s from 21:53 UTC "
-            "the DQN-full filing (`experiments.table`, the README scripts) ran beside the third process; the "
-            "`device` tool's calls (packing the working tree) ran beside the second to fourth, and short "
-            "`ls`/`tail` checks beside all four.",
+    "committed and resumed from it (`resume=true`): 2026-12-17 18:11-19:16 UTC (to episode 280), "
+    "19:37-20:04 (to 380), 21:53-22:19 (to 490) and 22:34 to 2026-12-18 00:08 UTC (to 1,000); their "
+    "logs are `run-swimmer-drqn.part1.log` to `.part3.log` and `run-swimmer-drqn.log`. summary.json's "
+    "wall_seconds adds each process's time up to its last checkpoint (kept in the checkpoints), so it "
+    "leaves out the episodes run after a checkpoint and lost at each stop. For about 20 s from 21:53 UTC "
+    "the DQN-full filing (`experiments.table`, the README scripts) ran beside the third process; the "
+    "`device` tool's calls (packing the working tree) ran beside the second to fourth, and short "
+    "`ls`/`tail` checks beside all four.",
     "rpsp": "RPSP ran in two processes: the first (2026-12-18, 00:10-01:15 UTC) was stopped by SIGTERM at the "
-            "end of that session after its checkpoint at episode 720 had been committed; the second resumed it "
-            "(`resume=true`, from 01:30 UTC). Their logs are `run-swimmer-rpsp.part1.log` and "
-            "`run-swimmer-rpsp.log`. summary.json's wall_seconds adds each process's time up to its last "
-            "checkpoint (kept in the checkpoints), so it leaves out the episodes lost at the stop. During the "
-            "first process's first 10 minutes the DRQN filing's `git` commands, a `duplicates` check, a "
-            "one-off `python3 -c` over a CSV and two `device` calls (packing the working tree) ran beside it, "
-            "and at 00:36 UTC the README scripts for a few seconds; `device` calls ran beside the second "
-            "process (starting 01:31, 01:36 and 01:48 UTC); short `ls`/`tail`/`grep` checks ran beside both.",
+    "end of that session after its checkpoint at episode 720 had been committed; the second resumed it "
+    "(`resume=true`, from 01:30 UTC). Their logs are `run-swimmer-rpsp.part1.log` and "
+    "`run-swimmer-rpsp.log`. summary.json's wall_seconds adds each process's time up to its last "
+    "checkpoint (kept in the checkpoints), so it leaves out the episodes lost at the stop. During the "
+    "first process's first 10 minutes the DRQN filing's `git` commands, a `duplicates` check, a "
+    "one-off `python3 -c` over a CSV and two `device` calls (packing the working tree) ran beside it, "
+    "and at 00:36 UTC the README scripts for a few seconds; `device` calls ran beside the second "
+    "process (starting 01:31, 01:36 and 01:48 UTC); short `ls`/`tail`/`grep` checks ran beside both.",
 }
+
 
 def _episodes(run: str) -> list[dict]:
     """The rows of `run`/episodes.csv."""
@@ -54,8 +55,11 @@ def greedy_note() -> str:
 
     g = json.loads((HERE / "tables" / "greedy_check.json").read_text())
     full_run, one_run = "runs/swimmer-dqn_full", "runs/swimmer-dqn_1frame"
-    base, low, long = ("checks/swimmer-dqn_full-150ep", "checks/swimmer-dqn_full-150ep-lr1e-5",
-                       "checks/swimmer-dqn_full-lr1e-5")
+    base, low, long = (
+        "checks/swimmer-dqn_full-150ep",
+        "checks/swimmer-dqn_full-150ep-lr1e-5",
+        "checks/swimmer-dqn_full-lr1e-5",
+    )
 
     def med(run: str) -> float:
         return statistics.median(g[run]["by_epsilon"]["0.0"]["max_q_at_start"])
@@ -75,13 +79,17 @@ def greedy_note() -> str:
 
     full = g[full_run]
     assert all(g[r]["key"] == full["key"] and g[r]["gamma"] == full["gamma"] for r in (one_run, base, low, long))
-    start = int(json.loads((HERE / full_run / "config.json").read_text())["config"]["algo"]["dqn"]
-                ["learning_starts_episodes"])
+    start = int(
+        json.loads((HERE / full_run / "config.json").read_text())["config"]["algo"]["dqn"]["learning_starts_episodes"]
+    )
     n = g[base]["episodes"]
     key = lambda r: (r["seed"], r["episode"], r["return"])  # noqa: E731
     same = [key(r) for r in _episodes(base)] == [key(r) for r in _episodes(full_run) if int(r["episode"]) < n]
-    rows = [(f"DQN-full, lr {g[long]['lr']:g} (`checks/`)", long), ("DQN-full, the paper's lr 1e-4", full_run),
-            ("DQN-1frame", one_run)]
+    rows = [
+        (f"DQN-full, lr {g[long]['lr']:g} (`checks/`)", long),
+        ("DQN-full, the paper's lr 1e-4", full_run),
+        ("DQN-1frame", one_run),
+    ]
     table = "\n".join(f"| {name} | {cell(p, 'last25_mean')} | {cell(p, 'best')} |" for name, p in rows)
     return (
         "**DQN-full on Swimmer is no upper bound here: its Q-values diverged.** "
@@ -99,8 +107,11 @@ def greedy_note() -> str:
         f"Two short runs of {n} episodes (`checks/`, the same 8 seeds and config but `train.episodes={n}`, one "
         f"with `algo.dqn.lr={g[low]['lr']:g}`) look at its start. At the paper's learning rate "
         f"({g[base]['lr']:g}) the short run's episodes are "
-        + ("identical to the paper-budget run's first ones (same config and seeds, CPU)" if same else
-           "NOT identical to the paper-budget run's first ones")
+        + (
+            "identical to the paper-budget run's first ones (same config and seeds, CPU)"
+            if same
+            else "NOT identical to the paper-budget run's first ones"
+        )
         + f"; after {n} episodes its median max Q at the first state is already {q(base)} (the discounted return "
         f"collected, as above). At lr {g[low]['lr']:g}: {q(low)}, and a mean return over episodes {n - 50}-{n - 1} "
         f"of {mean_return(low, n - 50, n)} against {mean_return(base, n - 50, n)}. So at the paper's learning rate "
@@ -116,9 +127,17 @@ def greedy_note() -> str:
 
 if __name__ == "__main__":
     cpu_readme.write(
-        HERE, task="swimmer", title="Swimmer", date="2026-12-17", horizon=10,
+        HERE,
+        task="swimmer",
+        title="Swimmer",
+        date="2026-12-17",
+        horizon=10,
         budget="`budget=paper`: 1,000 episodes of 1,000 steps a seed, one environment a seed and one gradient "
-               "update an environment step; RPSR-DQN explores 50 random episodes of 500 steps, fits and "
-               "refines up to 100 BPTT epochs first",
-        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame, DQN-kframes, DQN-full, DRQN and RPSP)", shared=SHARED,
-        before="## Results so far: Reacher on the 2-core CPU", fixed_length=True, notes=greedy_note())
+        "update an environment step; RPSR-DQN explores 50 random episodes of 500 steps, fits and "
+        "refines up to 100 BPTT epochs first",
+        section="## Results so far: Swimmer on the 2-core CPU (RPSR-DQN, DQN-1frame, DQN-kframes, DQN-full, DRQN and RPSP)",
+        shared=SHARED,
+        before="## Results so far: Reacher on the 2-core CPU",
+        fixed_length=True,
+        notes=greedy_note(),
+    )

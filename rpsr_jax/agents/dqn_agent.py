@@ -57,8 +57,13 @@ class StepMetrics(NamedTuple):
     @classmethod
     def of(cls, done, info, loss, epsilon) -> "StepMetrics":
         """From an environment step's ``done`` and ``info`` (episode_return, episode_length)."""
-        return cls(done=done, episode_return=info["episode_return"],
-                   episode_length=info["episode_length"], loss=loss, epsilon=epsilon)
+        return cls(
+            done=done,
+            episode_return=info["episode_return"],
+            episode_length=info["episode_length"],
+            loss=loss,
+            epsilon=epsilon,
+        )
 
 
 class AgentHyper(NamedTuple):
@@ -76,6 +81,7 @@ class AgentHyper(NamedTuple):
 
 # The name of the seed axis of the training loop's vmap (``train.loop.make_chunk``).
 SEED_AXIS_NAME = "seeds"
+
 
 def any_over_seeds(flag: jax.Array) -> jax.Array:
     """``flag`` or-ed over the seeds of the loop's vmap (unbatched), else ``flag`` itself.
@@ -98,8 +104,9 @@ class Agent(NamedTuple):
     q_values: Callable[[Any, jnp.ndarray], jnp.ndarray]
 
 
-def make_agent(venv, encoder: Encoder, hp: AgentHyper, *, embed_actions: bool = True,
-               skip_idle_resets: bool = True) -> Agent:
+def make_agent(
+    venv, encoder: Encoder, hp: AgentHyper, *, embed_actions: bool = True, skip_idle_resets: bool = True
+) -> Agent:
     """Builds ``init(key, enc_params)`` and ``step(state)`` for one seed.
 
     Args:

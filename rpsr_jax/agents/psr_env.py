@@ -55,32 +55,37 @@ class PSREnv(Wrapper):
       p: the filter state's size.
     """
 
-    def __init__(self, env: Env, model: psr.RPSRModel, *, include_obs: bool = False,
-                 control: Callable[[jax.Array], jax.Array] | None = None):
+    def __init__(
+        self,
+        env: Env,
+        model: psr.RPSRModel,
+        *,
+        include_obs: bool = False,
+        control: Callable[[jax.Array], jax.Array] | None = None,
+    ):
         """Args:
-          env: the environment to wrap.
-          model: a fitted RPSRModel whose observation is ``env``'s observation and whose action is the control
-            vector ``control(action)``.
-          include_obs: observe ``[q, o]`` (p + d_o values) instead of ``q`` (p).
-          control: ``action -> [d_a]`` control vector. Default: ``env.control`` where the env has one (the
-            action index -> control vector of `rpsr_jax.envs`), else the action itself (a continuous brax env).
+        env: the environment to wrap.
+        model: a fitted RPSRModel whose observation is ``env``'s observation and whose action is the control
+          vector ``control(action)``.
+        include_obs: observe ``[q, o]`` (p + d_o values) instead of ``q`` (p).
+        control: ``action -> [d_a]`` control vector. Default: ``env.control`` where the env has one (the
+          action index -> control vector of `rpsr_jax.envs`), else the action itself (a continuous brax env).
         """
         super().__init__(env)
         if not isinstance(model, psr.RPSRModel):
             raise TypeError(f"PSREnv: model must be an RPSRModel, got {type(model).__name__}")
         if jnp.ndim(model.q0) != 1:
-            raise ValueError(f"PSREnv: model has a leading batch axis (q0 shape {tuple(jnp.shape(model.q0))}); "
-                             f"wrap one seed's model")
+            raise ValueError(
+                f"PSREnv: model has a leading batch axis (q0 shape {tuple(jnp.shape(model.q0))}); wrap one seed's model"
+            )
         d_o, d_a = model.obs_map.V.shape[0], model.act_map.V.shape[0]
         if env.observation_size != d_o:
-            raise ValueError(f"PSREnv: the env observes {env.observation_size} values, the model was fitted on "
-                             f"{d_o}")
+            raise ValueError(f"PSREnv: the env observes {env.observation_size} values, the model was fitted on {d_o}")
         if control is None:
             control = env.control if hasattr(env, "control") else (lambda a: jnp.asarray(a))
             size = getattr(env, "act_dim", env.action_size)
             if size != d_a:
-                raise ValueError(f"PSREnv: the env's control vectors have {size} values, the model was fitted "
-                                 f"on {d_a}")
+                raise ValueError(f"PSREnv: the env's control vectors have {size} values, the model was fitted on {d_a}")
         self.model = model
         self.include_obs = bool(include_obs)
         self.p = int(model.q0.shape[0])
@@ -97,8 +102,9 @@ class PSREnv(Wrapper):
         """The wrapped env's reset, the filter started on its first observation (``psr.init``)."""
         state = self.env.reset(rng)
         q = psr.init(self.model, state.obs)
-        return state.replace(pipeline_state=PSRPipelineState(state.pipeline_state, q, state.obs),
-                             obs=self._observe(q, state.obs))
+        return state.replace(
+            pipeline_state=PSRPipelineState(state.pipeline_state, q, state.obs), obs=self._observe(q, state.obs)
+        )
 
     def step(self, state: State, action: jax.Array) -> State:
         """The wrapped env's step, the filter updated with the action's control vector and the new observation."""
@@ -106,5 +112,6 @@ class PSREnv(Wrapper):
         nxt = self.env.step(state.replace(pipeline_state=ps.env, obs=ps.obs), action)
         u = jnp.asarray(self._control(action), ps.q.dtype)
         q = psr.update(self.model, ps.q, u, nxt.obs)
-        return nxt.replace(pipeline_state=PSRPipelineState(nxt.pipeline_state, q, nxt.obs),
-                           obs=self._observe(q, nxt.obs))
+        return nxt.replace(
+            pipeline_state=PSRPipelineState(nxt.pipeline_state, q, nxt.obs), obs=self._observe(q, nxt.obs)
+        )

@@ -266,8 +266,15 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
         done = env_state.done > 0
         q_cont = f_update(model, state.q, info["terminal_obs"], ctrl)
         q = jnp.where(done[:, None], f_init(model, env_state.obs), q_cont)
-        rec = Segment(actions, ctrl, env_state.reward.astype(dt), info["terminal_obs"], env_state.obs,
-                      done.astype(dt), info["terminated"].astype(dt))
+        rec = Segment(
+            actions,
+            ctrl,
+            env_state.reward.astype(dt),
+            info["terminal_obs"],
+            env_state.obs,
+            done.astype(dt),
+            info["terminated"].astype(dt),
+        )
         seg = jax.tree.map(lambda s, x: s.at[state.seg_pos].set(x), state.seg, rec)
         seg_pos = state.seg_pos + 1
         full = seg_pos >= K
@@ -288,19 +295,28 @@ def make_agent(venv, hp: AgentHyper, rh: RPSPHyper = RPSPHyper(), fut_len: int =
         env_steps = state.env_steps + num_envs
         finite = jnp.all(jnp.isfinite(q))
         nonfinite_step = jnp.where((state.nonfinite_step < 0) & ~finite, env_steps, state.nonfinite_step)
-        new = RPSPState(env_state, model, dq, q, seg, seg_q, jnp.where(full, 0, seg_pos), key,
-                        env_steps, episodes, nonfinite_step)
+        new = RPSPState(
+            env_state, model, dq, q, seg, seg_q, jnp.where(full, 0, seg_pos), key, env_steps, episodes, nonfinite_step
+        )
         return new, StepMetrics.of(done, info, loss, jnp.zeros((), dt))
 
     agent = Agent(init=init, step=step, q_values=lambda params, q: policy.apply(params["policy"], q))
     return agent, joint_loss
 
 
-def make(env, fit: psr.PSRConfig, refine: psr.RefineConfig | None, rh: RPSPHyper = RPSPHyper(), *,
-         explore_episodes: int, explore_max_len: int):
+def make(
+    env,
+    fit: psr.PSRConfig,
+    refine: psr.RefineConfig | None,
+    rh: RPSPHyper = RPSPHyper(),
+    *,
+    explore_episodes: int,
+    explore_max_len: int,
+):
     """``(encoder, prepare, agent_factory)`` for ``algorithms.AlgoSpec``: RPSR-DQN's prepare
     (``rpsr_dqn.make``, the same arguments), RPSP's agent with ``rh``."""
-    encoder, prepare = rpsr_dqn.make(env, fit, refine, explore_episodes=explore_episodes,
-                                     explore_max_len=explore_max_len)
+    encoder, prepare = rpsr_dqn.make(
+        env, fit, refine, explore_episodes=explore_episodes, explore_max_len=explore_max_len
+    )
     fut_len = int(fit.fut_len)
     return encoder, prepare, lambda venv, encoder, hp: make_agent(venv, hp, rh, fut_len)[0]

@@ -101,8 +101,7 @@ def prediction_errors(model: psr.RPSRModel, obs, act, lengths) -> dict:
     }
 
 
-def make(env, fit: psr.PSRConfig, refine: psr.RefineConfig | None, *, explore_episodes: int,
-         explore_max_len: int):
+def make(env, fit: psr.PSRConfig, refine: psr.RefineConfig | None, *, explore_episodes: int, explore_max_len: int):
     """``(encoder, prepare)`` for RPSR-DQN on ``env``.
 
     Args:

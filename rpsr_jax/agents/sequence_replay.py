@@ -48,9 +48,7 @@ def init(example: Step, capacity: int) -> SequenceReplayState:
     """An empty buffer; ``example`` is one vector step, leaves ``[E, ...]``."""
     if capacity < 1:
         raise ValueError(f"capacity must be >= 1, got {capacity}")
-    data = jax.tree.map(
-        lambda x: jnp.zeros((x.shape[0], capacity) + x.shape[1:], x.dtype), example
-    )
+    data = jax.tree.map(lambda x: jnp.zeros((x.shape[0], capacity) + x.shape[1:], x.dtype), example)
     zero = jnp.zeros((), jnp.int32)
     return SequenceReplayState(data=data, pos=zero, size=zero)
 
@@ -62,9 +60,7 @@ def add(state: SequenceReplayState, step: Step) -> SequenceReplayState:
         raise ValueError(f"step tree {given} does not match the buffer's {stored}")
     for s, x in zip(jax.tree.leaves(state.data), jax.tree.leaves(step)):
         if (s.shape[0],) + s.shape[2:] != x.shape or s.dtype != x.dtype:
-            raise ValueError(
-                f"step leaf {x.shape} {x.dtype} does not match stored [E, C, ...] {s.shape} {s.dtype}"
-            )
+            raise ValueError(f"step leaf {x.shape} {x.dtype} does not match stored [E, C, ...] {s.shape} {s.dtype}")
     capacity = jax.tree.leaves(state.data)[0].shape[1]
     data = jax.tree.map(lambda s, x: s.at[:, state.pos].set(x), state.data, step)
     return SequenceReplayState(

@@ -43,189 +43,193 @@ __all__ = ["Env", "State", "POEnv", "float_dtype"]
 
 
 def float_dtype():
-  """The jnp default float dtype: float32, or float64 when jax x64 is on."""
-  return jnp.zeros(()).dtype
+    """The jnp default float dtype: float32, or float64 when jax x64 is on."""
+    return jnp.zeros(()).dtype
 
 
 class POEnv(Env, abc.ABC):
-  """A partially observable task with a discrete action grid.
+    """A partially observable task with a discrete action grid.
 
-  Subclasses implement the single-stream physics: `_reset_physics`,
-  `_step_physics`, `_full_obs`, `from_physics`.
+    Subclasses implement the single-stream physics: `_reset_physics`,
+    `_step_physics`, `_full_obs`, `from_physics`.
 
-  Attributes:
-    name: task name ("cartpole", "swimmer", "reacher").
-    action_values: [n_actions, act_dim] float array, index -> control vector.
-    n_actions, act_dim: ints.
-    obs_indices: tuple of ints into the full observation.
-    obs_size, full_obs_size: ints.
-    max_steps: time limit in steps; 0 means no time limit.
-    metric_names: names of the reward terms in `state.metrics`.
-  """
-
-  name: str = "po_env"
-  metric_names: Tuple[str, ...] = ()
-
-  def __init__(
-      self,
-      *,
-      action_values: np.ndarray,
-      obs_indices: Sequence[int],
-      max_steps: int,
-      full_obs_size: int,
-  ):
-    self.dtype = float_dtype()
-    av = np.asarray(action_values, dtype=np.float64)
-    if av.ndim != 2 or av.shape[0] < 1:
-      raise ValueError(f"action_values must be [n_actions, act_dim], got {av.shape}")
-    self._action_values_np = av
-    self.action_values = jnp.asarray(av, dtype=self.dtype)
-    self.n_actions = int(av.shape[0])
-    self.act_dim = int(av.shape[1])
-    self.obs_indices = tuple(int(i) for i in obs_indices)
-    self._obs_idx = np.asarray(self.obs_indices, dtype=np.int32)
-    self.obs_size = len(self.obs_indices)
-    self.full_obs_size = int(full_obs_size)
-    self.max_steps = int(max_steps)
-
-  def without_time_limit(self) -> "POEnv":
-    """A copy of this env with no time limit (``max_steps = 0``); termination unchanged.
-
-    For exploration, whose episode length is its own budget (docs/method.md#features to #q-learning: the authors explore Reacher with 500-step episodes, its time limit of
-    50 lifted). The copy shares the model and is a different static argument.
+    Attributes:
+      name: task name ("cartpole", "swimmer", "reacher").
+      action_values: [n_actions, act_dim] float array, index -> control vector.
+      n_actions, act_dim: ints.
+      obs_indices: tuple of ints into the full observation.
+      obs_size, full_obs_size: ints.
+      max_steps: time limit in steps; 0 means no time limit.
+      metric_names: names of the reward terms in `state.metrics`.
     """
-    import copy
 
-    env = copy.copy(self)
-    env.max_steps = 0
-    return env
+    name: str = "po_env"
+    metric_names: Tuple[str, ...] = ()
 
-  # ---- brax Env interface -------------------------------------------------
+    def __init__(
+        self,
+        *,
+        action_values: np.ndarray,
+        obs_indices: Sequence[int],
+        max_steps: int,
+        full_obs_size: int,
+    ):
+        self.dtype = float_dtype()
+        av = np.asarray(action_values, dtype=np.float64)
+        if av.ndim != 2 or av.shape[0] < 1:
+            raise ValueError(f"action_values must be [n_actions, act_dim], got {av.shape}")
+        self._action_values_np = av
+        self.action_values = jnp.asarray(av, dtype=self.dtype)
+        self.n_actions = int(av.shape[0])
+        self.act_dim = int(av.shape[1])
+        self.obs_indices = tuple(int(i) for i in obs_indices)
+        self._obs_idx = np.asarray(self.obs_indices, dtype=np.int32)
+        self.obs_size = len(self.obs_indices)
+        self.full_obs_size = int(full_obs_size)
+        self.max_steps = int(max_steps)
 
-  @property
-  def observation_size(self) -> int:
-    return self.obs_size
+    def without_time_limit(self) -> "POEnv":
+        """A copy of this env with no time limit (``max_steps = 0``); termination unchanged.
 
-  @property
-  def action_size(self) -> int:
-    return self.act_dim
+        For exploration, whose episode length is its own budget (docs/method.md#features to #q-learning: the authors explore Reacher with 500-step episodes, its time limit of
+        50 lifted). The copy shares the model and is a different static argument.
+        """
+        import copy
 
-  def __repr__(self) -> str:
-    return (f"{type(self).__name__}(name={self.name!r}, obs_indices={self.obs_indices}, "
-            f"n_actions={self.n_actions}, max_steps={self.max_steps}, dtype={self.dtype})")
+        env = copy.copy(self)
+        env.max_steps = 0
+        return env
 
-  def reset(self, rng: jax.Array) -> State:
-    """Samples an initial state.
+    # ---- brax Env interface -------------------------------------------------
 
-    Args:
-      rng: a PRNG key (one env, unbatched).
+    @property
+    def observation_size(self) -> int:
+        return self.obs_size
 
-    Returns:
-      State with reward = done = 0 and info['steps'] = 0.
-    """
-    pipeline_state = self._reset_physics(rng)
-    return self._initial_state(pipeline_state)
+    @property
+    def action_size(self) -> int:
+        return self.act_dim
 
-  def from_physics(self, physics: jax.Array) -> State:
-    """A fresh State (steps = 0) at a given physical state.
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(name={self.name!r}, obs_indices={self.obs_indices}, "
+            f"n_actions={self.n_actions}, max_steps={self.max_steps}, dtype={self.dtype})"
+        )
 
-    Args:
-      physics: CartPole: [x, x_dot, theta, theta_dot]; MuJoCo tasks:
-        concat(qpos, qvel) (gymnasium's `state_vector()`).
-    """
-    return self._initial_state(self._pipeline_from_physics(jnp.asarray(physics, self.dtype)))
+    def reset(self, rng: jax.Array) -> State:
+        """Samples an initial state.
 
-  def check_action(self, action: Any) -> jax.Array:
-    """Validates an action index at trace time and clips it into range.
+        Args:
+          rng: a PRNG key (one env, unbatched).
 
-    Args:
-      action: [] integer array (or Python int).
+        Returns:
+          State with reward = done = 0 and info['steps'] = 0.
+        """
+        pipeline_state = self._reset_physics(rng)
+        return self._initial_state(pipeline_state)
 
-    Returns:
-      [] int32 index in [0, n_actions - 1].
+    def from_physics(self, physics: jax.Array) -> State:
+        """A fresh State (steps = 0) at a given physical state.
 
-    Raises:
-      TypeError: non-integer dtype.
-      ValueError: not a scalar.
-    """
-    action = jnp.asarray(action)
-    if not jnp.issubdtype(action.dtype, jnp.integer):
-      raise TypeError(
-          f"{self.name}: action must be an integer action INDEX in [0, {self.n_actions}), "
-          f"got dtype {action.dtype}; map control vectors to indices or use env.action_values")
-    if action.shape != ():
-      raise ValueError(
-          f"{self.name}: action must be a scalar action index (shape ()), got shape "
-          f"{action.shape}; batch with jax.vmap or rpsr_jax.envs.wrappers.VectorEnv")
-    return jnp.clip(action.astype(jnp.int32), 0, self.n_actions - 1)
+        Args:
+          physics: CartPole: [x, x_dot, theta, theta_dot]; MuJoCo tasks:
+            concat(qpos, qvel) (gymnasium's `state_vector()`).
+        """
+        return self._initial_state(self._pipeline_from_physics(jnp.asarray(physics, self.dtype)))
 
-  def control(self, action: Any) -> jax.Array:
-    """[act_dim] control vector of an action index (clipped into range)."""
-    return self.action_values[self.check_action(action)]
+    def check_action(self, action: Any) -> jax.Array:
+        """Validates an action index at trace time and clips it into range.
 
-  def step(self, state: State, action: jax.Array) -> State:
-    """One environment step.
+        Args:
+          action: [] integer array (or Python int).
 
-    Args:
-      state: current State (unbatched).
-      action: [] int32 action index.
+        Returns:
+          [] int32 index in [0, n_actions - 1].
 
-    Returns:
-      The next State; reward/done/terminated/truncation describe this transition.
-    """
-    u = self.control(action)
-    pipeline_state, reward, terminated, metrics = self._step_physics(state.pipeline_state, u)
-    full_obs = self._full_obs(pipeline_state)
-    steps = state.info["steps"] + 1
-    terminated = terminated.astype(self.dtype)
-    if self.max_steps > 0:
-      truncation = jnp.where(steps >= self.max_steps, 1.0 - terminated, 0.0).astype(self.dtype)
-    else:
-      truncation = jnp.zeros((), self.dtype)
-    done = jnp.maximum(terminated, truncation)
-    info = dict(state.info)  # brax wrappers mutate info in place: never share it
-    info.update(full_obs=full_obs, terminated=terminated, truncation=truncation, steps=steps)
-    return state.replace(
-        pipeline_state=pipeline_state,
-        obs=full_obs[self._obs_idx],
-        reward=jnp.asarray(reward, self.dtype),
-        done=done,
-        metrics={k: jnp.asarray(metrics[k], self.dtype) for k in self.metric_names},
-        info=info,
-    )
+        Raises:
+          TypeError: non-integer dtype.
+          ValueError: not a scalar.
+        """
+        action = jnp.asarray(action)
+        if not jnp.issubdtype(action.dtype, jnp.integer):
+            raise TypeError(
+                f"{self.name}: action must be an integer action INDEX in [0, {self.n_actions}), "
+                f"got dtype {action.dtype}; map control vectors to indices or use env.action_values"
+            )
+        if action.shape != ():
+            raise ValueError(
+                f"{self.name}: action must be a scalar action index (shape ()), got shape "
+                f"{action.shape}; batch with jax.vmap or rpsr_jax.envs.wrappers.VectorEnv"
+            )
+        return jnp.clip(action.astype(jnp.int32), 0, self.n_actions - 1)
 
-  # ---- helpers ------------------------------------------------------------
+    def control(self, action: Any) -> jax.Array:
+        """[act_dim] control vector of an action index (clipped into range)."""
+        return self.action_values[self.check_action(action)]
 
-  def _initial_state(self, pipeline_state) -> State:
-    full_obs = self._full_obs(pipeline_state)
-    zero = jnp.zeros((), self.dtype)
-    info: Dict[str, Any] = {
-        "full_obs": full_obs,
-        "terminated": zero,
-        "truncation": zero,
-        "steps": jnp.zeros((), jnp.int32),
-    }
-    return State(
-        pipeline_state=pipeline_state,
-        obs=full_obs[self._obs_idx],
-        reward=zero,
-        done=zero,
-        metrics={k: zero for k in self.metric_names},
-        info=info,
-    )
+    def step(self, state: State, action: jax.Array) -> State:
+        """One environment step.
 
-  @abc.abstractmethod
-  def _reset_physics(self, rng: jax.Array):
-    """Samples an initial pipeline state."""
+        Args:
+          state: current State (unbatched).
+          action: [] int32 action index.
 
-  @abc.abstractmethod
-  def _pipeline_from_physics(self, physics: jax.Array):
-    """Pipeline state from a flat physical state vector."""
+        Returns:
+          The next State; reward/done/terminated/truncation describe this transition.
+        """
+        u = self.control(action)
+        pipeline_state, reward, terminated, metrics = self._step_physics(state.pipeline_state, u)
+        full_obs = self._full_obs(pipeline_state)
+        steps = state.info["steps"] + 1
+        terminated = terminated.astype(self.dtype)
+        if self.max_steps > 0:
+            truncation = jnp.where(steps >= self.max_steps, 1.0 - terminated, 0.0).astype(self.dtype)
+        else:
+            truncation = jnp.zeros((), self.dtype)
+        done = jnp.maximum(terminated, truncation)
+        info = dict(state.info)  # brax wrappers mutate info in place: never share it
+        info.update(full_obs=full_obs, terminated=terminated, truncation=truncation, steps=steps)
+        return state.replace(
+            pipeline_state=pipeline_state,
+            obs=full_obs[self._obs_idx],
+            reward=jnp.asarray(reward, self.dtype),
+            done=done,
+            metrics={k: jnp.asarray(metrics[k], self.dtype) for k in self.metric_names},
+            info=info,
+        )
 
-  @abc.abstractmethod
-  def _step_physics(self, pipeline_state, u: jax.Array):
-    """Returns (pipeline_state, reward, terminated (bool/float), metrics dict)."""
+    # ---- helpers ------------------------------------------------------------
 
-  @abc.abstractmethod
-  def _full_obs(self, pipeline_state) -> jax.Array:
-    """[full_obs_size] gymnasium observation of a pipeline state."""
+    def _initial_state(self, pipeline_state) -> State:
+        full_obs = self._full_obs(pipeline_state)
+        zero = jnp.zeros((), self.dtype)
+        info: Dict[str, Any] = {
+            "full_obs": full_obs,
+            "terminated": zero,
+            "truncation": zero,
+            "steps": jnp.zeros((), jnp.int32),
+        }
+        return State(
+            pipeline_state=pipeline_state,
+            obs=full_obs[self._obs_idx],
+            reward=zero,
+            done=zero,
+            metrics={k: zero for k in self.metric_names},
+            info=info,
+        )
+
+    @abc.abstractmethod
+    def _reset_physics(self, rng: jax.Array):
+        """Samples an initial pipeline state."""
+
+    @abc.abstractmethod
+    def _pipeline_from_physics(self, physics: jax.Array):
+        """Pipeline state from a flat physical state vector."""
+
+    @abc.abstractmethod
+    def _step_physics(self, pipeline_state, u: jax.Array):
+        """Returns (pipeline_state, reward, terminated (bool/float), metrics dict)."""
+
+    @abc.abstractmethod
+    def _full_obs(self, pipeline_state) -> jax.Array:
+        """[full_obs_size] gymnasium observation of a pipeline state."""

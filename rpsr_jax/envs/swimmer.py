@@ -29,58 +29,63 @@ __all__ = ["Swimmer", "grid_action_values", "swimmer_authors_action_values"]
 
 
 def grid_action_values(act_dim: int = 2) -> np.ndarray:
-  """[15^act_dim, act_dim] grid -1.4..1.4 step 0.2, first actuator major."""
-  vals = np.round(np.arange(-7, 8) * 0.2, 10)
-  mesh = np.meshgrid(*([vals] * act_dim), indexing="ij")
-  return np.stack([m.reshape(-1) for m in mesh], axis=-1)
+    """[15^act_dim, act_dim] grid -1.4..1.4 step 0.2, first actuator major."""
+    vals = np.round(np.arange(-7, 8) * 0.2, 10)
+    mesh = np.meshgrid(*([vals] * act_dim), indexing="ij")
+    return np.stack([m.reshape(-1) for m in mesh], axis=-1)
 
 
 def swimmer_authors_action_values() -> np.ndarray:
-  """[64, 2]: bits (3 per actuator, actuator 0 = low bits) -> 1.2 - 0.4 n."""
-  idx = np.arange(64)
-  n = np.stack([(idx >> (3 * j)) & 7 for j in range(2)], axis=-1)
-  return 1.2 - 0.4 * n
+    """[64, 2]: bits (3 per actuator, actuator 0 = low bits) -> 1.2 - 0.4 n."""
+    idx = np.arange(64)
+    n = np.stack([(idx >> (3 * j)) & 7 for j in range(2)], axis=-1)
+    return 1.2 - 0.4 * n
 
 
 class Swimmer(MujocoPOEnv):
-  """gymnasium Swimmer-v5 stepped by MJX."""
+    """gymnasium Swimmer-v5 stepped by MJX."""
 
-  name = "swimmer"
-  xml_file = "swimmer.xml"
-  metric_names = ("reward_forward", "reward_ctrl", "x_velocity")
+    name = "swimmer"
+    xml_file = "swimmer.xml"
+    metric_names = ("reward_forward", "reward_ctrl", "x_velocity")
 
-  def __init__(
-      self,
-      *,
-      action_values: np.ndarray,
-      obs_indices=(0, 1, 2),
-      max_steps: int = 1000,
-      frame_skip: int = 4,
-      forward_reward_weight: float = 1.0,
-      ctrl_cost_weight: float = 1e-4,
-      reset_noise_scale: float = 0.1,
-  ):
-    super().__init__(frame_skip=frame_skip, action_values=action_values,
-                     obs_indices=obs_indices, max_steps=max_steps, full_obs_size=8)
-    self.forward_reward_weight = float(forward_reward_weight)
-    self.ctrl_cost_weight = float(ctrl_cost_weight)
-    self.reset_noise_scale = float(reset_noise_scale)
+    def __init__(
+        self,
+        *,
+        action_values: np.ndarray,
+        obs_indices=(0, 1, 2),
+        max_steps: int = 1000,
+        frame_skip: int = 4,
+        forward_reward_weight: float = 1.0,
+        ctrl_cost_weight: float = 1e-4,
+        reset_noise_scale: float = 0.1,
+    ):
+        super().__init__(
+            frame_skip=frame_skip,
+            action_values=action_values,
+            obs_indices=obs_indices,
+            max_steps=max_steps,
+            full_obs_size=8,
+        )
+        self.forward_reward_weight = float(forward_reward_weight)
+        self.ctrl_cost_weight = float(ctrl_cost_weight)
+        self.reset_noise_scale = float(reset_noise_scale)
 
-  def _reset_physics(self, rng):
-    k_pos, k_vel = jax.random.split(rng)
-    s = self.reset_noise_scale
-    qpos = self.init_qpos + jax.random.uniform(k_pos, (self.nq,), self.dtype, -s, s)
-    qvel = self.init_qvel + jax.random.uniform(k_vel, (self.nv,), self.dtype, -s, s)
-    return self._set_state(qpos, qvel)
+    def _reset_physics(self, rng):
+        k_pos, k_vel = jax.random.split(rng)
+        s = self.reset_noise_scale
+        qpos = self.init_qpos + jax.random.uniform(k_pos, (self.nq,), self.dtype, -s, s)
+        qvel = self.init_qvel + jax.random.uniform(k_vel, (self.nv,), self.dtype, -s, s)
+        return self._set_state(qpos, qvel)
 
-  def _full_obs(self, d):
-    return jnp.concatenate([d.qpos[2:], d.qvel])
+    def _full_obs(self, d):
+        return jnp.concatenate([d.qpos[2:], d.qvel])
 
-  def _step_physics(self, d, u):
-    x_before = d.qpos[0]
-    d = self._simulate(d, u)
-    x_velocity = (d.qpos[0] - x_before) / self.dt
-    reward_forward = self.forward_reward_weight * x_velocity
-    ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(u))
-    metrics = {"reward_forward": reward_forward, "reward_ctrl": -ctrl_cost, "x_velocity": x_velocity}
-    return d, reward_forward - ctrl_cost, jnp.zeros((), bool), metrics
+    def _step_physics(self, d, u):
+        x_before = d.qpos[0]
+        d = self._simulate(d, u)
+        x_velocity = (d.qpos[0] - x_before) / self.dt
+        reward_forward = self.forward_reward_weight * x_velocity
+        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(u))
+        metrics = {"reward_forward": reward_forward, "reward_ctrl": -ctrl_cost, "x_velocity": x_velocity}
+        return d, reward_forward - ctrl_cost, jnp.zeros((), bool), metrics

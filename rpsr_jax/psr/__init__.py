@@ -62,9 +62,26 @@ from rpsr_jax.psr.regression import PSRConfig, RPSRModel
 from rpsr_jax.psr.storage import load, load_config, save
 
 __all__ = [
-    "fit", "refine", "filter_episodes", "init", "update", "embed_action", "update_embedded", "predict",
-    "trainable", "with_trainable", "save", "load", "load_config",
-    "PSRConfig", "RefineConfig", "RPSRModel", "FilterOutput", "RefineHistory", "Trainable", "FeatureMap",
+    "fit",
+    "refine",
+    "filter_episodes",
+    "init",
+    "update",
+    "embed_action",
+    "update_embedded",
+    "predict",
+    "trainable",
+    "with_trainable",
+    "save",
+    "load",
+    "load_config",
+    "PSRConfig",
+    "RefineConfig",
+    "RPSRModel",
+    "FilterOutput",
+    "RefineHistory",
+    "Trainable",
+    "FeatureMap",
     "FilterParams",
 ]
 

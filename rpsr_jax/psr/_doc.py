@@ -14,7 +14,7 @@ def attribute_docs(cls) -> dict[str, str]:
     except StopIteration:
         return out
     indent, name = None, None
-    for line in lines[start + 1:]:
+    for line in lines[start + 1 :]:
         if not line.strip():
             continue
         lead = len(line) - len(line.lstrip())

@@ -54,26 +54,35 @@ class FilterOutput(NamedTuple):
 def _dims(model: RPSRModel) -> dict:
     d_o = model.obs_map.V.shape[-2]
     d_a = model.act_map.V.shape[-2]
-    return dict(p=model.q0.shape[-1], d_o=d_o, d_a=d_a, k=model.W_h.shape[-1] // d_o,
-                L=model.past_map.V.shape[-2] // (d_o + d_a))
+    return dict(
+        p=model.q0.shape[-1],
+        d_o=d_o,
+        d_a=d_a,
+        k=model.W_h.shape[-1] // d_o,
+        L=model.past_map.V.shape[-2] // (d_o + d_a),
+    )
 
 
 def _check_model(fn: str, model) -> dict:
     if not isinstance(model, RPSRModel):
-        raise TypeError(f"{fn}: model must be an RPSRModel (from rpsr_jax.psr.fit, refine or load), "
-                        f"got {type(model).__name__}")
+        raise TypeError(
+            f"{fn}: model must be an RPSRModel (from rpsr_jax.psr.fit, refine or load), got {type(model).__name__}"
+        )
     if model.q0.ndim != 1:
-        raise ValueError(f"{fn}: model has a leading batch axis (q0 has shape {tuple(model.q0.shape)}, one model "
-                         f"has [p]): pass one seed's model, jax.tree.map(lambda x: x[i], model), or jax.vmap "
-                         f"over the models")
+        raise ValueError(
+            f"{fn}: model has a leading batch axis (q0 has shape {tuple(model.q0.shape)}, one model "
+            f"has [p]): pass one seed's model, jax.tree.map(lambda x: x[i], model), or jax.vmap "
+            f"over the models"
+        )
     return _dims(model)
 
 
 def _check_vector(fn: str, name: str, x, size: int, what: str) -> None:
     shape = tuple(jnp.shape(x))
     if shape != (size,):
-        raise ValueError(f"{fn}: {name} must be [{size}] ({what}) for one stream, got shape {shape}; "
-                         f"jax.vmap over a batch")
+        raise ValueError(
+            f"{fn}: {name} must be [{size}] ({what}) for one stream, got shape {shape}; jax.vmap over a batch"
+        )
 
 
 # ----------------------------------------------------------------------------
@@ -114,8 +123,7 @@ def fit(key: jax.Array, obs, act, lengths, config: PSRConfig = PSRConfig()) -> R
     if checks.is_traced(obs, act, lengths):
         _, t_max = checks.shapes("fit", obs, act, lengths)
         if t_max <= config.past_len + config.fut_len:
-            raise ValueError(f"fit: T={t_max} must exceed past_len + fut_len = "
-                             f"{config.past_len + config.fut_len}")
+            raise ValueError(f"fit: T={t_max} must exceed past_len + fut_len = {config.past_len + config.fut_len}")
     else:
         validate_data(obs, act, lengths, config, fn="fit")
         obs, act, lengths = checks.values("fit", obs, act, lengths)
@@ -131,8 +139,9 @@ def _refine(model, obs, act, lengths, config: RefineConfig):
 _refine_jit = jax.jit(_refine, static_argnames=("config",))
 
 
-def refine(model: RPSRModel, obs, act, lengths,
-           config: RefineConfig = RefineConfig()) -> tuple[RPSRModel, RefineHistory]:
+def refine(
+    model: RPSRModel, obs, act, lengths, config: RefineConfig = RefineConfig()
+) -> tuple[RPSRModel, RefineHistory]:
     """Refine the filter by BPTT of its k-step prediction loss, then refit the one-step read-out on its states.
 
     docs/method.md#refinement: trains W_h, filter.W_s2ex, filter.W_s2oo and q0
@@ -156,16 +165,20 @@ def refine(model: RPSRModel, obs, act, lengths,
     n, t_max = checks.shapes("refine", obs, act, lengths, d_o=dims["d_o"], d_a=dims["d_a"])
     k = dims["k"]
     if n <= config.num_val:
-        raise ValueError(f"refine: needs more than RefineConfig.num_val={config.num_val} episodes (the last "
-                         f"num_val validate, the others train), got N={n}")
+        raise ValueError(
+            f"refine: needs more than RefineConfig.num_val={config.num_val} episodes (the last "
+            f"num_val validate, the others train), got N={n}"
+        )
     if t_max < k + 1:
         raise ValueError(f"refine: T={t_max} must be at least fut_len + 1 = {k + 1}")
     if not checks.is_traced(obs, act, lengths):
         obs, act, lengths = checks.values("refine", obs, act, lengths)
         for part, sl in (("training", slice(0, n - config.num_val)), ("validation", slice(n - config.num_val, n))):
             if not (lengths[sl] >= k).any():
-                raise ValueError(f"refine: no {part} episode has the fut_len = {k} observations of a window "
-                                 f"(lengths[{sl.start}:{sl.stop}] are all below {k})")
+                raise ValueError(
+                    f"refine: no {part} episode has the fut_len = {k} observations of a window "
+                    f"(lengths[{sl.start}:{sl.stop}] are all below {k})"
+                )
     return _refine_jit(model, obs, act, lengths, config)
 
 
@@ -178,8 +191,9 @@ def _filter(model: RPSRModel, obs, act, lengths) -> FilterOutput:
     nxt = jnp.concatenate([pa[:, 1:], jnp.zeros_like(pa[:, :1])], axis=1)  # phi_a(a_{t+1})
     pred = kron_rows(post, nxt) @ model.W_1s
     pmask = (t[None, :] + 1) < lengths[:, None]
-    return FilterOutput(states=jnp.where(mask[..., None], post, 0.0),
-                        predictions=jnp.where(pmask[..., None], pred, 0.0), mask=mask)
+    return FilterOutput(
+        states=jnp.where(mask[..., None], post, 0.0), predictions=jnp.where(pmask[..., None], pred, 0.0), mask=mask
+    )
 
 
 _filter_jit = jax.jit(_filter)
@@ -290,6 +304,7 @@ def trainable(model: RPSRModel) -> Trainable:
 def with_trainable(model: RPSRModel, params: Trainable) -> RPSRModel:
     """``model`` with the parameters of `trainable` replaced by ``params``; everything else unchanged."""
     if not isinstance(params, Trainable):
-        raise TypeError(f"with_trainable: params must be a Trainable (from trainable(model)), "
-                        f"got {type(params).__name__}")
+        raise TypeError(
+            f"with_trainable: params must be a Trainable (from trainable(model)), got {type(params).__name__}"
+        )
     return bptt.with_trainable(model, params)

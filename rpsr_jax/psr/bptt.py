@@ -152,8 +152,7 @@ class TrajData(NamedTuple):
 
 def trainable(model: RPSRModel) -> Trainable:
     """The parameters refinement trains, out of ``model``."""
-    return Trainable(W_h=model.W_h, W_s2ex=model.filter.W_s2ex, W_s2oo=model.filter.W_s2oo,
-                     q0=model.q0)
+    return Trainable(W_h=model.W_h, W_s2ex=model.filter.W_s2ex, W_s2oo=model.filter.W_s2oo, q0=model.q0)
 
 
 def with_trainable(model: RPSRModel, tp: Trainable) -> RPSRModel:
@@ -170,8 +169,9 @@ def fut_len_of(model: RPSRModel) -> int:
     return model.W_h.shape[1] // model.obs_map.V.shape[0]
 
 
-def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
-            block_rows: int = BLOCK_ROWS) -> TrajData:
+def prepare(
+    model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array, block_rows: int = BLOCK_ROWS
+) -> TrajData:
     """Precompute the frozen features of padded trajectories [N, T, .].
 
     The random features of about ``block_rows`` padded steps exist at once
@@ -193,13 +193,18 @@ def prepare(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array
     def feats(fmap, x):
         return apply_features_blocked(fmap, x, block_rows)
 
-    return TrajData(obs_feats=feats(model.obs_map, obs[:, :t_max - k]),
-                    act_feats=feats(model.act_map, act[:, :t_max - k]),
-                    fut_act_feats=feats(model.fut_act_map, fut_a), targets=fut_o, mask=mask)
+    return TrajData(
+        obs_feats=feats(model.obs_map, obs[:, : t_max - k]),
+        act_feats=feats(model.act_map, act[:, : t_max - k]),
+        fut_act_feats=feats(model.fut_act_map, fut_a),
+        targets=fut_o,
+        mask=mask,
+    )
 
 
-def states_upto(scan_fn, params, q0: jax.Array, obs_feats: jax.Array, act_feats: jax.Array,
-                n_states: jax.Array | None, chunk: int) -> jax.Array:
+def states_upto(
+    scan_fn, params, q0: jax.Array, obs_feats: jax.Array, act_feats: jax.Array, n_states: jax.Array | None, chunk: int
+) -> jax.Array:
     """``scan_fn(params, q0, obs_feats, act_feats)`` ([T+1, p]) where only states[:n_states] count.
 
     The T steps run in chunks of ``chunk``; a chunk whose output states all lie
@@ -270,13 +275,18 @@ def prefix_steps(t: int, chunk: int, growth: float = 2.0) -> tuple[int, ...]:
 
 def _prefix(d: TrajData, steps: int) -> TrajData:
     """The first ``steps`` filter steps of a trajectory and the ``steps + 1`` states they give."""
-    return TrajData(obs_feats=d.obs_feats[:steps], act_feats=d.act_feats[:steps],
-                    fut_act_feats=d.fut_act_feats[:steps + 1], targets=d.targets[:steps + 1],
-                    mask=d.mask[:steps + 1])
+    return TrajData(
+        obs_feats=d.obs_feats[:steps],
+        act_feats=d.act_feats[:steps],
+        fut_act_feats=d.fut_act_feats[: steps + 1],
+        targets=d.targets[: steps + 1],
+        mask=d.mask[: steps + 1],
+    )
 
 
-def traj_loss_and_grad(model: RPSRModel, tp: Trainable, d: TrajData, chunk: int = 0,
-                       growth: float = 2.0) -> tuple[jax.Array, Trainable]:
+def traj_loss_and_grad(
+    model: RPSRModel, tp: Trainable, d: TrajData, chunk: int = 0, growth: float = 2.0
+) -> tuple[jax.Array, Trainable]:
     """Value and gradient (w.r.t. ``tp``) of one trajectory's horizon loss, unrolling only what counts.
 
     ``lax.switch`` over the unroll lengths of :func:`prefix_steps` with ``chunk``
@@ -312,8 +322,9 @@ def _tree_where(c, a, b):
     return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
 
 
-def refine_bptt(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array,
-                config: RefineConfig = RefineConfig()) -> tuple[RPSRModel, RefineHistory]:
+def refine_bptt(
+    model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.Array, config: RefineConfig = RefineConfig()
+) -> tuple[RPSRModel, RefineHistory]:
     """BPTT refinement of W_h, W_s2ex, W_s2oo, q0 (docs/method.md#refinement); W_1s untouched.
 
     One Adam step per training trajectory (trajectories without a valid t are
@@ -333,15 +344,15 @@ def refine_bptt(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.A
     cfg = config
     n = obs.shape[0]
     if n <= cfg.num_val:
-        raise ValueError(f"refine needs more than RefineConfig.num_val={cfg.num_val} "
-                         f"trajectories, got {n}")
+        raise ValueError(f"refine needs more than RefineConfig.num_val={cfg.num_val} trajectories, got {n}")
     data = prepare(model, obs, act, lengths, cfg.block_rows)
-    train = jax.tree.map(lambda x: x[:n - cfg.num_val], data)
-    val = jax.tree.map(lambda x: x[n - cfg.num_val:], data)
+    train = jax.tree.map(lambda x: x[: n - cfg.num_val], data)
+    val = jax.tree.map(lambda x: x[n - cfg.num_val :], data)
     usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]
     n_usable = jnp.maximum(jnp.sum(usable), 1)
     n_val = jnp.maximum(jnp.sum(jnp.sum(val.mask, axis=1) > 0), 1).astype(jnp.float32)
     adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
+
     def loss_grad(tp, d):
         return traj_loss_and_grad(model, tp, d, cfg.chunk, cfg.growth)
 
@@ -364,8 +375,19 @@ def refine_bptt(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.A
     v0 = val_loss(tp0)
     e_max = cfg.max_epochs
     nan = jnp.full((e_max,), jnp.nan, jnp.float32)
-    state0 = dict(e=jnp.int32(0), tp=tp0, opt=adam.init(tp0), best=tp0, best_val=v0, prev=v0,
-                  lr=jnp.float32(cfg.lr), done=jnp.bool_(False), tr=nan, va=nan, lrs=nan)
+    state0 = dict(
+        e=jnp.int32(0),
+        tp=tp0,
+        opt=adam.init(tp0),
+        best=tp0,
+        best_val=v0,
+        prev=v0,
+        lr=jnp.float32(cfg.lr),
+        done=jnp.bool_(False),
+        tr=nan,
+        va=nan,
+        lrs=nan,
+    )
 
     def cond(s):
         return (s["e"] < e_max) & ~s["done"]
@@ -385,13 +407,29 @@ def refine_bptt(model: RPSRModel, obs: jax.Array, act: jax.Array, lengths: jax.A
         lr = jnp.where(rise, jnp.maximum(lr_half, cfg.min_lr), s["lr"])
         done = flat | (rise & (lr_half < cfg.min_lr))
         prev = jnp.where(check, jnp.where(rise, s["best_val"], v), s["prev"])
-        return dict(e=e + 1, tp=tp, opt=opt, best=best, best_val=best_val, prev=prev, lr=lr,
-                    done=done, tr=s["tr"].at[e].set(tr), va=s["va"].at[e].set(v),
-                    lrs=s["lrs"].at[e].set(s["lr"]))
+        return dict(
+            e=e + 1,
+            tp=tp,
+            opt=opt,
+            best=best,
+            best_val=best_val,
+            prev=prev,
+            lr=lr,
+            done=done,
+            tr=s["tr"].at[e].set(tr),
+            va=s["va"].at[e].set(v),
+            lrs=s["lrs"].at[e].set(s["lr"]),
+        )
 
     s = jax.lax.while_loop(cond, body, state0)
-    hist = RefineHistory(train_loss=s["tr"], val_loss=s["va"] / n_val, lr=s["lrs"], val_init=v0 / n_val,
-                         best_val=s["best_val"] / n_val, num_epochs=s["e"])
+    hist = RefineHistory(
+        train_loss=s["tr"],
+        val_loss=s["va"] / n_val,
+        lr=s["lrs"],
+        val_init=v0 / n_val,
+        best_val=s["best_val"] / n_val,
+        num_epochs=s["e"],
+    )
     return with_trainable(model, s["best"]), hist
 
 

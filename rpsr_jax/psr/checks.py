@@ -45,8 +45,10 @@ def shapes(fn: str, obs, act, lengths, *, d_o: int | None = None, d_a: int | Non
     if len(so) != 3:
         raise ValueError(f"{fn}: obs must have rank 3 [N, T, d_o], got shape {so}")
     if len(sa) != 3:
-        raise ValueError(f"{fn}: act must have rank 3 [N, T, d_a] (a discrete action as its control vector, "
-                         f"a scalar one as [..., 1]), got shape {sa}")
+        raise ValueError(
+            f"{fn}: act must have rank 3 [N, T, d_a] (a discrete action as its control vector, "
+            f"a scalar one as [..., 1]), got shape {sa}"
+        )
     if len(sl) != 1:
         raise ValueError(f"{fn}: lengths must have rank 1 [N], got shape {sl}")
     if not (so[0] == sa[0] == sl[0]):
@@ -57,8 +59,7 @@ def shapes(fn: str, obs, act, lengths, *, d_o: int | None = None, d_a: int | Non
     _real(fn, "act", _dtype_of(act))
     dl = _dtype_of(lengths)
     if dl == np.bool_ or not np.issubdtype(dl, np.integer):
-        raise TypeError(f"{fn}: lengths must be integers (the number of valid steps of each episode), "
-                        f"got dtype {dl}")
+        raise TypeError(f"{fn}: lengths must be integers (the number of valid steps of each episode), got dtype {dl}")
     if d_o is not None and so[2] != d_o:
         raise ValueError(f"{fn}: obs has d_o = {so[2]} values per step, the model was fitted on {d_o}")
     if d_a is not None and sa[2] != d_a:
@@ -84,8 +85,7 @@ def values(fn: str, obs, act, lengths) -> tuple[np.ndarray, np.ndarray, np.ndarr
         finite = np.all(np.isfinite(x), axis=-1)
         if not np.all(finite[valid]):
             i, t = np.argwhere(~finite & valid)[0]
-            raise ValueError(f"{fn}: {name} is not finite within the valid steps (first at [{i}, {t}]: "
-                             f"{x[i, t]})")
+            raise ValueError(f"{fn}: {name} is not finite within the valid steps (first at [{i}, {t}]: {x[i, t]})")
     nonzero = valid[:, 0] & np.any(act[:, 0] != 0, axis=-1)
     if np.any(nonzero):
         i = int(np.flatnonzero(nonzero)[0])
@@ -93,7 +93,8 @@ def values(fn: str, obs, act, lengths) -> tuple[np.ndarray, np.ndarray, np.ndarr
             f"{fn}: act[{i}, 0] = {act[i, 0]} must be zero. Index t holds (a_t, o_t), a_t the control vector "
             f"whose outcome is o_t, and the first observation has none (a_0 = 0, docs/psr.md#conventions). If "
             f"act[:, t] is the action taken after o_t, shift it: act = np.concatenate([np.zeros_like(act[:, :1]), "
-            f"act[:, :-1]], axis=1)")
+            f"act[:, :-1]], axis=1)"
+        )
     pad = ~valid
     if not (np.all(np.isfinite(obs[pad])) and np.all(np.isfinite(act[pad]))):
         obs = np.where(valid[..., None], obs, 0).astype(obs.dtype)

@@ -45,8 +45,7 @@ def rff(V: jax.Array, x: jax.Array) -> jax.Array:
       [..., 2D] features.
     """
     z = x @ V
-    return jnp.concatenate([jnp.cos(z), jnp.sin(z)], axis=-1) / jnp.sqrt(
-        jnp.asarray(V.shape[1], z.dtype))
+    return jnp.concatenate([jnp.cos(z), jnp.sin(z)], axis=-1) / jnp.sqrt(jnp.asarray(V.shape[1], z.dtype))
 
 
 def apply_features(fmap: FeatureMap, x: jax.Array) -> jax.Array:
@@ -109,8 +108,10 @@ def map_row_blocks(fn, tree, block_rows: int, num_rows: jax.Array | None = None)
     else:
         shape = jax.eval_shape(fn, jax.tree.map(lambda x: x[0], blocks))
         zeros = lambda blk: jnp.zeros(shape.shape, shape.dtype)  # noqa: E731
-        out = jax.lax.map(lambda ib: jax.lax.cond(ib[0] * block_rows < num_rows, fn, zeros, ib[1]),
-                          (jnp.arange(jax.tree.leaves(blocks)[0].shape[0]), blocks))
+        out = jax.lax.map(
+            lambda ib: jax.lax.cond(ib[0] * block_rows < num_rows, fn, zeros, ib[1]),
+            (jnp.arange(jax.tree.leaves(blocks)[0].shape[0]), blocks),
+        )
     return out.reshape(-1, *out.shape[2:])[:m]
 
 
@@ -205,8 +206,9 @@ def _masked_order_stats(vals: jax.Array, valid: jax.Array, rank: jax.Array) -> j
     return masked_order_stats_blocked(lambda i: (vals, valid), 1, rank)
 
 
-def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: float,
-                         max_rows: int, block_rows: int = BLOCK_ROWS) -> jax.Array:
+def percentile_bandwidth(
+    key: jax.Array, x: jax.Array, mask: jax.Array, kw: float, max_rows: int, block_rows: int = BLOCK_ROWS
+) -> jax.Array:
     """s = sqrt(percentile_kw of pairwise squared distances) (docs/method.md#features).
 
     Pairs i < j over a random subsample of at most `max_rows` valid rows, drawn
@@ -274,9 +276,17 @@ def percentile_bandwidth(key: jax.Array, x: jax.Array, mask: jax.Array, kw: floa
 # PCA by randomized SVD (Halko et al.), no centering.
 
 
-def randomized_basis(key: jax.Array, x, k: int, power_iters: int = 2, oversample: int = 20, *,
-                     rows_fn=None, block_rows: int | None = None,
-                     num_rows: jax.Array | None = None) -> jax.Array:
+def randomized_basis(
+    key: jax.Array,
+    x,
+    k: int,
+    power_iters: int = 2,
+    oversample: int = 20,
+    *,
+    rows_fn=None,
+    block_rows: int | None = None,
+    num_rows: jax.Array | None = None,
+) -> jax.Array:
     """Top-k left singular vectors of the (F x M) matrix X^T, by randomized SVD.
 
     X is ``x`` itself, or, with ``rows_fn``, the matrix whose rows are
@@ -335,17 +345,27 @@ def block_scales(x: jax.Array, mask: jax.Array, block_sizes: Sequence[int]) -> j
     var = jnp.sum(((x - mu) ** 2) * w[:, None], 0) / nw  # [d]
     out, start = [], 0
     for size in block_sizes:
-        v = jnp.mean(var[start:start + size])
+        v = jnp.mean(var[start : start + size])
         s = jnp.where(v > 0, 1.0 / jnp.sqrt(v), 1.0)
         out.append(jnp.full((size,), s, x.dtype))
         start += size
     return jnp.concatenate(out)
 
 
-def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, num_rff: int,
-                    kw: float, max_rows: int, power_iters: int, oversample: int,
-                    block_sizes: Sequence[int] | None = None,
-                    block_rows: int = BLOCK_ROWS) -> FeatureMap:
+def fit_feature_map(
+    key: jax.Array,
+    x: jax.Array,
+    mask: jax.Array,
+    k: int,
+    *,
+    num_rff: int,
+    kw: float,
+    max_rows: int,
+    power_iters: int,
+    oversample: int,
+    block_sizes: Sequence[int] | None = None,
+    block_rows: int = BLOCK_ROWS,
+) -> FeatureMap:
     """Fit one RFF + PCA map on the valid rows (docs/method.md#features).
 
     Args:
@@ -364,14 +384,20 @@ def fit_feature_map(key: jax.Array, x: jax.Array, mask: jax.Array, k: int, *, nu
     k_bw, k_v, k_svd = jax.random.split(key, 3)
     x = x.astype(jnp.float32)
     d = x.shape[1]
-    scale = (block_scales(x, mask, block_sizes) if block_sizes is not None
-             else jnp.ones((d,), jnp.float32))
+    scale = block_scales(x, mask, block_sizes) if block_sizes is not None else jnp.ones((d,), jnp.float32)
     xs = x * scale
     s = percentile_bandwidth(k_bw, xs, mask, kw, max_rows, block_rows)
     V = jax.random.normal(k_v, (d, num_rff), jnp.float32) / s * scale[:, None]
-    U = randomized_basis(k_svd, (x, mask), k, power_iters, oversample,
-                         rows_fn=lambda xm: rff(V, xm[0]) * xm[1][:, None].astype(jnp.float32),
-                         block_rows=block_rows, num_rows=rows_in_use(mask))
+    U = randomized_basis(
+        k_svd,
+        (x, mask),
+        k,
+        power_iters,
+        oversample,
+        rows_fn=lambda xm: rff(V, xm[0]) * xm[1][:, None].astype(jnp.float32),
+        block_rows=block_rows,
+        num_rows=rows_in_use(mask),
+    )
     return FeatureMap(V=V, U=U, bandwidth=s)
 
 
@@ -404,8 +430,7 @@ class Windows(NamedTuple):
     mask: jax.Array
 
 
-def extract_windows(obs: jax.Array, act: jax.Array, lengths: jax.Array, past_len: int,
-                    fut_len: int) -> Windows:
+def extract_windows(obs: jax.Array, act: jax.Array, lengths: jax.Array, past_len: int, fut_len: int) -> Windows:
     """Past, future and shifted-future windows over a padded batch.
 
     Args:
@@ -417,7 +442,6 @@ def extract_windows(obs: jax.Array, act: jax.Array, lengths: jax.Array, past_len
     """
     chex.assert_rank([obs, act, lengths], [3, 3, 1])
     n, t_max, d_o = obs.shape
-    d_a = act.shape[2]
     L, k = past_len, fut_len
     w = t_max - L - k
     if w < 1:
@@ -432,9 +456,16 @@ def extract_windows(obs: jax.Array, act: jax.Array, lengths: jax.Array, past_len
 
     past = jnp.concatenate([take(obs, past_idx), take(act, past_idx)], axis=-1)
     mask = t[None, :] < (lengths[:, None] - k)
-    return Windows(past=past, obs=obs[:, t], act=act[:, t], fut_obs=take(obs, fut_idx),
-                   fut_act=take(act, fut_idx), sfut_obs=take(obs, fut_idx + 1),
-                   sfut_act=take(act, fut_idx + 1), mask=mask)
+    return Windows(
+        past=past,
+        obs=obs[:, t],
+        act=act[:, t],
+        fut_obs=take(obs, fut_idx),
+        fut_act=take(act, fut_idx),
+        sfut_obs=take(obs, fut_idx + 1),
+        sfut_act=take(act, fut_idx + 1),
+        mask=mask,
+    )
 
 
 def kron_rows(a: jax.Array, b: jax.Array) -> jax.Array:

@@ -18,7 +18,6 @@ from typing import NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.experimental import checkify
 
 from rpsr_jax.psr import linalg
@@ -85,8 +84,14 @@ def _solver(bptt: bool, solve: Callable | None) -> Callable:
     return linalg.spd_solve_lapack if bptt else linalg.spd_solve
 
 
-def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
-                  act_feat: jax.Array, bptt: bool = False, solve: Callable | None = None) -> jax.Array:
+def filter_update(
+    params: FilterParams,
+    q: jax.Array,
+    obs_feat: jax.Array,
+    act_feat: jax.Array,
+    bptt: bool = False,
+    solve: Callable | None = None,
+) -> jax.Array:
     """One filter step for ONE stream, exactly docs/method.md#filter.
 
     Conditions on the action a_t, then on the observation o_t it produced.
@@ -117,8 +122,9 @@ def filter_update(params: FilterParams, q: jax.Array, obs_feat: jax.Array,
     return _condition_on_obs(params, c_efo_fa, c_oo, obs_feat, _solver(bptt, solve))
 
 
-def _condition_on_obs(params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array,
-                      obs_feat: jax.Array, solve: Callable) -> jax.Array:
+def _condition_on_obs(
+    params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array, obs_feat: jax.Array, solve: Callable
+) -> jax.Array:
     """Steps 4-6 of docs/method.md#filter for one stream: c_efo_fa [K_efo, K_fa], c_oo [K_o, K_o] -> [p]."""
     k_o = obs_feat.shape[0]
     k_efo = params.U_efo.shape[1]
@@ -138,8 +144,14 @@ def _condition_on_obs(params: FilterParams, c_efo_fa: jax.Array, c_oo: jax.Array
     return (a @ c_efo_fa).reshape(-1) @ params.U_st
 
 
-def filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
-                act_feats: jax.Array, bptt: bool = False, solve: Callable | None = None) -> jax.Array:
+def filter_scan(
+    params: FilterParams,
+    q0: jax.Array,
+    obs_feats: jax.Array,
+    act_feats: jax.Array,
+    bptt: bool = False,
+    solve: Callable | None = None,
+) -> jax.Array:
     """Run the filter over one stream with lax.scan.
 
     Each step is `filter_update`'s maths, with two of its products arranged for
@@ -176,8 +188,9 @@ def filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
     return jnp.concatenate([q0[None], qs], axis=0)
 
 
-def checked_filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
-                        act_feats: jax.Array) -> tuple[jax.Array, jax.Array]:
+def checked_filter_scan(
+    params: FilterParams, q0: jax.Array, obs_feats: jax.Array, act_feats: jax.Array
+) -> tuple[jax.Array, jax.Array]:
     """filter_scan plus the first step whose output is non-finite.
 
     Cheap and jittable; carry the index out of a jitted loop and raise outside.
@@ -205,8 +218,7 @@ def _checkify_scan(params, q0, obs_feats, act_feats):
     return jnp.concatenate([q0[None], qs], axis=0)
 
 
-def checkify_filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array,
-                         act_feats: jax.Array) -> jax.Array:
+def checkify_filter_scan(params: FilterParams, q0: jax.Array, obs_feats: jax.Array, act_feats: jax.Array) -> jax.Array:
     """filter_scan that raises (checkify) with the first step giving a non-finite state.
 
     For debugging/evaluation outside the hot loop; jit-compiled internally.
@@ -239,8 +251,7 @@ def model_update(model, q: jax.Array, o: jax.Array, a: jax.Array) -> jax.Array:
     return filter_update(model.filter, q, obs_features(model, o), act_features(model, a))
 
 
-def model_update_checked(model, q: jax.Array, o: jax.Array,
-                         a: jax.Array) -> tuple[jax.Array, jax.Array]:
+def model_update_checked(model, q: jax.Array, o: jax.Array, a: jax.Array) -> tuple[jax.Array, jax.Array]:
     """model_update plus a cheap bool flag `ok` (all entries of q' finite)."""
     q1 = model_update(model, q, o, a)
     return q1, jnp.all(jnp.isfinite(q1))

@@ -54,8 +54,7 @@ def spd_solve_sweep(g: jax.Array, rhs: jax.Array, unroll: bool | int = False) ->
     return _solve_with(_spd_solve_inv, g, rhs, unroll)
 
 
-def spd_solve_lapack(g: jax.Array, rhs: jax.Array, unroll: bool | int = False,
-                     batched: str = "sweep") -> jax.Array:
+def spd_solve_lapack(g: jax.Array, rhs: jax.Array, unroll: bool | int = False, batched: str = "sweep") -> jax.Array:
     """`spd_solve_sweep` with g^{-1} from LAPACK on the CPU, one matrix at a time.
 
     g^{-1} = L^{-T} L^{-1} from LAPACK's Cholesky factor L (``potrf``) and one

@@ -40,8 +40,9 @@ def pre_states(model, obs: jax.Array, act: jax.Array, block_rows: int = BLOCK_RO
     return states, pa
 
 
-def one_step_readout(model, obs: jax.Array, act: jax.Array, lengths: jax.Array, reg,
-                     block_rows: int = BLOCK_ROWS) -> jax.Array:
+def one_step_readout(
+    model, obs: jax.Array, act: jax.Array, lengths: jax.Array, reg, block_rows: int = BLOCK_ROWS
+) -> jax.Array:
     """W_1s [p*K_a, d_o] refit on ``model``'s filter states of the episodes (module docstring).
 
     Jittable and vmappable; ``reg`` may be traced (the model's ``filter.reg``).
@@ -50,7 +51,7 @@ def one_step_readout(model, obs: jax.Array, act: jax.Array, lengths: jax.Array, 
     n, t_max, d_o = obs.shape
     states, pa = pre_states(model, obs, act, block_rows)
     t = jnp.arange(1, t_max)
-    valid = (t[None, :] < lengths[:, None])  # [N, T-1]: targets o_t, t = 1 .. T-1
+    valid = t[None, :] < lengths[:, None]  # [N, T-1]: targets o_t, t = 1 .. T-1
     q = states[:, 1:t_max]  # q_t
     ok = valid & jnp.all(jnp.isfinite(q), axis=-1)
     q = jnp.where(ok[..., None], q, 0.0).reshape(-1, q.shape[-1])

@@ -95,11 +95,9 @@ class PSRConfig:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"PSRConfig.{name} must be a positive int, got {v!r}")
 
-        for name in ("p", "past_len", "fut_len", "num_rff", "oversample", "max_bandwidth_rows",
-                     "block_rows"):
+        for name in ("p", "past_len", "fut_len", "num_rff", "oversample", "max_bandwidth_rows", "block_rows"):
             pos_int(name)
-        if isinstance(self.power_iters, bool) or not isinstance(self.power_iters, int) \
-                or self.power_iters < 0:
+        if isinstance(self.power_iters, bool) or not isinstance(self.power_iters, int) or self.power_iters < 0:
             raise ValueError(f"PSRConfig.power_iters must be an int >= 0, got {self.power_iters!r}")
         for name in ("K_h", "K_o", "K_a", "K_fo", "K_fa", "K_efo", "K_efa", "K_oo", "max_windows"):
             pos_int(name, allow_none=True)
@@ -113,14 +111,17 @@ class PSRConfig:
         for name in ("K_h", "K_o", "K_a", "K_fo", "K_fa"):
             if self.size(name) > d2:
                 raise ValueError(f"PSRConfig.{name}={self.size(name)} exceeds 2*num_rff={d2}")
-        checks = {"K_efo": self.size("K_fo") * self.size("K_o"),
-                  "K_efa": self.size("K_a") * self.size("K_fa"),
-                  "K_oo": self.size("K_o") * (self.size("K_o") + 1) // 2,
-                  "p": self.size("K_fo") * self.size("K_fa")}
+        checks = {
+            "K_efo": self.size("K_fo") * self.size("K_o"),
+            "K_efa": self.size("K_a") * self.size("K_fa"),
+            "K_oo": self.size("K_o") * (self.size("K_o") + 1) // 2,
+            "p": self.size("K_fo") * self.size("K_fa"),
+        }
         for name, limit in checks.items():
             if self.size(name) > limit:
-                raise ValueError(f"PSRConfig.{name}={self.size(name)} exceeds the dimension "
-                                 f"{limit} it is projected from")
+                raise ValueError(
+                    f"PSRConfig.{name}={self.size(name)} exceeds the dimension {limit} it is projected from"
+                )
 
     def size(self, name: str) -> int:
         """Resolved feature size (None -> p)."""
@@ -204,8 +205,8 @@ def _stage1(h, a, b, lam, block_rows, num_rows):
 
     def operators(hb):
         pred = hb @ w
-        c_ab = pred[:, :ka * kb].reshape(-1, ka, kb)
-        c_bb = pred[:, ka * kb:].reshape(-1, kb, kb)
+        c_ab = pred[:, : ka * kb].reshape(-1, ka, kb)
+        c_bb = pred[:, ka * kb :].reshape(-1, kb, kb)
         return jax.vmap(condop, in_axes=(0, 0, None))(c_ab, c_bb, lam)
 
     return operators
@@ -228,24 +229,28 @@ def validate_data(obs, act, lengths, config: PSRConfig, fn: str = "validate_data
     n, t_max = checks.shapes(fn, obs, act, lengths)
     L, k = config.past_len, config.fut_len
     if t_max <= L + k:
-        raise ValueError(f"{fn}: T={t_max} must exceed past_len + fut_len = {L + k} "
-                         f"(obs and act have T = {t_max} steps; a window needs L + k + 1)")
+        raise ValueError(
+            f"{fn}: T={t_max} must exceed past_len + fut_len = {L + k} "
+            f"(obs and act have T = {t_max} steps; a window needs L + k + 1)"
+        )
     obs, act, lengths = checks.values(fn, obs, act, lengths)
     windows = np.maximum(lengths - L - k, 0)
     num_windows = int(windows.sum())
     usable = int((windows > 0).sum())
     if num_windows == 0:
-        raise ValueError(f"{fn}: no usable window: every episode is shorter than past_len + fut_len + 1 "
-                         f"= {L + k + 1} steps (longest has {int(lengths.max(initial=0))})")
+        raise ValueError(
+            f"{fn}: no usable window: every episode is shorter than past_len + fut_len + 1 "
+            f"= {L + k + 1} steps (longest has {int(lengths.max(initial=0))})"
+        )
     if config.max_windows is not None and num_windows > config.max_windows:
-        raise ValueError(f"{fn}: {num_windows} usable windows exceed PSRConfig.max_windows="
-                         f"{config.max_windows}; raise it or pass fewer episodes")
-    return dict(num_windows=num_windows, num_episodes=usable, num_dropped=n - usable,
-                num_trajectories=n)
+        raise ValueError(
+            f"{fn}: {num_windows} usable windows exceed PSRConfig.max_windows="
+            f"{config.max_windows}; raise it or pass fewer episodes"
+        )
+    return dict(num_windows=num_windows, num_episodes=usable, num_dropped=n - usable, num_trajectories=n)
 
 
-def fit_2sr(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
-            config: PSRConfig) -> RPSRModel:
+def fit_2sr(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array, config: PSRConfig) -> RPSRModel:
     """Fit features and the 2SR filter (docs/method.md#features to #two-stage-regression) on padded trajectories.
 
     No input checks and no read-out refit (`rpsr_jax.psr.fit` adds both);
@@ -273,19 +278,24 @@ def fit_2sr(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     # Valid windows first, in their order: the blocked stages skip the masked rows after them.
     idx = jnp.argsort(~rows.mask, stable=True)
     if cfg.max_windows is not None and cfg.max_windows < rows.mask.shape[0]:
-        idx = idx[:cfg.max_windows]
+        idx = idx[: cfg.max_windows]
     rows = jax.tree.map(lambda x: x[idx], rows)
     mask = rows.mask
     n_rows = rows_in_use(mask)
     m = mask.astype(jnp.float32)[:, None]
     keys = jax.random.split(key, 9)
 
-    common = dict(num_rff=cfg.num_rff, kw=cfg.kw, max_rows=cfg.max_bandwidth_rows,
-                  power_iters=cfg.power_iters, oversample=cfg.oversample, block_rows=cfg.block_rows)
+    common = dict(
+        num_rff=cfg.num_rff,
+        kw=cfg.kw,
+        max_rows=cfg.max_bandwidth_rows,
+        power_iters=cfg.power_iters,
+        oversample=cfg.oversample,
+        block_rows=cfg.block_rows,
+    )
 
     def fmap(kk, x, size, blocks):
-        return fit_feature_map(kk, x, mask, size, block_sizes=blocks if cfg.scale_inputs else None,
-                               **common)
+        return fit_feature_map(kk, x, mask, size, block_sizes=blocks if cfg.scale_inputs else None, **common)
 
     past_map = fmap(keys[0], rows.past, cfg.size("K_h"), [L * d_o, L * d_a])
     obs_map = fmap(keys[1], rows.obs, cfg.size("K_o"), [d_o])
@@ -305,8 +315,7 @@ def fit_2sr(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     sfa = feats(fa_map, rows.sfut_act)
 
     # Derived features, projected again by randomized SVD, their rows made by blocks.
-    svd = dict(power_iters=cfg.power_iters, oversample=cfg.oversample, block_rows=cfg.block_rows,
-               num_rows=n_rows)
+    svd = dict(power_iters=cfg.power_iters, oversample=cfg.oversample, block_rows=cfg.block_rows, num_rows=n_rows)
     bl = cfg.block_rows
 
     def projected(kk, rows_fn, inputs, size):  # randomized basis of rows_fn's rows, and the rows projected
@@ -340,10 +349,20 @@ def fit_2sr(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array,
     W_1s = ridge(kron_rows(q, pa), po, lam) @ ridge(po, rows.obs * m, lam)
     W_h = ridge(kron_rows(q, fa), fo, lam) @ ridge(fo, rows.fut_obs * m, lam)
 
-    filt = FilterParams(W_s2ex=W_s2ex, W_s2oo=W_s2oo, U_efa=U_efa, U_efo=U_efo, U_oo=U_oo,
-                        U_st=U_st, reg=jnp.asarray(lam, jnp.float32))
-    return RPSRModel(past_map=past_map, obs_map=obs_map, act_map=act_map, fut_obs_map=fo_map,
-                     fut_act_map=fa_map, filter=filt, q0=q0, W_1s=W_1s, W_h=W_h)
+    filt = FilterParams(
+        W_s2ex=W_s2ex, W_s2oo=W_s2oo, U_efa=U_efa, U_efo=U_efo, U_oo=U_oo, U_st=U_st, reg=jnp.asarray(lam, jnp.float32)
+    )
+    return RPSRModel(
+        past_map=past_map,
+        obs_map=obs_map,
+        act_map=act_map,
+        fut_obs_map=fo_map,
+        fut_act_map=fa_map,
+        filter=filt,
+        q0=q0,
+        W_1s=W_1s,
+        W_h=W_h,
+    )
 
 
 fit_jit = jax.jit(fit_2sr, static_argnames=("config",))  # the 2SR alone, jitted

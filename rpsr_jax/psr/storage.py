@@ -41,8 +41,13 @@ def _flat(model: RPSRModel) -> dict[str, np.ndarray]:
 
 def _sizes(model: RPSRModel) -> dict:
     d_o, d_a = model.obs_map.V.shape[0], model.act_map.V.shape[0]
-    return dict(p=int(model.q0.shape[0]), d_o=int(d_o), d_a=int(d_a), fut_len=int(model.W_h.shape[1] // d_o),
-                past_len=int(model.past_map.V.shape[0] // (d_o + d_a)))
+    return dict(
+        p=int(model.q0.shape[0]),
+        d_o=int(d_o),
+        d_a=int(d_a),
+        fut_len=int(model.W_h.shape[1] // d_o),
+        past_len=int(model.past_map.V.shape[0] // (d_o + d_a)),
+    )
 
 
 def save(model: RPSRModel, path, config: PSRConfig | None = None) -> None:
@@ -53,13 +58,19 @@ def save(model: RPSRModel, path, config: PSRConfig | None = None) -> None:
     if not isinstance(model, RPSRModel):
         raise TypeError(f"save: model must be an RPSRModel, got {type(model).__name__}")
     if np.ndim(model.q0) != 1:
-        raise ValueError(f"save: model has a leading batch axis (q0 has shape {tuple(np.shape(model.q0))}); "
-                         f"save one seed's model, jax.tree.map(lambda x: x[i], model)")
+        raise ValueError(
+            f"save: model has a leading batch axis (q0 has shape {tuple(np.shape(model.q0))}); "
+            f"save one seed's model, jax.tree.map(lambda x: x[i], model)"
+        )
     if config is not None and not isinstance(config, PSRConfig):
         raise TypeError(f"save: config must be a PSRConfig or None, got {type(config).__name__}")
     arrays = _flat(jax.device_get(model))
-    meta = dict(format=FORMAT, version=VERSION, sizes=_sizes(model),
-                config=None if config is None else dataclasses.asdict(config))
+    meta = dict(
+        format=FORMAT,
+        version=VERSION,
+        sizes=_sizes(model),
+        config=None if config is None else dataclasses.asdict(config),
+    )
     with open(os.fspath(path), "wb") as f:
         np.savez(f, **arrays, **{_META: np.array(json.dumps(meta))})
 
@@ -70,14 +81,17 @@ def _meta(path) -> tuple[dict, np.lib.npyio.NpzFile]:
     except (OSError, ValueError) as e:
         raise ValueError(f"load: {os.fspath(path)!r} is not a readable .npz file ({e})") from None
     if not hasattr(data, "files") or _META not in data.files:
-        raise ValueError(f"load: {os.fspath(path)!r} is not an {FORMAT} file (no {_META} entry); "
-                         f"write it with rpsr_jax.psr.save")
+        raise ValueError(
+            f"load: {os.fspath(path)!r} is not an {FORMAT} file (no {_META} entry); write it with rpsr_jax.psr.save"
+        )
     meta = json.loads(str(data[_META]))
     if meta.get("format") != FORMAT:
         raise ValueError(f"load: {os.fspath(path)!r} holds {meta.get('format')!r}, not an {FORMAT}")
     if meta.get("version") != VERSION:
-        raise ValueError(f"load: {os.fspath(path)!r} has format version {meta.get('version')!r}; this rpsr_jax "
-                         f"reads version {VERSION} only. Load it with the rpsr_jax that wrote it, or refit.")
+        raise ValueError(
+            f"load: {os.fspath(path)!r} has format version {meta.get('version')!r}; this rpsr_jax "
+            f"reads version {VERSION} only. Load it with the rpsr_jax that wrote it, or refit."
+        )
     return meta, data
 
 
@@ -87,15 +101,17 @@ def load(path) -> RPSRModel:
     want = set(_flat_names())
     have = set(data.files) - {_META}
     if want != have:
-        raise ValueError(f"load: {os.fspath(path)!r} lacks {sorted(want - have)} and has unexpected "
-                         f"{sorted(have - want)}")
+        raise ValueError(
+            f"load: {os.fspath(path)!r} lacks {sorted(want - have)} and has unexpected {sorted(have - want)}"
+        )
     arr = lambda k: jnp.asarray(data[k], jnp.float32)  # noqa: E731
     maps = {m: FeatureMap(*(arr(f"{m}/{f}") for f in FeatureMap._fields)) for m in _MAPS}
     filt = FilterParams(*(arr(f"filter/{f}") for f in FilterParams._fields))
     model = RPSRModel(**maps, filter=filt, q0=arr("q0"), W_1s=arr("W_1s"), W_h=arr("W_h"))
     if _sizes(model) != meta["sizes"]:
-        raise ValueError(f"load: {os.fspath(path)!r}: the arrays give sizes {_sizes(model)}, its metadata "
-                         f"{meta['sizes']}")
+        raise ValueError(
+            f"load: {os.fspath(path)!r}: the arrays give sizes {_sizes(model)}, its metadata {meta['sizes']}"
+        )
     _check_shapes(model, path)
     return model
 
@@ -121,14 +137,31 @@ def _check_shapes(model: RPSRModel, path) -> None:
     p, d_o, d_a, k = s["p"], s["d_o"], s["d_a"], s["fut_len"]
     k_o, k_a, k_fa = (model.obs_map.U.shape[1], model.act_map.U.shape[1], model.fut_act_map.U.shape[1])
     f = model.filter
-    expect = {"act_map/V": (d_a, None), "fut_act_map/V": (k * d_a, None), "fut_obs_map/V": (k * d_o, None),
-              "W_1s": (p * k_a, d_o), "W_h": (p * k_fa, k * d_o), "filter/U_st": (None, p),
-              "filter/W_s2ex": (p, None), "filter/W_s2oo": (p, None), "filter/U_oo": (k_o * k_o, None)}
-    got = {"act_map/V": model.act_map.V.shape, "fut_act_map/V": model.fut_act_map.V.shape,
-           "fut_obs_map/V": model.fut_obs_map.V.shape, "W_1s": model.W_1s.shape, "W_h": model.W_h.shape,
-           "filter/U_st": f.U_st.shape, "filter/W_s2ex": f.W_s2ex.shape, "filter/W_s2oo": f.W_s2oo.shape,
-           "filter/U_oo": f.U_oo.shape}
+    expect = {
+        "act_map/V": (d_a, None),
+        "fut_act_map/V": (k * d_a, None),
+        "fut_obs_map/V": (k * d_o, None),
+        "W_1s": (p * k_a, d_o),
+        "W_h": (p * k_fa, k * d_o),
+        "filter/U_st": (None, p),
+        "filter/W_s2ex": (p, None),
+        "filter/W_s2oo": (p, None),
+        "filter/U_oo": (k_o * k_o, None),
+    }
+    got = {
+        "act_map/V": model.act_map.V.shape,
+        "fut_act_map/V": model.fut_act_map.V.shape,
+        "fut_obs_map/V": model.fut_obs_map.V.shape,
+        "W_1s": model.W_1s.shape,
+        "W_h": model.W_h.shape,
+        "filter/U_st": f.U_st.shape,
+        "filter/W_s2ex": f.W_s2ex.shape,
+        "filter/W_s2oo": f.W_s2oo.shape,
+        "filter/U_oo": f.U_oo.shape,
+    }
     for name, shape in expect.items():
         if len(got[name]) != 2 or any(e is not None and e != g for e, g in zip(shape, got[name])):
-            raise ValueError(f"load: {os.fspath(path)!r}: {name} has shape {got[name]}, expected "
-                             f"{tuple('?' if e is None else e for e in shape)}")
+            raise ValueError(
+                f"load: {os.fspath(path)!r}: {name} has shape {got[name]}, expected "
+                f"{tuple('?' if e is None else e for e in shape)}"
+            )

@@ -332,9 +332,7 @@ def learning_speed(
     """{task: {algo: time_to_threshold(...)}}."""
     out: dict = {}
     for (env, algo), g in groups.items():
-        out.setdefault(env, {})[algo] = time_to_threshold(
-            g.returns, g.env_steps, thresholds[env]["threshold"], window
-        )
+        out.setdefault(env, {})[algo] = time_to_threshold(g.returns, g.env_steps, thresholds[env]["threshold"], window)
     return out
 
 
@@ -373,9 +371,7 @@ def render_speed_markdown(speed: Mapping, thresholds: Mapping, window: int) -> s
 # -- Welch's test and claims ----------------------------------------------------
 
 
-def welch(
-    a: Sequence[float], b: Sequence[float], alternative: str = "two-sided", confidence: float = 0.95
-) -> dict:
+def welch(a: Sequence[float], b: Sequence[float], alternative: str = "two-sided", confidence: float = 0.95) -> dict:
     """Welch's t-test of mean(a) - mean(b).
 
     Args:
@@ -461,9 +457,7 @@ def _combine(verdicts: Sequence[str]) -> str:
     return "holds" if all(v == "holds" for v in verdicts) else "does not hold"
 
 
-def evaluate_claims(
-    groups: Mapping[tuple[str, str], Group], speed: Mapping | None = None
-) -> list[dict]:
+def evaluate_claims(groups: Mapping[tuple[str, str], Group], speed: Mapping | None = None) -> list[dict]:
     """Every claim (see ``CLAIMS``) on every task that has runs.
 
     Returns:
@@ -506,9 +500,7 @@ def evaluate_claims(
                     reasons.append("no seed of either algorithm reached the threshold")
                 elif sa["n_censored"] and v == "holds":
                     v = "inconclusive"
-                    reasons.append(
-                        f"{sa['n_censored']} RPSR-DQN seed(s) censored: their lower bounds favour the claim"
-                    )
+                    reasons.append(f"{sa['n_censored']} RPSR-DQN seed(s) censored: their lower bounds favour the claim")
                 elif sa["n_censored"] or sb["n_censored"]:
                     reasons.append(
                         f"censored seeds (lower bounds): RPSR-DQN {sa['n_censored']}, "
@@ -666,8 +658,14 @@ def compare(
         "tasks": order_tasks({e for e, _ in groups}),
         "algos": order_algos({a for _, a in groups}),
         "groups": {
-            f"{e}/{a}": {"env": e, "algo": a, "n_seeds": g.n, "seeds": g.labels, "sources": g.sources,
-                         "episodes_per_seed": [int(r.size) for r in g.returns]}
+            f"{e}/{a}": {
+                "env": e,
+                "algo": a,
+                "n_seeds": g.n,
+                "seeds": g.labels,
+                "sources": g.sources,
+                "episodes_per_seed": [int(r.size) for r in g.returns],
+            }
             for (e, a), g in groups.items()
         },
         "table1_best": tables["best"],

@@ -212,17 +212,11 @@ def summarize(
       dict}, "window": window, "confidence": confidence}`` (JSON-ready;
       a NaN interval is written as None).
     """
-    items = (
-        dict(returns_per_seed)
-        if isinstance(returns_per_seed, Mapping)
-        else dict(enumerate(returns_per_seed))
-    )
+    items = dict(returns_per_seed) if isinstance(returns_per_seed, Mapping) else dict(enumerate(returns_per_seed))
     if not items:
         raise ValueError("no seed has a finished episode")
     per_seed = {int(s): seed_metrics(r, window) for s, r in sorted(items.items())}
-    across = {
-        m: mean_ci([p[m] for p in per_seed.values()], confidence).as_dict() for m in METRIC_NAMES
-    }
+    across = {m: mean_ci([p[m] for p in per_seed.values()], confidence).as_dict() for m in METRIC_NAMES}
     return {
         "per_seed": per_seed,
         "across_seeds": across,

@@ -60,8 +60,9 @@ def psr_config(cfg: ExperimentConfig) -> psr.PSRConfig:
         reg=float(pc.reg),
         scale_inputs=bool(pc.scale_inputs),
         block_rows=int(pc.block_rows),
-        max_windows=rpsr_dqn.max_windows(int(pc.explore_episodes), int(pc.explore_max_len),
-                                         int(pc.past_len), int(pc.fut_len)),
+        max_windows=rpsr_dqn.max_windows(
+            int(pc.explore_episodes), int(pc.explore_max_len), int(pc.past_len), int(pc.fut_len)
+        ),
     )
 
 
@@ -81,8 +82,9 @@ def refine_config(cfg: ExperimentConfig) -> psr.RefineConfig:
     pc = cfg.algo.psr
     on_cpu = cfg.train.prepare_on == "cpu" or jax.default_backend() == "cpu"
     skip = {} if on_cpu else dict(chunk=0)
-    return psr.RefineConfig(lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs),
-                            block_rows=int(pc.block_rows), **skip)
+    return psr.RefineConfig(
+        lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs), block_rows=int(pc.block_rows), **skip
+    )
 
 
 def drqn_hyper(cfg: ExperimentConfig) -> DRQNHyper:
@@ -98,15 +100,18 @@ def rpsp_hyper(cfg: ExperimentConfig) -> RPSPHyper:
     from rpsr_jax.agents.rpsp import RPSPHyper
 
     r = cfg.algo.rpsp
-    return RPSPHyper(rollout_len=int(r.rollout_len), pred_weight=float(r.pred_weight),
-                     filter_lr=float(r.filter_lr))
+    return RPSPHyper(rollout_len=int(r.rollout_len), pred_weight=float(r.pred_weight), filter_lr=float(r.filter_lr))
 
 
 def _prepare_args(cfg: ExperimentConfig) -> dict:
     """``rpsr_dqn.make``'s arguments after ``env``: the fit, the refinement (None: none) and the exploration."""
     pc = cfg.algo.psr
-    return dict(fit=psr_config(cfg), refine=refine_config(cfg) if pc.refine else None,
-                explore_episodes=int(pc.explore_episodes), explore_max_len=int(pc.explore_max_len))
+    return dict(
+        fit=psr_config(cfg),
+        refine=refine_config(cfg) if pc.refine else None,
+        explore_episodes=int(pc.explore_episodes),
+        explore_max_len=int(pc.explore_max_len),
+    )
 
 
 # -- the builders of config.ALGORITHMS ---------------------------------------

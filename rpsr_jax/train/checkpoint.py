@@ -208,9 +208,7 @@ class Checkpointer:
         where = f"checkpoint step {step} in {self.directory}"
 
         try:
-            meta = self._manager.restore(
-                step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())
-            )["meta"]
+            meta = self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         except Exception as e:  # orbax/JSON raise many types for damaged files
             raise CheckpointError(f"{where} is unreadable (metadata truncated or corrupt): {e}") from e
         if not isinstance(meta, dict) or meta.get("format") != FORMAT_VERSION:
@@ -233,8 +231,7 @@ class Checkpointer:
             for field in ("path", "shape", "dtype", "prng_key"):
                 if got[field] != exp[field]:
                     raise CheckpointError(
-                        f"{where}: leaf {exp['path']} has {field} {got[field]!r}, "
-                        f"the target has {exp[field]!r}"
+                        f"{where}: leaf {exp['path']} has {field} {got[field]!r}, the target has {exp[field]!r}"
                     )
 
         abstract = {
@@ -243,9 +240,9 @@ class Checkpointer:
             if np.prod(m["shape"], dtype=np.int64)
         }
         try:
-            arrays = self._manager.restore(
-                step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
-            )["state"]
+            arrays = self._manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))[
+                "state"
+            ]
         except Exception as e:
             raise CheckpointError(f"{where} is unreadable (array files truncated or corrupt): {e}") from e
 
@@ -253,9 +250,7 @@ class Checkpointer:
         for i, ((_, like), m) in enumerate(zip(leaves, meta["leaves"])):
             try:
                 host = (
-                    np.asarray(arrays[_name(i)])
-                    if _name(i) in abstract
-                    else np.zeros(m["shape"], np.dtype(m["dtype"]))
+                    np.asarray(arrays[_name(i)]) if _name(i) in abstract else np.zeros(m["shape"], np.dtype(m["dtype"]))
                 )
             except Exception as e:
                 raise CheckpointError(f"{where}: leaf {m['path']} is unreadable: {e}") from e

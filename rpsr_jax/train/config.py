@@ -130,8 +130,17 @@ BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingPr
 # Fields that do not change what a run computes: excluded from config_hash so
 # a run can be resumed from another directory, with progress bars off, or on
 # other devices (train.devices, train.cpu_devices, train.prepare_on: where the work runs).
-_HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.devices", "train.cpu_devices",
-                  "train.dry_run", "train.memory_check", "train.prepare_on")
+_HASH_EXCLUDED = (
+    "run_dir",
+    "resume",
+    "overwrite",
+    "train.progress",
+    "train.devices",
+    "train.cpu_devices",
+    "train.dry_run",
+    "train.memory_check",
+    "train.prepare_on",
+)
 
 
 # --------------------------------------------------------------------------
@@ -140,9 +149,18 @@ _HASH_EXCLUDED = ("run_dir", "resume", "overwrite", "train.progress", "train.dev
 # the config came through it; a directly constructed one gets the same message).
 
 
-def _f(default: Any = None, *, help: str = "", lo: float | None = None, hi: float | None = None,
-       lo_open: bool = False, choices: Callable[[], tuple[str, ...]] | None = None,
-       allowed: str | None = None, type_doc: str | None = None, factory: Callable[[], Any] | None = None) -> Any:
+def _f(
+    default: Any = None,
+    *,
+    help: str = "",
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    choices: Callable[[], tuple[str, ...]] | None = None,
+    allowed: str | None = None,
+    type_doc: str | None = None,
+    factory: Callable[[], Any] | None = None,
+) -> Any:
     """A dataclass field with its help and range in ``metadata``.
 
     ``lo``/``hi``: numeric bounds (``lo_open``: ``> lo``); ``choices``: returns
@@ -150,8 +168,15 @@ def _f(default: Any = None, *, help: str = "", lo: float | None = None, hi: floa
     range checked by the class itself (cross-field or structural checks); ``type_doc``: the type
     as the docs say it, where the annotation cannot (``Any``).
     """
-    meta = {"help": help, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "allowed": allowed,
-            "type": type_doc}
+    meta = {
+        "help": help,
+        "lo": lo,
+        "hi": hi,
+        "lo_open": lo_open,
+        "choices": choices,
+        "allowed": allowed,
+        "type": type_doc,
+    }
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -228,7 +253,7 @@ def _check(cls: type, path: str, name: str, v: Any) -> Any:
             ok = (lo is None or (out > lo if m["lo_open"] else out >= lo)) and (hi is None or out <= hi)
     elif typing.get_origin(base) is tuple:
         lo = m.get("lo", 1)
-        ok = (isinstance(v, (list, tuple)) and len(v) > 0 and all(_is_int(x) and x >= lo for x in v))
+        ok = isinstance(v, (list, tuple)) and len(v) > 0 and all(_is_int(x) and x >= lo for x in v)
         out = tuple(int(x) for x in v) if ok else v
     elif base is str:
         ok = isinstance(v, str) and len(v) > 0
@@ -259,8 +284,9 @@ class _Checked:
 
     def __setattr__(self, name: str, value: Any) -> None:
         if self.__dict__.get("_frozen"):
-            raise dataclasses.FrozenInstanceError(f"cannot assign to field {name!r} (dataclasses.replace "
-                                                  "makes a changed copy)")
+            raise dataclasses.FrozenInstanceError(
+                f"cannot assign to field {name!r} (dataclasses.replace makes a changed copy)"
+            )
         object.__setattr__(self, name, value)
 
     def __delattr__(self, name: str) -> None:
@@ -281,15 +307,20 @@ class EnvConfig(_Checked):
 
     _PATH = "env"
 
-    name: str = _f("cartpole", help="the task; the config group env=<name> sets it",
-                   choices=lambda: ENV_NAMES)
+    name: str = _f("cartpole", help="the task; the config group env=<name> sets it", choices=lambda: ENV_NAMES)
     # Any: a name or a list of indices (OmegaConf has no unions of containers); checked below.
-    obs_mask: Any = _f("paper", help="observed part of the state: paper (velocities removed), full, "
-                                     "or a list of indices into the full observation (range checked by the env)",
-                       allowed=f"one of {list(OBS_MASKS)} or a non-empty list of distinct ints >= 0",
-                       type_doc="str or list[int]")
-    actions: str = _f("paper", help="discrete action set: paper (15-value grid per actuator) or the authors' preset",
-                      choices=lambda: ACTION_SETS)
+    obs_mask: Any = _f(
+        "paper",
+        help="observed part of the state: paper (velocities removed), full, "
+        "or a list of indices into the full observation (range checked by the env)",
+        allowed=f"one of {list(OBS_MASKS)} or a non-empty list of distinct ints >= 0",
+        type_doc="str or list[int]",
+    )
+    actions: str = _f(
+        "paper",
+        help="discrete action set: paper (15-value grid per actuator) or the authors' preset",
+        choices=lambda: ACTION_SETS,
+    )
     max_steps: Optional[int] = _f(None, help="episode length limit of training episodes", lo=1)
     num_envs: int = _f(1, help="parallel environments per seed", lo=1)
 
@@ -300,8 +331,12 @@ class EnvConfig(_Checked):
             if m not in OBS_MASKS:
                 self._fail("obs_mask", m, allowed(EnvConfig, "obs_mask"))
             return
-        ok = (isinstance(m, (list, tuple)) and len(m) > 0 and all(_is_int(x) and x >= 0 for x in m)
-              and len(set(m)) == len(m))
+        ok = (
+            isinstance(m, (list, tuple))
+            and len(m) > 0
+            and all(_is_int(x) and x >= 0 for x in m)
+            and len(set(m)) == len(m)
+        )
         if not ok:
             self._fail("obs_mask", m, allowed(EnvConfig, "obs_mask"))
         object.__setattr__(self, "obs_mask", tuple(int(x) for x in m))
@@ -315,26 +350,34 @@ class PSRConfigSpec(_Checked):
     _PATH = "algo.psr"
 
     p: Optional[int] = _f(None, help="state dimension of the filter", lo=1)
-    kw: Optional[float] = _f(None, help="RFF kernel bandwidth: this percentile of the pairwise distances",
-                             lo=0.0, hi=100.0, lo_open=True)
+    kw: Optional[float] = _f(
+        None, help="RFF kernel bandwidth: this percentile of the pairwise distances", lo=0.0, hi=100.0, lo_open=True
+    )
     past_len: int = _f(10, help="past window length L (observations and actions)", lo=1)
     fut_len: int = _f(10, help="future window length k (the horizon of the prediction loss)", lo=1)
     num_rff: int = _f(1000, help="random Fourier features per input block before the PCA", lo=1)
-    reg: float = _f(0.01, help="ridge regularisation of every regression and of the filter update",
-                    lo=0.0, lo_open=True)
+    reg: float = _f(
+        0.01, help="ridge regularisation of every regression and of the filter update", lo=0.0, lo_open=True
+    )
     scale_inputs: bool = _f(False, help="scale each input block before the random features")
     explore_episodes: Optional[int] = _f(None, help="random-policy episodes explored for the fit", lo=1)
     explore_max_len: Optional[int] = _f(
-        None, help="observations per exploration episode at most (the training time limit is lifted)",
-        allowed="an int >= past_len + fut_len + 1 or None")
+        None,
+        help="observations per exploration episode at most (the training time limit is lifted)",
+        allowed="an int >= past_len + fut_len + 1 or None",
+    )
     refine: bool = _f(True, help="refine the fitted filter by BPTT of the horizon loss")
     # Refinement validates every 5 epochs and returns the best-validated parameters:
     # fewer epochs than that would silently change nothing.
     refine_epochs: Optional[int] = _f(None, help="BPTT epochs of refinement at most", lo=5)
     refine_lr: float = _f(1e-4, help="Adam step of refinement", lo=0.0, lo_open=True)
     # Sets the preparation's memory, not its results (beyond float32 rounding).
-    block_rows: int = _f(1024, help="rows each stage of the fit and of refinement's feature "
-                                    "precomputation holds at once (sets the preparation's memory)", lo=1)
+    block_rows: int = _f(
+        1024,
+        help="rows each stage of the fit and of refinement's feature "
+        "precomputation holds at once (sets the preparation's memory)",
+        lo=1,
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -354,8 +397,9 @@ class DQNConfig(_Checked):
     hidden: Optional[Tuple[int, ...]] = _f(None, help="hidden layer widths of the Q-network", lo=1)
     lr: Optional[float] = _f(None, help="Adam learning rate", lo=0.0, lo_open=True)
     eps_min: Optional[float] = _f(None, help="final epsilon of the linear exploration schedule", lo=0.0, hi=1.0)
-    batch_size: Optional[int] = _f(None, help="replayed transitions per update", lo=1,
-                                   allowed="an int >= 1 and <= buffer_capacity or None")
+    batch_size: Optional[int] = _f(
+        None, help="replayed transitions per update", lo=1, allowed="an int >= 1 and <= buffer_capacity or None"
+    )
     eps_decay_updates: Optional[int] = _f(None, help="updates over which epsilon decays from 1 to eps_min", lo=1)
     buffer_capacity: int = _f(50_000, help="replay buffer size (transitions per seed)", lo=1)
     target_sync: int = _f(1001, help="updates between target-network copies", lo=1)
@@ -395,11 +439,13 @@ class RPSPSettings(_Checked):
 
     _PATH = "algo.rpsp"
 
-    rollout_len: int = _f(32, help="env steps per environment per policy-gradient update", lo=1,
-                          allowed="an int >= algo.psr.fut_len")
+    rollout_len: int = _f(
+        32, help="env steps per environment per policy-gradient update", lo=1, allowed="an int >= algo.psr.fut_len"
+    )
     pred_weight: float = _f(1.0, help="weight of the filter's horizon prediction loss", lo=0.0)
-    filter_lr: float = _f(1e-4, help="Adam step of the filter parameters (W_s2ex, W_s2oo, q0, W_h)",
-                          lo=0.0, lo_open=True)
+    filter_lr: float = _f(
+        1e-4, help="Adam step of the filter parameters (W_s2ex, W_s2oo, q0, W_h)", lo=0.0, lo_open=True
+    )
 
 
 def _algo_name(name: Any) -> Any:
@@ -424,8 +470,12 @@ class AlgoConfig(_Checked):
         super().__post_init__()
         if ALGORITHMS[self.name].config is not type(self):
             (own,) = [n for n, a in ALGORITHMS.items() if a.config is type(self)]
-            self._fail("name", self.name, f"{own!r} in {type(self).__name__} (the config group algo={own}; "
-                                          "another algorithm is selected with algo=<name>)")
+            self._fail(
+                "name",
+                self.name,
+                f"{own!r} in {type(self).__name__} (the config group algo={own}; "
+                "another algorithm is selected with algo=<name>)",
+            )
 
 
 @dataclasses.dataclass(unsafe_hash=True)
@@ -478,8 +528,9 @@ class RPSPConfig(AlgoConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.rpsp.rollout_len < self.psr.fut_len:
-            raise ValueError(f"algo.rpsp.rollout_len must be >= algo.psr.fut_len ({self.psr.fut_len}), "
-                             f"got {self.rpsp.rollout_len}")
+            raise ValueError(
+                f"algo.rpsp.rollout_len must be >= algo.psr.fut_len ({self.psr.fut_len}), got {self.rpsp.rollout_len}"
+            )
 
 
 @dataclasses.dataclass(unsafe_hash=True)
@@ -492,20 +543,30 @@ class TrainConfig(_Checked):
     chunk_steps: int = _f(1000, help="vector steps per jitted chunk (between progress updates)", lo=1)
     checkpoint_every: int = _f(10, help="chunks between checkpoints", lo=1)
     progress: bool = _f(True, help="show a progress bar")
-    devices: Optional[int] = _f(None, help="devices the seeds are split over (a divisor of seeds); "
-                                           "None: the most that divide them evenly", lo=1)
+    devices: Optional[int] = _f(
+        None, help="devices the seeds are split over (a divisor of seeds); None: the most that divide them evenly", lo=1
+    )
     # On a GPU, refinement's BPTT (a long chain of small steps) can run faster on
     # the CPU cores; the host's CPU devices (cpu_devices) prepare that many seed
     # blocks in parallel.
-    prepare_on: str = _f("default", help="where the preparation (exploration, fit, refinement) runs: "
-                                         "default (as training) or cpu (the host's CPU devices)",
-                         choices=lambda: PREPARE_ON)
-    cpu_devices: Optional[int] = _f(None, help="JAX CPU devices the host's cores are split into; None: one per "
-                                               "core unless JAX_NUM_CPU_DEVICES or XLA_FLAGS chose", lo=1)
-    dry_run: bool = _f(False, help="compile every program, print the compile time and the estimated "
-                                   "peak memory, stop (writes nothing)")
-    memory_check: bool = _f(True, help="stop before any work if the estimated peak memory exceeds "
-                                       "what the machine has available")
+    prepare_on: str = _f(
+        "default",
+        help="where the preparation (exploration, fit, refinement) runs: "
+        "default (as training) or cpu (the host's CPU devices)",
+        choices=lambda: PREPARE_ON,
+    )
+    cpu_devices: Optional[int] = _f(
+        None,
+        help="JAX CPU devices the host's cores are split into; None: one per "
+        "core unless JAX_NUM_CPU_DEVICES or XLA_FLAGS chose",
+        lo=1,
+    )
+    dry_run: bool = _f(
+        False, help="compile every program, print the compile time and the estimated peak memory, stop (writes nothing)"
+    )
+    memory_check: bool = _f(
+        True, help="stop before any work if the estimated peak memory exceeds what the machine has available"
+    )
 
 
 @dataclasses.dataclass(unsafe_hash=True)
@@ -519,18 +580,24 @@ class ExperimentConfig(_Checked):
     train: TrainConfig = _f(factory=TrainConfig)
     seeds: int = _f(4, help="independent seeds, trained at once", lo=1)
     seed: int = _f(0, help="base PRNG seed; seed i's keys depend on (seed, i) only", lo=0)
-    budget: str = _f("cpu", help="cpu: small budgets where a task has them (BUDGET_DEFAULTS); "
-                                 "paper: the paper's", choices=lambda: BUDGETS)
-    run_dir: Optional[str] = _f(None, help="output directory; None: runs/<env>-<algo>-<timestamp>",
-                                allowed="a non-empty path string or None")
+    budget: str = _f(
+        "cpu",
+        help="cpu: small budgets where a task has them (BUDGET_DEFAULTS); paper: the paper's",
+        choices=lambda: BUDGETS,
+    )
+    run_dir: Optional[str] = _f(
+        None, help="output directory; None: runs/<env>-<algo>-<timestamp>", allowed="a non-empty path string or None"
+    )
     resume: bool = _f(False, help="continue from the run directory's latest checkpoint")
     overwrite: bool = _f(False, help="replace an existing run directory")
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.train.devices is not None and self.seeds % self.train.devices:
-            raise ValueError(f"train.devices must be a divisor of seeds ({self.seeds}) so that every device gets "
-                             f"as many seeds, or None, got {self.train.devices!r}")
+            raise ValueError(
+                f"train.devices must be a divisor of seeds ({self.seeds}) so that every device gets "
+                f"as many seeds, or None, got {self.train.devices!r}"
+            )
         if self.resume and self.overwrite:
             self._fail("overwrite", self.overwrite, "false when resume is true (they exclude each other)")
 
@@ -642,8 +709,9 @@ def _check_keys(node: DictConfig, d: Mapping, path: str) -> None:
     unknown = [str(k) for k in d if k not in node]
     if unknown:
         names = ", ".join(f"{path + '.' if path else ''}{k}" for k in unknown)
-        raise ValueError(f"unknown config key(s) {names} at {path or 'the top level'}; "
-                         f"allowed keys: {sorted(node.keys())}")
+        raise ValueError(
+            f"unknown config key(s) {names} at {path or 'the top level'}; allowed keys: {sorted(node.keys())}"
+        )
     for k, v in d.items():
         sub = node._get_node(k)
         full = f"{path}.{k}" if path else str(k)
@@ -651,8 +719,7 @@ def _check_keys(node: DictConfig, d: Mapping, path: str) -> None:
             raise ValueError(f"{full} must be {allowed(OmegaConf.get_type(node), str(k))}, got {v!r}")
         if isinstance(sub, DictConfig) and dataclasses.is_dataclass(OmegaConf.get_type(sub)):
             if not isinstance(v, Mapping):
-                raise ValueError(f"{full} must be a mapping of {OmegaConf.get_type(sub).__name__} fields, "
-                                 f"got {v!r}")
+                raise ValueError(f"{full} must be a mapping of {OmegaConf.get_type(sub).__name__} fields, got {v!r}")
             _check_keys(sub, v, full)
 
 

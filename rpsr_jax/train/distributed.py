@@ -90,7 +90,9 @@ def set_cpu_devices(requested: int | None = None) -> int | None:
             warnings.warn(
                 f"train.cpu_devices={requested} ignored: JAX's devices already exist in this process "
                 f"({len(jax.devices('cpu'))} CPU device(s)); set it before any JAX work, or set "
-                f"{ENV_NUM_CPU_DEVICES} before starting Python", stacklevel=2)
+                f"{ENV_NUM_CPU_DEVICES} before starting Python",
+                stacklevel=2,
+            )
         return None
     n = host_cores() if requested is None else int(requested)
     jax.config.update("jax_num_cpu_devices", n)
@@ -140,15 +142,15 @@ def initialize() -> bool:
     if coord and not managed and (n is None or pid is None):
         raise ValueError(
             f"{ENV_COORDINATOR} is set but {ENV_NUM_PROCESSES} and {ENV_PROCESS_ID} are not both set "
-            "(and no SLURM / Open MPI job supplies them)")
+            "(and no SLURM / Open MPI job supplies them)"
+        )
     if n is not None and pid is not None and not 0 <= pid < n:
         raise ValueError(f"{ENV_PROCESS_ID}={pid} must be in [0, {ENV_NUM_PROCESSES}={n})")
     jax.distributed.initialize(coordinator_address=coord, num_processes=n, process_id=pid)
     return True
 
 
-def process_seeds(num_seeds: int, process_index: int | None = None,
-                  process_count: int | None = None) -> np.ndarray:
+def process_seeds(num_seeds: int, process_index: int | None = None, process_count: int | None = None) -> np.ndarray:
     """The global seed indices owned by one process: a contiguous block.
 
     Blocks are as even as possible (``np.array_split``): with 10 seeds over 4
@@ -160,8 +162,10 @@ def process_seeds(num_seeds: int, process_index: int | None = None,
     i = jax.process_index() if process_index is None else process_index
     n = jax.process_count() if process_count is None else process_count
     if num_seeds < n:
-        raise ValueError(f"seeds={num_seeds} is fewer than the {n} processes of this job: every process needs "
-                         f"at least one seed (use seeds >= {n})")
+        raise ValueError(
+            f"seeds={num_seeds} is fewer than the {n} processes of this job: every process needs "
+            f"at least one seed (use seeds >= {n})"
+        )
     return np.array_split(np.arange(num_seeds), n)[i]
 
 
@@ -184,14 +188,18 @@ def device_count_for(num_seeds: int, available: int, requested: int | None = Non
         if requested > available:
             raise ValueError(f"train.devices={requested} but only {available} device(s) are visible to this process")
         if num_seeds % requested:
-            raise ValueError(f"train.devices={requested} does not divide this process's {num_seeds} seed(s) evenly; "
-                             f"use a divisor of {num_seeds} or leave train.devices unset")
+            raise ValueError(
+                f"train.devices={requested} does not divide this process's {num_seeds} seed(s) evenly; "
+                f"use a divisor of {num_seeds} or leave train.devices unset"
+            )
         return requested
     n = max(d for d in range(1, min(available, num_seeds) + 1) if num_seeds % d == 0)
     if n < available:
         warnings.warn(
             f"{num_seeds} seed(s) split over {n} of {available} devices (the largest count that divides them evenly); "
-            f"use a multiple of {available} seeds to use every device", stacklevel=2)
+            f"use a multiple of {available} seeds to use every device",
+            stacklevel=2,
+        )
     return n
 
 

@@ -186,9 +186,15 @@ def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = T
     memory.release_freed_memory()
     host = lambda devices: sum(d.platform == "cpu" for d in devices)  # noqa: E731
     prep_devices = prep_c.devices if isinstance(prep_c, PrepareOnCPU) else host(mesh.devices.flat)
-    est = memory.Estimate(rss_compiled=memory.resident_bytes(), rss_peak_compiling=memory.peak_resident_bytes(),
-                          prepare=prep_mem, prepare_devices=prep_devices, chunk=memory.ProgramMemory.of(chunk_c),
-                          state=memory.tree_bytes(init_c.out_info), train_devices=host(mesh.devices.flat))
+    est = memory.Estimate(
+        rss_compiled=memory.resident_bytes(),
+        rss_peak_compiling=memory.peak_resident_bytes(),
+        prepare=prep_mem,
+        prepare_devices=prep_devices,
+        chunk=memory.ProgramMemory.of(chunk_c),
+        state=memory.tree_bytes(init_c.out_info),
+        train_devices=host(mesh.devices.flat),
+    )
     return Programs(prep_c, init_c, chunk_c, est, seconds)
 
 
@@ -281,8 +287,12 @@ def dry_run(cfg) -> dict:
     for line in est.lines():
         print(f"  {line}", flush=True)
     print(f"  available to this process: {'unknown' if avail is None else f'{avail / memory.GB:.2f} GB'}", flush=True)
-    return {"compile_seconds": programs.seconds, "memory_estimate_bytes": est.peak,
-            "memory_available_bytes": avail, "memory": dataclasses.asdict(est)}
+    return {
+        "compile_seconds": programs.seconds,
+        "memory_estimate_bytes": est.peak,
+        "memory_available_bytes": avail,
+        "memory": dataclasses.asdict(est),
+    }
 
 
 def train(cfg, run_dir) -> dict:
@@ -336,8 +346,11 @@ def train(cfg, run_dir) -> dict:
         ckpt = Checkpointer(rd.checkpoint_dir, rd.config_hash)
 
     def ckpt_meta() -> dict:  # the checkpoint's metadata, read when it is saved
-        return {"episodes_per_seed": counts, "prepare_seconds": prep_seconds,
-                "elapsed_seconds": elapsed_before + time.time() - t_start}
+        return {
+            "episodes_per_seed": counts,
+            "prepare_seconds": prep_seconds,
+            "elapsed_seconds": elapsed_before + time.time() - t_start,
+        }
 
     if latest is not None:
         target = jax.eval_shape(lambda kp, ka: (lambda pr: (init(ka, pr[0]), pr[1]))(prepare(kp)), k_prep, k_agent)
@@ -447,10 +460,12 @@ def _merge_processes(top, nproc: int, extra: dict) -> dict:
     top.truncate_to({})  # a resumed run: rebuild the merged file from the process files
     for i in range(nproc):
         for s, e in RunDir(top.path / f"process_{i}", top.cfg).read_episodes().items():
-            top.append_episodes(np.full(len(e["return"]), s), e["episode"], e["return"], e["length"],
-                                e["env_steps_at_end"])
-    extra = dict(extra, devices="per process: see process_<i>/summary.json",
-                 process_dirs=[f"process_{i}" for i in range(nproc)])
+            top.append_episodes(
+                np.full(len(e["return"]), s), e["episode"], e["return"], e["length"], e["env_steps_at_end"]
+            )
+    extra = dict(
+        extra, devices="per process: see process_<i>/summary.json", process_dirs=[f"process_{i}" for i in range(nproc)]
+    )
     return top.finalize(extra=extra, print_table=True)
 
 

@@ -40,8 +40,12 @@ class ProgramMemory:
         ma = compiled.memory_analysis()
         if ma is None:  # a backend without the analysis
             return cls(0, 0, 0, 0)
-        return cls(int(ma.temp_size_in_bytes), int(ma.argument_size_in_bytes),
-                   int(ma.output_size_in_bytes), int(ma.generated_code_size_in_bytes))
+        return cls(
+            int(ma.temp_size_in_bytes),
+            int(ma.argument_size_in_bytes),
+            int(ma.output_size_in_bytes),
+            int(ma.generated_code_size_in_bytes),
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,10 +81,14 @@ class Estimate:
 
         out = [f"resident after compiling: {g(self.rss_compiled)} (peak while compiling {g(self.rss_peak_compiling)})"]
         if self.prepare is not None:
-            out.append(f"preparation: {g(self.prepare.temp)} temporaries + {g(self.prepare.output)} outputs "
-                       f"per device x {self.prepare_devices} host devices -> peak {g(self.prepare_peak)}")
-        out.append(f"training: {g(self.chunk.temp)} temporaries per device x {self.train_devices} host devices "
-                   f"+ agent state {g(self.state)} -> peak {g(self.train_peak)}")
+            out.append(
+                f"preparation: {g(self.prepare.temp)} temporaries + {g(self.prepare.output)} outputs "
+                f"per device x {self.prepare_devices} host devices -> peak {g(self.prepare_peak)}"
+            )
+        out.append(
+            f"training: {g(self.chunk.temp)} temporaries per device x {self.train_devices} host devices "
+            f"+ agent state {g(self.state)} -> peak {g(self.train_peak)}"
+        )
         out.append(f"estimated peak: {g(self.peak)}")
         return out
 
@@ -172,8 +180,10 @@ def check(est: Estimate, available: int | None, cfg) -> None:
         return
     hints = []
     if est.prepare is not None and est.prepare_peak >= est.train_peak and hasattr(cfg.algo, "psr"):
-        hints.append(f"algo.psr.block_rows={max(1, int(cfg.algo.psr.block_rows) // 4)} (now "
-                     f"{cfg.algo.psr.block_rows}: fewer rows held at once by the fit)")
+        hints.append(
+            f"algo.psr.block_rows={max(1, int(cfg.algo.psr.block_rows) // 4)} (now "
+            f"{cfg.algo.psr.block_rows}: fewer rows held at once by the fit)"
+        )
     if max(est.prepare_devices, est.train_devices) > 1:
         hints.append("train.cpu_devices=1 (one CPU device: the seeds' buffers one after another)")
     if cfg.seeds > 1:
@@ -182,5 +192,7 @@ def check(est: Estimate, available: int | None, cfg) -> None:
         hints.append(f"algo.dqn.buffer_capacity below {cfg.algo.dqn.buffer_capacity}")
     raise InsufficientMemory(
         f"this run needs about {est.peak / GB:.1f} GB of memory and {available / GB:.1f} GB is available "
-        f"({'; '.join(est.lines())}). Reduce it with: " + "; or ".join(hints)
-        + ". train.memory_check=false skips this check.")
+        f"({'; '.join(est.lines())}). Reduce it with: "
+        + "; or ".join(hints)
+        + ". train.memory_check=false skips this check."
+    )

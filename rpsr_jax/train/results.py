@@ -115,8 +115,7 @@ def check_run_dir(path: str | os.PathLike, cfg: ExperimentConfig) -> None:
         )
     if not (path / CONFIG_JSON).is_file():
         raise RunDirError(
-            f"overwrite=true but {path} does not look like a run directory (no {CONFIG_JSON}); "
-            "refusing to delete it"
+            f"overwrite=true but {path} does not look like a run directory (no {CONFIG_JSON}); refusing to delete it"
         )
 
 
@@ -263,8 +262,7 @@ class RunDir:
         short = {s: (seen.get(s, 0), c) for s, c in counts.items() if seen.get(s, 0) < c}
         if short:
             raise RunDirError(
-                f"{self.episodes_csv} has fewer rows than the checkpoint counts "
-                f"(seed: (rows, checkpoint)) {short}"
+                f"{self.episodes_csv} has fewer rows than the checkpoint counts (seed: (rows, checkpoint)) {short}"
             )
         lines = [",".join(COLUMNS)] + [f"{s},{e},{r!r},{ln},{st}" for s, e, r, ln, st in kept]
         atomic_write_text(self.episodes_csv, "\n".join(lines) + "\n")
@@ -353,7 +351,11 @@ def format_table(summary: Mapping[str, Any]) -> str:
         )
     lines.append("-" * len(head))
     pct = int(round(100 * summary.get("confidence", 0.95)))
-    for name, label in (("best", "best"), ("last25_mean", "last-25 mean"), ("best_running_mean", f"best running mean ({w})")):
+    for name, label in (
+        ("best", "best"),
+        ("last25_mean", "last-25 mean"),
+        ("best_running_mean", f"best running mean ({w})"),
+    ):
         a = summary["across_seeds"][name]
         hw = a["half_width"]
         ci = f"± {_fmt(hw)} ({pct} % CI, n={a['n']})" if hw is not None else f"(n={a['n']}: no CI)"

@@ -23,8 +23,13 @@ from rpsr_jax.envs.rollout import random_episodes
 from rpsr_jax.train import loop
 from rpsr_jax.train.config import from_dict, resolve
 
-DQN = {"learning_starts_episodes": 10, "eps_decay_updates": 5000, "target_sync": 200,
-       "buffer_capacity": 20000, "batch_size": 32}
+DQN = {
+    "learning_starts_episodes": 10,
+    "eps_decay_updates": 5000,
+    "target_sync": 200,
+    "buffer_capacity": 20000,
+    "batch_size": 32,
+}
 
 # algo -> (episodes, factor over the random policy)
 CASES = {
@@ -46,13 +51,17 @@ def random_return():
 @pytest.mark.parametrize("algo", sorted(CASES))
 def test_baseline_learns_cartpole(tmp_path, algo, random_return):
     episodes, factor = CASES[algo]
-    cfg = resolve(from_dict({
-        "env": {"name": "cartpole", "obs_mask": "paper"},
-        "algo": {"name": algo, "dqn": DQN, **({"kframes": {"k": 2}} if algo == "dqn_kframes" else {})},
-        "train": {"episodes": episodes, "chunk_steps": 1000, "checkpoint_every": 100, "progress": False},
-        "seeds": 2,
-        "run_dir": str(tmp_path),
-    }))
+    cfg = resolve(
+        from_dict(
+            {
+                "env": {"name": "cartpole", "obs_mask": "paper"},
+                "algo": {"name": algo, "dqn": DQN, **({"kframes": {"k": 2}} if algo == "dqn_kframes" else {})},
+                "train": {"episodes": episodes, "chunk_steps": 1000, "checkpoint_every": 100, "progress": False},
+                "seeds": 2,
+                "run_dir": str(tmp_path),
+            }
+        )
+    )
     loop.train(cfg, tmp_path)
     with open(tmp_path / "episodes.csv") as f:
         rows = list(csv.DictReader(f))
@@ -60,6 +69,8 @@ def test_baseline_learns_cartpole(tmp_path, algo, random_return):
     assert all(len(r) == episodes for r in per_seed)
     assert per_seed[0] != per_seed[1]
     last = float(np.mean([np.mean(r[-25:]) for r in per_seed]))
-    print(f"{algo}: last-25 mean {last:.1f} (seeds {[round(float(np.mean(r[-25:])), 1) for r in per_seed]}) "
-          f"vs random {random_return:.1f} = {last / random_return:.2f}x (needs {factor}x)")
+    print(
+        f"{algo}: last-25 mean {last:.1f} (seeds {[round(float(np.mean(r[-25:])), 1) for r in per_seed]}) "
+        f"vs random {random_return:.1f} = {last / random_return:.2f}x (needs {factor}x)"
+    )
     assert last >= factor * random_return, (last, random_return)

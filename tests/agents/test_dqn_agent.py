@@ -12,8 +12,10 @@ from rpsr_jax.train.config import from_dict, resolve
 
 SMALL = {
     "seeds": 2,
-    "algo": {"psr": {"explore_episodes": 40, "explore_max_len": 60, "refine": False},
-             "dqn": {"learning_starts_episodes": 5}},
+    "algo": {
+        "psr": {"explore_episodes": 40, "explore_max_len": 60, "refine": False},
+        "dqn": {"learning_starts_episodes": 5},
+    },
     "train": {"chunk_steps": 300, "progress": False},
 }
 
@@ -42,8 +44,9 @@ def test_psr_encoder_embedded_update_is_its_update(prepared):
 def _chunks(setup, cfg, k_agent, enc, n, embed, skip):
     from rpsr_jax.train import algorithms
 
-    agent = dqn_agent.make_agent(setup.venv, setup.spec.encoder, algorithms.agent_hyper(cfg),
-                                 embed_actions=embed, skip_idle_resets=skip)
+    agent = dqn_agent.make_agent(
+        setup.venv, setup.spec.encoder, algorithms.agent_hyper(cfg), embed_actions=embed, skip_idle_resets=skip
+    )
     s = setup._replace(agent=agent)
     state = loop.make_init(s)(k_agent, enc)
     chunk = loop.make_chunk(s, cfg.train.chunk_steps)

@@ -17,8 +17,16 @@ from rpsr_jax.train import loop
 from rpsr_jax.train.config import from_dict, resolve
 
 HP = AgentHyper(
-    hidden=(16, 8), lr=1e-3, gamma=0.99, eps_min=0.1, eps_decay_updates=100, batch_size=4,
-    buffer_capacity=64, target_sync=10, learning_starts_episodes=1, replay_ratio=1,
+    hidden=(16, 8),
+    lr=1e-3,
+    gamma=0.99,
+    eps_min=0.1,
+    eps_decay_updates=100,
+    batch_size=4,
+    buffer_capacity=64,
+    target_sync=10,
+    learning_starts_episodes=1,
+    replay_ratio=1,
 )
 
 
@@ -76,8 +84,12 @@ def _random_seq(key, length, d=3, start_at=()):
     x = jax.random.normal(k1, (length, d))
     start = jnp.zeros((length,)).at[jnp.asarray(start_at, jnp.int32)].set(1.0) if start_at else jnp.zeros((length,))
     return drqn.SeqStep(
-        x=x, a=jax.random.randint(k2, (length,), 0, 2), r=jax.random.normal(k3, (length,)),
-        x_next=jnp.roll(x, -1, axis=0), terminal=jnp.zeros((length,)), start=start,
+        x=x,
+        a=jax.random.randint(k2, (length,), 0, 2),
+        r=jax.random.normal(k3, (length,)),
+        x_next=jnp.roll(x, -1, axis=0),
+        terminal=jnp.zeros((length,)),
+        start=start,
     )
 
 
@@ -110,7 +122,8 @@ def test_burn_in_warms_the_carry_and_zero_start_does_not():
     tail_s = jax.tree.map(lambda v: v[4:], seq_s)
     np.testing.assert_allclose(
         drqn.sequence_loss(net.apply, params, target, seq_s, burn_in=4, **kw),
-        drqn.sequence_loss(net.apply, params, target, tail_s, burn_in=0, **kw), rtol=1e-5,
+        drqn.sequence_loss(net.apply, params, target, tail_s, burn_in=0, **kw),
+        rtol=1e-5,
     )
     # No gradient flows into the burn-in inputs.
     g = jax.grad(lambda xs: drqn.sequence_loss(net.apply, params, target, seq._replace(x=xs), burn_in=4, **kw))(seq.x)
@@ -164,8 +177,13 @@ LEARN = {
     "env": {"name": "cartpole", "obs_mask": "paper"},
     "algo": {
         "name": "drqn",
-        "dqn": {"learning_starts_episodes": 10, "eps_decay_updates": 5000, "target_sync": 200,
-                "buffer_capacity": 20000, "batch_size": 32},
+        "dqn": {
+            "learning_starts_episodes": 10,
+            "eps_decay_updates": 5000,
+            "target_sync": 200,
+            "buffer_capacity": 20000,
+            "batch_size": 32,
+        },
     },
     "train": {"episodes": 150, "chunk_steps": 1000, "checkpoint_every": 100, "progress": False},
     "seeds": 2,

@@ -44,10 +44,11 @@ def test_observations_are_the_filter_states(fitted):
     s = both.reset(jax.random.key(3))
     assert isinstance(s.pipeline_state, PSRPipelineState)
     s1 = jax.jit(both.step)(s, jnp.int32(1))
-    np.testing.assert_array_equal(s1.obs[CFG.p:], s1.pipeline_state.obs)
-    np.testing.assert_array_equal(s1.obs[:CFG.p], s1.pipeline_state.q)
-    np.testing.assert_allclose(s1.obs[:CFG.p], psr.update(model, s.obs[:CFG.p], env.control(1),
-                                                          s1.pipeline_state.obs), rtol=1e-6)
+    np.testing.assert_array_equal(s1.obs[CFG.p :], s1.pipeline_state.obs)
+    np.testing.assert_array_equal(s1.obs[: CFG.p], s1.pipeline_state.q)
+    np.testing.assert_allclose(
+        s1.obs[: CFG.p], psr.update(model, s.obs[: CFG.p], env.control(1), s1.pipeline_state.obs), rtol=1e-6
+    )
     with pytest.raises(ValueError, match="PSREnv: the env observes 4 values, the model was fitted on 2"):
         PSREnv(envs.make("cartpole", obs_mask="full"), model)
 
@@ -56,9 +57,18 @@ def test_project_dqn_trains_on_filter_states(fitted):
     env, model = fitted
     num_envs = 4
     venv = VectorEnv(PSREnv(env, model), num_envs)
-    hp = dqn_agent.AgentHyper(hidden=(16,), lr=1e-3, gamma=0.99, eps_min=0.1, eps_decay_updates=200,
-                              batch_size=16, buffer_capacity=2000, target_sync=50,
-                              learning_starts_episodes=4, replay_ratio=1)
+    hp = dqn_agent.AgentHyper(
+        hidden=(16,),
+        lr=1e-3,
+        gamma=0.99,
+        eps_min=0.1,
+        eps_decay_updates=200,
+        batch_size=16,
+        buffer_capacity=2000,
+        target_sync=50,
+        learning_starts_episodes=4,
+        replay_ratio=1,
+    )
     agent = dqn_agent.make_agent(venv, observation_encoder(), hp)
     state = agent.init(jax.random.key(4), None)
     steps = 300
@@ -69,6 +79,7 @@ def test_project_dqn_trains_on_filter_states(fitted):
             s, m = agent.step(s)
             ps = s.env_state.pipeline_state
             return s, (m.done, s.env_state.obs, ps.q, ps.obs, s.enc_state)
+
         return jax.lax.scan(body, state, None, length=steps)
 
     state, (done, obs, q, raw, enc) = run(state)

@@ -15,8 +15,14 @@ from rpsr_jax.train import algorithms, loop
 from rpsr_jax.train.config import from_dict, resolve
 
 # A small filter: what is tested is the joint training, not the fit.
-PSR_SMALL = {"num_rff": 100, "explore_episodes": 100, "explore_max_len": 40, "past_len": 5, "fut_len": 5,
-             "refine": False}
+PSR_SMALL = {
+    "num_rff": 100,
+    "explore_episodes": 100,
+    "explore_max_len": 40,
+    "past_len": 5,
+    "fut_len": 5,
+    "refine": False,
+}
 
 
 def test_returns_to_go_bootstrap_at_end_and_truncation_not_termination():
@@ -33,10 +39,15 @@ def test_returns_to_go_bootstrap_at_end_and_truncation_not_termination():
 
 @pytest.fixture(scope="module")
 def setup():
-    cfg = resolve(from_dict({
-        "algo": {"name": "rpsp", "psr": PSR_SMALL, "rpsp": {"rollout_len": 8}},
-        "env": {"num_envs": 2}, "seeds": 1,
-    }))
+    cfg = resolve(
+        from_dict(
+            {
+                "algo": {"name": "rpsp", "psr": PSR_SMALL, "rpsp": {"rollout_len": 8}},
+                "env": {"num_envs": 2},
+                "seeds": 1,
+            }
+        )
+    )
     s = loop.build(cfg)
     model, _ = jax.jit(s.spec.prepare)(jax.random.PRNGKey(0))
     return cfg, s, model
@@ -59,7 +70,8 @@ def test_joint_loss_gradient_reaches_the_filter_parameters(setup):
     for weight, name in ((0.0, "policy gradient"), (1.0, "joint")):
         _, jl = rpsp.make_agent(s.venv, hp, rpsp.RPSPHyper(rollout_len=8, pred_weight=weight), fut_len=5)
         (_, aux), (g_pv, g_f) = jax.jit(jax.value_and_grad(jl, argnums=(0, 1), has_aux=True))(
-            before.dqn.params, tp, before.enc_params, seg, before.seg_q)
+            before.dqn.params, tp, before.enc_params, seg, before.seg_q
+        )
         # q0 enters a segment only through an episode start inside it.
         fields = ("W_s2ex", "W_s2oo") + (("q0",) if float(seg.done.sum()) > 0 else ())
         for field in fields:

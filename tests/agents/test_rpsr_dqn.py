@@ -39,10 +39,12 @@ def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
     last25 = [summary["per_seed"][str(s)]["last25_mean"] for s in range(2)]
     mean_last25 = float(np.mean(last25))
     errors = json.loads((tmp_path / "run" / "filter_errors.json").read_text())
-    print(f"\nrandom policy mean return {rand:.2f}; RPSR-DQN last-25 mean per seed {last25} "
-          f"(mean {mean_last25:.1f}, ratio {mean_last25 / rand:.2f}); "
-          f"held-out horizon error before/after refinement {errors['before_refine']['horizon']} / "
-          f"{errors['after_refine']['horizon']}")
+    print(
+        f"\nrandom policy mean return {rand:.2f}; RPSR-DQN last-25 mean per seed {last25} "
+        f"(mean {mean_last25:.1f}, ratio {mean_last25 / rand:.2f}); "
+        f"held-out horizon error before/after refinement {errors['before_refine']['horizon']} / "
+        f"{errors['after_refine']['horizon']}"
+    )
     assert 15 < rand < 35  # the measured random policy, sanity
     assert mean_last25 >= 3 * rand
     # Refinement changed the filter and lowered its held-out horizon error.
@@ -54,7 +56,6 @@ def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
     assert any(not np.array_equal(params[k][0], params[k][1]) for k in enc)
     assert errors["explore_episodes"] == [300, 300]
     assert errors["explore_env_steps"][0] != errors["explore_env_steps"][1]
-
 
 
 def test_refine_config_skips_padding_only_where_seeds_are_mapped(monkeypatch):

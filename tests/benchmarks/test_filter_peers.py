@@ -13,7 +13,6 @@ from benchmarks import filter_peers as peers
 from rpsr_jax import psr
 from rpsr_jax.psr import reference as ref
 from rpsr_jax.psr.filter import filter_scan, filter_update
-
 from tests.psr._helpers import SIZES, fitted_filters, random_feats, random_params
 
 
@@ -58,11 +57,13 @@ def _streams_along_trajectories(f, n=33, t=20):
     state's would collapse to 0). Returns q [n, p] float32, obs [t, n, K_o], act [t, n, K_a]."""
     num = f["obs_feats"].shape[0]
     starts = [(s, t0) for t0 in range(0, f["obs_feats"].shape[1] - t, t) for s in range(num)][:n]
-    traj = [ref.filter_scan_ref(f["params"], _f64(f["q0"]), _f64(f["obs_feats"][s]), _f64(f["act_feats"][s]))
-            for s in range(num)]
+    traj = [
+        ref.filter_scan_ref(f["params"], _f64(f["q0"]), _f64(f["obs_feats"][s]), _f64(f["act_feats"][s]))
+        for s in range(num)
+    ]
     q = np.stack([traj[s][t0] for s, t0 in starts]).astype(np.float32)
-    po = np.stack([np.asarray(f["obs_feats"][s, t0:t0 + t]) for s, t0 in starts], axis=1)
-    pa = np.stack([np.asarray(f["act_feats"][s, t0:t0 + t]) for s, t0 in starts], axis=1)
+    po = np.stack([np.asarray(f["obs_feats"][s, t0 : t0 + t]) for s, t0 in starts], axis=1)
+    pa = np.stack([np.asarray(f["act_feats"][s, t0 : t0 + t]) for s, t0 in starts], axis=1)
     return q, po, pa
 
 
@@ -78,7 +79,8 @@ def test_batched_scan_matches_vmapped_scan(fitted, solver, block):
     fin_ref = jax.vmap(filter_scan, in_axes=(None, 0, 1, 1))(P, q, po, pa)[:, -1]
     assert np.linalg.norm(np.asarray(fin_ref), axis=1).min() > 0.1
     fin = jax.jit(peers.filter_scan_batched, static_argnames=("solver", "block"))(
-        P, q, po, pa, solver=solver, block=block)
+        P, q, po, pa, solver=solver, block=block
+    )
     assert fin.shape == (33, SIZES["p"])
     np.testing.assert_allclose(fin, fin_ref, rtol=1e-4, atol=1e-5)
 
@@ -88,8 +90,7 @@ def test_batched_scan_rejects_bad_block():
     po, pa = random_feats(0, 6, SIZES["k_o"], SIZES["k_a"])
     for bad in (0, -2, 2.5, True):
         with pytest.raises(ValueError, match="block must be"):
-            peers.filter_scan_batched(P, q0[None].repeat(2, 0), po.reshape(3, 2, -1),
-                                    pa.reshape(3, 2, -1), block=bad)
+            peers.filter_scan_batched(P, q0[None].repeat(2, 0), po.reshape(3, 2, -1), pa.reshape(3, 2, -1), block=bad)
 
 
 _SHARDED_SCRIPT = r"""
@@ -129,7 +130,13 @@ def test_sharded_scan_matches_batched_on_4_host_devices(fitted, tmp_path):
     np.savez(path, **arrays)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", _SHARDED_SCRIPT % str(path)], capture_output=True, cwd=root,
-                         text=True, timeout=300, env=env)
+    out = subprocess.run(
+        [sys.executable, "-c", _SHARDED_SCRIPT % str(path)],
+        capture_output=True,
+        cwd=root,
+        text=True,
+        timeout=300,
+        env=env,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert float(out.stdout.split("SHARDED_OK")[1]) > 0.1

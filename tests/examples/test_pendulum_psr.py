@@ -15,8 +15,13 @@ from rpsr_jax import psr
 
 
 def test_pendulum_example_state_carries_the_hidden_velocity():
-    f = pendulum_psr.run(episodes=100, steps=60, test_episodes=30, epochs=5,
-                         config=psr.PSRConfig(p=20, num_rff=500, max_bandwidth_rows=2000))
+    f = pendulum_psr.run(
+        episodes=100,
+        steps=60,
+        test_episodes=30,
+        epochs=5,
+        config=psr.PSRConfig(p=20, num_rff=500, max_bandwidth_rows=2000),
+    )
     for name in ("fitted", "refined"):
         r = f[name]
         assert r["r2_state"] >= 0.9, (name, r)

@@ -15,8 +15,9 @@ def train(cfg, run_dir):
     rd = RunDir.create(run_dir, cfg)
     n = cfg.train.episodes
     for s in range(cfg.seeds):
-        rd.append_episodes(np.full(n, s), np.arange(n), np.arange(n, dtype=float) + s,
-                           np.full(n, 10), 10 * np.arange(1, n + 1))
+        rd.append_episodes(
+            np.full(n, s), np.arange(n), np.arange(n, dtype=float) + s, np.full(n, 10), 10 * np.arange(1, n + 1)
+        )
     (rd.path / "fake_train_called.json").write_text(json.dumps({"run_dir": str(run_dir), "seeds": cfg.seeds}))
     return rd.finalize()
 

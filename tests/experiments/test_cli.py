@@ -95,8 +95,10 @@ def test_yaml_holds_no_option_values():
         ("env.obs_mask=half", "env.obs_mask must be one of"),
         ("+algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr at algo.dqn; allowed keys: ['batch_size'"),
         ("algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr"),
-        ("env=pong", "env must be one of ['cartpole', 'reacher', 'swimmer'] (the options of the config group env), "
-                     "got 'pong'"),
+        (
+            "env=pong",
+            "env must be one of ['cartpole', 'reacher', 'swimmer'] (the options of the config group env), got 'pong'",
+        ),
         ("env.name=pong", "env.name must be one of ['cartpole', 'swimmer', 'reacher'], got 'pong'"),
         ("algo=ppo", "algo must be one of ['dqn_1frame', 'dqn_full', 'dqn_kframes', 'drqn', 'rpsp', 'rpsr_dqn']"),
         ("algo.name=drqn", "algo.name must be 'rpsr_dqn', the algorithm selected"),
@@ -156,8 +158,9 @@ def test_refuses_existing_run_dir_unless_overwrite(tmp_path):
 
 
 def test_default_run_dir_and_overrides_reach_the_config(tmp_path):
-    r = cli(["env=reacher", "seeds=2", "train.episodes=5", "algo.dqn.lr=3e-4", "algo.dqn.hidden=[8,4]"],
-            tmp_path, fake=True)
+    r = cli(
+        ["env=reacher", "seeds=2", "train.episodes=5", "algo.dqn.lr=3e-4", "algo.dqn.hidden=[8,4]"], tmp_path, fake=True
+    )
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]  # no outputs/, .hydra, logs
     (run,) = list((tmp_path / "runs").iterdir())
@@ -184,8 +187,7 @@ def test_multirun_one_subdir_per_job(tmp_path):
 
 
 def test_multirun_under_explicit_run_dir(tmp_path):
-    r = cli(["--multirun", "run_dir=sweep", "env=cartpole,reacher", "train.episodes=2", "seeds=1"],
-            tmp_path, fake=True)
+    r = cli(["--multirun", "run_dir=sweep", "env=cartpole,reacher", "train.episodes=2", "seeds=1"], tmp_path, fake=True)
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in (tmp_path / "sweep").iterdir() if p.is_dir())
     assert names == ["0-cartpole-rpsr_dqn", "1-reacher-rpsr_dqn"]
@@ -250,10 +252,18 @@ def test_real_multirun_two_values(tmp_path):
 def test_real_mjx_run_checkpoints_and_resumes(tmp_path):
     # An MJX task through the whole CLI: its state (MJX data, zero-size contact
     # arrays included) is checkpointed and restored by a resume.
-    args = DQN1 + [a for a in TINY if not a.startswith(("train.episodes", "train.chunk_steps"))] + [
-        "env=reacher", "env.num_envs=2", "train.episodes=2", "train.chunk_steps=25",
-        "train.checkpoint_every=1", "run_dir=run",
-    ]
+    args = (
+        DQN1
+        + [a for a in TINY if not a.startswith(("train.episodes", "train.chunk_steps"))]
+        + [
+            "env=reacher",
+            "env.num_envs=2",
+            "train.episodes=2",
+            "train.chunk_steps=25",
+            "train.checkpoint_every=1",
+            "run_dir=run",
+        ]
+    )
     r = cli(args, tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     before = check_complete(tmp_path / "run", 2, 2)

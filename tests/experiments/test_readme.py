@@ -11,8 +11,13 @@ README = (ROOT / "README.md").read_text()
 
 
 def test_results_summary_is_current():
-    out = subprocess.run([sys.executable, str(ROOT / "results" / "make_summary.py"), "--check"],
-                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "results" / "make_summary.py"), "--check"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stdout + out.stderr
 
 

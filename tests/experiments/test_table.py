@@ -26,9 +26,16 @@ def make_run(path, env, algo, returns_per_seed, steps_per_episode=10, seed=0, ex
     """Writes a run dir; returns_per_seed: list of lists (seed index -> returns)."""
     path = Path(path)
     path.mkdir(parents=True)
-    cfg = {"env": {"name": env, "max_steps": 200}, "algo": {"name": algo, "dqn": {"lr": 1e-3}},
-           "train": {"episodes": 100, "progress": False}, "seeds": len(returns_per_seed), "seed": seed,
-           "run_dir": str(path), "resume": False, "overwrite": False}
+    cfg = {
+        "env": {"name": env, "max_steps": 200},
+        "algo": {"name": algo, "dqn": {"lr": 1e-3}},
+        "train": {"episodes": 100, "progress": False},
+        "seeds": len(returns_per_seed),
+        "seed": seed,
+        "run_dir": str(path),
+        "resume": False,
+        "overwrite": False,
+    }
     if extra:
         cfg["algo"]["dqn"].update(extra)
     (path / "config.json").write_text(json.dumps({"config_hash": f"{env}-{algo}-{seed}-{extra}", "config": cfg}))
@@ -76,12 +83,15 @@ def test_table_cells_match_hand_computed_mean_and_ci(tmp_path):
 
 
 def test_markdown_and_latex_tables_have_rows_columns_and_paper_numbers(tmp_path):
-    groups, _ = groups_of(tmp_path, {
-        "r": ("cartpole", "rpsr_dqn", [const(190), const(194)]),
-        "k": ("cartpole", "dqn_kframes", [const(100), const(110)]),
-        "x": ("cartpole", "my_algo", [const(1), const(3)]),
-        "d": ("reacher", "drqn", [const(-10), const(-12)]),
-    })
+    groups, _ = groups_of(
+        tmp_path,
+        {
+            "r": ("cartpole", "rpsr_dqn", [const(190), const(194)]),
+            "k": ("cartpole", "dqn_kframes", [const(100), const(110)]),
+            "x": ("cartpole", "my_algo", [const(1), const(3)]),
+            "d": ("reacher", "drqn", [const(-10), const(-12)]),
+        },
+    )
     t = compare.metric_table(groups, "last25_mean")
     md = compare.render_markdown(t, "last25_mean")
     rows = [ln for ln in md.splitlines() if ln.startswith("| ") and not ln.startswith("| algorithm")]
@@ -138,14 +148,17 @@ def test_claims_clearly_better_clearly_worse_and_inconclusive(tmp_path):
     # episode 1; DRQN ramps 0 -> 150 over 30 episodes, then stays (reaches 144 late, ends equal);
     # DQN-1frame is far worse; DQN-kframes clearly better; RPSP has one seed; swimmer has no DRQN.
     ramp = [list(np.r_[np.linspace(0, 150, 30), np.full(30, 150.0)] + rng.normal(0, 1, 60)) for _ in range(3)]
-    groups, _ = groups_of(tmp_path, {
-        "r": ("cartpole", "rpsr_dqn", noisy(150, 3, rng, 60)),
-        "d": ("cartpole", "drqn", ramp),
-        "f": ("cartpole", "dqn_1frame", noisy(20, 3, rng, 60)),
-        "k": ("cartpole", "dqn_kframes", noisy(160, 3, rng, 60)),
-        "p": ("cartpole", "rpsp", noisy(10, 1, rng, 60)),
-        "rs": ("swimmer", "rpsr_dqn", noisy(30, 3, rng)),
-    })
+    groups, _ = groups_of(
+        tmp_path,
+        {
+            "r": ("cartpole", "rpsr_dqn", noisy(150, 3, rng, 60)),
+            "d": ("cartpole", "drqn", ramp),
+            "f": ("cartpole", "dqn_1frame", noisy(20, 3, rng, 60)),
+            "k": ("cartpole", "dqn_kframes", noisy(160, 3, rng, 60)),
+            "p": ("cartpole", "rpsp", noisy(10, 1, rng, 60)),
+            "rs": ("swimmer", "rpsr_dqn", noisy(30, 3, rng)),
+        },
+    )
     res = compare.compare(groups)
     v = verdicts(res["claims"])
     assert v == {1: "holds", 2: "holds", 3: "holds", 4: "inconclusive", 5: "does not hold"}
@@ -163,10 +176,13 @@ def test_claims_clearly_better_clearly_worse_and_inconclusive(tmp_path):
 
 def test_claim2_fails_when_rpsr_is_clearly_lower(tmp_path):
     rng = np.random.default_rng(1)
-    groups, _ = groups_of(tmp_path, {
-        "r": ("cartpole", "rpsr_dqn", noisy(50, 3, rng)),
-        "d": ("cartpole", "drqn", noisy(150, 3, rng)),
-    })
+    groups, _ = groups_of(
+        tmp_path,
+        {
+            "r": ("cartpole", "rpsr_dqn", noisy(50, 3, rng)),
+            "d": ("cartpole", "drqn", noisy(150, 3, rng)),
+        },
+    )
     v = verdicts(compare.compare(groups)["claims"])
     assert v[2] == "does not hold" and v[1] == "does not hold"
 
@@ -179,10 +195,13 @@ def test_learning_speed_threshold_and_censoring(tmp_path):
     # rpsr seed 0: 0 for 10 episodes then 100 -> running mean (window 5) >= 90 first at
     # episode 15 (mean of episodes 11..15 = 100 >= 90; at 14: (0 + 4*100)/5 = 80).
     fast = const(0, 10) + const(100, 30)
-    groups, _ = groups_of(tmp_path, {
-        "r": ("cartpole", "rpsr_dqn", [fast, fast]),
-        "d": ("cartpole", "drqn", [const(50, 40), const(0, 10) + const(100, 30)]),
-    })
+    groups, _ = groups_of(
+        tmp_path,
+        {
+            "r": ("cartpole", "rpsr_dqn", [fast, fast]),
+            "d": ("cartpole", "drqn", [const(50, 40), const(0, 10) + const(100, 30)]),
+        },
+    )
     th = compare.task_thresholds(groups, 0.9)
     assert th["cartpole"]["target"] == pytest.approx(100) and th["cartpole"]["threshold"] == pytest.approx(90)
     sp = compare.learning_speed(groups, th, window=5)["cartpole"]
@@ -205,10 +224,13 @@ def test_learning_speed_threshold_and_censoring(tmp_path):
 
 def test_claim1_inconclusive_when_rpsr_seeds_are_censored(tmp_path):
     # RPSR seed 1 never reaches the threshold: its lower bound could flatter the claim.
-    groups, _ = groups_of(tmp_path, {
-        "r": ("cartpole", "rpsr_dqn", [const(100, 12), const(100, 12), const(10, 12)]),
-        "d": ("cartpole", "drqn", [const(0, 11) + const(100, 30)] * 2 + [const(0, 10) + const(100, 31)]),
-    })
+    groups, _ = groups_of(
+        tmp_path,
+        {
+            "r": ("cartpole", "rpsr_dqn", [const(100, 12), const(100, 12), const(10, 12)]),
+            "d": ("cartpole", "drqn", [const(0, 11) + const(100, 30)] * 2 + [const(0, 10) + const(100, 31)]),
+        },
+    )
     res = compare.compare(groups, window=5)
     c1 = next(c for c in res["claims"] if c["claim"] == 1)
     assert res["learning_speed"]["per_task"]["cartpole"]["rpsr_dqn"]["n_censored"] == 1
@@ -220,8 +242,9 @@ def test_claim1_inconclusive_when_rpsr_seeds_are_censored(tmp_path):
 
 def test_two_run_dirs_of_same_env_algo_pool_their_seeds(tmp_path):
     make_run(tmp_path / "sweep" / "0-cartpole-rpsr_dqn", "cartpole", "rpsr_dqn", [const(10), const(20)], seed=0)
-    make_run(tmp_path / "sweep" / "1-cartpole-rpsr_dqn", "cartpole", "rpsr_dqn", [const(30)], seed=5,
-             extra={"lr": 3e-4})
+    make_run(
+        tmp_path / "sweep" / "1-cartpole-rpsr_dqn", "cartpole", "rpsr_dqn", [const(30)], seed=5, extra={"lr": 3e-4}
+    )
     dirs = table.find_run_dirs([str(tmp_path / "sweep")])
     assert len(dirs) == 2
     groups, warnings = table.load_groups(dirs)
@@ -234,22 +257,43 @@ def test_two_run_dirs_of_same_env_algo_pool_their_seeds(tmp_path):
 
 
 def run_cli(args, cwd):
-    return subprocess.run([sys.executable, "-m", "experiments.table", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True, timeout=120,
-                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.table", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+    )
 
 
 def test_cli_writes_all_outputs(tmp_path):
     rng = np.random.default_rng(2)
-    for i, (env, algo, lvl) in enumerate([("cartpole", "rpsr_dqn", 190), ("cartpole", "drqn", 150),
-                                          ("swimmer", "rpsr_dqn", 30), ("swimmer", "dqn_1frame", 20)]):
+    for i, (env, algo, lvl) in enumerate(
+        [
+            ("cartpole", "rpsr_dqn", 190),
+            ("cartpole", "drqn", 150),
+            ("swimmer", "rpsr_dqn", 30),
+            ("swimmer", "dqn_1frame", 20),
+        ]
+    ):
         make_run(tmp_path / "runs" / f"{i}-{env}-{algo}", env, algo, noisy(lvl, 2, rng))
     out = tmp_path / "res"
     p = run_cli(["runs", "--out", out, "--window", "10", "--target", "swimmer=40"], tmp_path)
     assert p.returncode == 0, p.stderr
-    for name in ("table1.md", "table2.md", "table1.tex", "table2.tex", "claims.md", "speed.md", "comparison.json",
-                 "curves_cartpole_episodes.png", "curves_cartpole_steps.png",
-                 "curves_swimmer_episodes.png", "curves_swimmer_steps.png"):
+    for name in (
+        "table1.md",
+        "table2.md",
+        "table1.tex",
+        "table2.tex",
+        "claims.md",
+        "speed.md",
+        "comparison.json",
+        "curves_cartpole_episodes.png",
+        "curves_cartpole_steps.png",
+        "curves_swimmer_episodes.png",
+        "curves_swimmer_steps.png",
+    ):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert (out / "curves_cartpole_steps.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (out / "curves_reacher_episodes.png").exists()
@@ -258,8 +302,7 @@ def test_cli_writes_all_outputs(tmp_path):
     assert data["tasks"] == ["cartpole", "swimmer"]
     assert data["learning_speed"]["thresholds"]["swimmer"]["target"] == 40
     assert data["table2_last25_mean"]["cartpole"]["rpsr_dqn"]["n"] == 2
-    assert (out / "table2.md").read_text() == compare.render_markdown(
-        data["table2_last25_mean"], "last25_mean")
+    assert (out / "table2.md").read_text() == compare.render_markdown(data["table2_last25_mean"], "last25_mean")
 
 
 def test_cli_errors_on_dir_without_runs(tmp_path):
@@ -285,6 +328,19 @@ def test_episodes_option_cuts_every_seed_to_one_budget(tmp_path):
     assert best_full == pytest.approx((100 + 12) / 2)
     assert best_cut == pytest.approx((10 + 12) / 2)  # episodes 20.. of seed 0 dropped
     assert any("fewer than --episodes=20" in w and "fewest 15" in w for w in warnings)
-    out = subprocess.run([sys.executable, "-m", "experiments.table", str(tmp_path / "a"), "--episodes", "0",
-                          "--out", str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.table",
+            str(tmp_path / "a"),
+            "--episodes",
+            "0",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode != 0 and "--episodes must be >= 1" in out.stderr

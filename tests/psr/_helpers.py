@@ -1,14 +1,13 @@
 """Shared generators for the psr tests."""
 
-import numpy as np
 import jax.numpy as jnp
+import numpy as np
 
 from rpsr_jax.psr import FilterParams
 from rpsr_jax.psr.features import lowertri_index
 
 
-def random_params(seed, p=6, k_o=5, k_a=4, k_fo=7, k_fa=3, k_efo=8, k_efa=9, k_oo=10,
-                  dtype=np.float32):
+def random_params(seed, p=6, k_o=5, k_a=4, k_fo=7, k_fa=3, k_efo=8, k_efa=9, k_oo=10, dtype=np.float32):
     """Well-conditioned random filter parameters (orthonormal bases, small W's).
 
     For single steps only: scanned, their states collapse to exactly 0 within about ten
@@ -26,8 +25,12 @@ def random_params(seed, p=6, k_o=5, k_a=4, k_fo=7, k_fa=3, k_efo=8, k_efa=9, k_o
     P = FilterParams(
         W_s2ex=rng.normal(size=(p, k_efo * k_efa)) / np.sqrt(p * k_efo),
         W_s2oo=rng.normal(size=(p, k_oo * k_a)) / np.sqrt(p),
-        U_efa=orth(k_a * k_fa, k_efa), U_efo=orth(k_fo * k_o, k_efo), U_oo=u_lt[expand],
-        U_st=orth(k_fo * k_fa, p), reg=0.01)
+        U_efa=orth(k_a * k_fa, k_efa),
+        U_efo=orth(k_fo * k_o, k_efo),
+        U_oo=u_lt[expand],
+        U_st=orth(k_fo * k_fa, p),
+        reg=0.01,
+    )
     P = P._replace(**{f: jnp.asarray(getattr(P, f), dtype) for f in P._fields[:6]})
     q0 = jnp.asarray(rng.normal(size=p) / np.sqrt(p), dtype)
     return P, q0
@@ -99,6 +102,7 @@ def fitted_filters(num_keys, t=200, num_streams=4):
     (step 0 conditions on a_0 = 0, as an episode starts).
     """
     import jax
+
     from rpsr_jax import psr
     from rpsr_jax.psr.filter import act_features, obs_features
     from rpsr_jax.psr.regression import fit_jit as fit  # the 2SR alone: the filters are what is tested
@@ -106,8 +110,12 @@ def fitted_filters(num_keys, t=200, num_streams=4):
     cfg = psr.PSRConfig(**SIZES_CONFIG, max_bandwidth_rows=2000, max_windows=6000)
     obs, act, lengths, _ = linear_gaussian(0, 120, 60)
     o_te, a_te, _, _ = linear_gaussian(99, num_streams, t, min_len=t)
-    feats = jax.jit(lambda m, o, a: (jax.vmap(jax.vmap(lambda x: obs_features(m, x)))(o),
-                                     jax.vmap(jax.vmap(lambda x: act_features(m, x)))(a)))
+    feats = jax.jit(
+        lambda m, o, a: (
+            jax.vmap(jax.vmap(lambda x: obs_features(m, x)))(o),
+            jax.vmap(jax.vmap(lambda x: act_features(m, x)))(a),
+        )
+    )
     out = []
     for k in range(num_keys):
         m = fit(jax.random.key(k), obs, act, lengths, cfg)

@@ -12,8 +12,21 @@ from rpsr_jax import psr
 from rpsr_jax.psr import bptt, readout, regression
 from tests.psr._helpers import linear_gaussian
 
-SMALL = psr.PSRConfig(p=4, K_h=5, K_o=6, K_a=3, K_fo=7, K_fa=2, K_efo=8, K_efa=5, K_oo=9,
-                      num_rff=40, max_bandwidth_rows=300, past_len=3, fut_len=2)
+SMALL = psr.PSRConfig(
+    p=4,
+    K_h=5,
+    K_o=6,
+    K_a=3,
+    K_fo=7,
+    K_fa=2,
+    K_efo=8,
+    K_efa=5,
+    K_oo=9,
+    num_rff=40,
+    max_bandwidth_rows=300,
+    past_len=3,
+    fut_len=2,
+)
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +49,7 @@ def test_package_exports_only_the_documented_api():
         assert f"  {name} " in psr.__doc__, f"{name} is not listed in the package docstring"
     # no public name is also a submodule's name
     import pkgutil
+
     modules = {m.name for m in pkgutil.iter_modules(psr.__path__)}
     assert not modules & set(psr.__all__), modules & set(psr.__all__)
     assert callable(psr.refine) and psr.refine.__module__ == "rpsr_jax.psr.api"
@@ -46,14 +60,14 @@ def test_package_exports_only_the_documented_api():
 
 
 def test_help_shows_field_docs():
-    for cls in (psr.RPSRModel, psr.FilterParams, psr.FeatureMap, psr.FilterOutput, psr.RefineHistory,
-                psr.Trainable):
+    for cls in (psr.RPSRModel, psr.FilterParams, psr.FeatureMap, psr.FilterOutput, psr.RefineHistory, psr.Trainable):
         for f in cls._fields:
             doc = getattr(cls, f).__doc__
             assert doc and not doc.startswith("Alias for field"), (cls.__name__, f)
             assert "[" in doc or doc.startswith(("FeatureMap", "FilterParams")), (cls.__name__, f, doc)  # a shape
     for cls in (psr.PSRConfig, psr.RefineConfig):
         import dataclasses
+
         for f in dataclasses.fields(cls):
             assert f"  {f.name}: " in cls.__doc__, (cls.__name__, f.name)
 
@@ -109,7 +123,9 @@ def test_nan_padding_past_the_episodes_is_ignored(small):
 
 def test_other_functions_check_against_the_model(small):
     m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
-    with pytest.raises(ValueError, match=r"filter_episodes: obs has d_o = 2 values per step, the model was fitted on 1"):
+    with pytest.raises(
+        ValueError, match=r"filter_episodes: obs has d_o = 2 values per step, the model was fitted on 1"
+    ):
         psr.filter_episodes(m, np.concatenate([obs, obs], -1), act, lengths)
     with pytest.raises(ValueError, match=r"refine: needs more than RefineConfig.num_val=10"):
         psr.refine(m, obs[:10], act[:10], lengths[:10])
@@ -143,17 +159,20 @@ def test_filter_episodes_states_are_init_then_update_and_predictions_predict(sma
         q = psr.update(m, q, jnp.asarray(act[i, t]), jnp.asarray(obs[i, t]))
         np.testing.assert_allclose(out.states[i, t], q, rtol=1e-3, atol=1e-4)
         # the prediction of o_t made at t - 1 from the next action
-        want = psr.predict(m, out.states[i, t - 1], jnp.asarray(act[i, t:t + 1]))[0]
+        want = psr.predict(m, out.states[i, t - 1], jnp.asarray(act[i, t : t + 1]))[0]
         np.testing.assert_allclose(out.predictions[i, t - 1], want, rtol=1e-4, atol=1e-5)
-    assert np.all(np.asarray(out.states[i, lengths[i]:]) == 0)
-    assert np.all(np.asarray(out.predictions[i, lengths[i] - 1:]) == 0)
+    assert np.all(np.asarray(out.states[i, lengths[i] :]) == 0)
+    assert np.all(np.asarray(out.predictions[i, lengths[i] - 1 :]) == 0)
     # embed_action + update_embedded is update
     e = psr.embed_action(m, jnp.asarray(act[i, 1]))
-    np.testing.assert_array_equal(psr.update_embedded(m, q, e, jnp.asarray(obs[i, 1])),
-                                  psr.update(m, q, jnp.asarray(act[i, 1]), jnp.asarray(obs[i, 1])))
+    np.testing.assert_array_equal(
+        psr.update_embedded(m, q, e, jnp.asarray(obs[i, 1])),
+        psr.update(m, q, jnp.asarray(act[i, 1]), jnp.asarray(obs[i, 1])),
+    )
     # predict over the full horizon is the horizon read-out; shorter horizons pad with the last action
     from rpsr_jax.psr.filter import predict_horizon
-    a_k = jnp.asarray(act[i, 1:1 + 2])
+
+    a_k = jnp.asarray(act[i, 1 : 1 + 2])
     np.testing.assert_allclose(psr.predict(m, q, a_k), predict_horizon(m, q, a_k), rtol=1e-6)
 
 
@@ -187,9 +206,10 @@ def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
     """The refit W_1s is the ridge solution on the filter's own states (NumPy, float64)."""
     m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
     from rpsr_jax.psr.filter import act_features
+
     states, _ = readout.pre_states(m, jnp.asarray(obs), jnp.asarray(act))
     pa = np.asarray(jax.vmap(jax.vmap(lambda a: act_features(m, a)))(jnp.asarray(act)), np.float64)
-    q = np.asarray(states, np.float64)[:, 1:obs.shape[1]]
+    q = np.asarray(states, np.float64)[:, 1 : obs.shape[1]]
     valid = np.arange(1, obs.shape[1])[None] < lengths[:, None]
     x = (q[..., :, None] * pa[:, 1:, None, :]).reshape(*q.shape[:2], -1)[valid]
     y = obs[:, 1:][valid].astype(np.float64)

@@ -55,6 +55,7 @@ N_REFINE = 150
 # RPSR-DQN's learning test, which asserts that refinement lowered the held-out error.
 pytestmark = pytest.mark.slow
 
+
 def _episodes(key, n):
     env = envs.make("cartpole", obs_mask="full")
     ep = random_episodes(env, key, n, 200)
@@ -75,19 +76,25 @@ def cp():
     max_windows = -(-info["num_windows"] // 500) * 500
     cfg = psr.PSRConfig(**{**BASE.__dict__, "max_windows": max_windows})
     info_te = regression.validate_data(obs_te, act_te, len_te, psr.PSRConfig(p=20))
-    print(f"\n[CP] train: {N_TRAIN} random-policy episodes (key 0), mean length "
-          f"{len_tr.mean():.1f}, {info['num_episodes']} usable, {info['num_windows']} windows "
-          f"(max_windows={max_windows}); held-out: {N_TEST} episodes (key 1), "
-          f"{info_te['num_episodes']} usable, {info_te['num_windows']} windows; T={t_max}")
+    print(
+        f"\n[CP] train: {N_TRAIN} random-policy episodes (key 0), mean length "
+        f"{len_tr.mean():.1f}, {info['num_episodes']} usable, {info['num_windows']} windows "
+        f"(max_windows={max_windows}); held-out: {N_TEST} episodes (key 1), "
+        f"{info_te['num_episodes']} usable, {info_te['num_windows']} windows; T={t_max}"
+    )
     # psr.fit is the 2SR followed by the read-out refit (tests/psr/test_api.py); run as the two
     # parts here so that the stage-1 read-out of the 2SR is there to compare with.
     t1 = time.perf_counter()
     model_2sr = jax.block_until_ready(regression.fit_jit(jax.random.key(2), obs_tr, act_tr, len_tr, cfg))
     model = jax.block_until_ready(jax.jit(readout.with_one_step_readout)(model_2sr, obs_tr, act_tr, len_tr, cfg.reg))
-    print(f"[CP] fit (incl. compile) {time.perf_counter() - t1:.1f} s; bandwidths past/obs/act/"
-          f"fo/fa " + " ".join(f"{float(m.bandwidth):.3g}" for m in
-                                (model.past_map, model.obs_map, model.act_map,
-                                 model.fut_obs_map, model.fut_act_map)))
+    print(
+        f"[CP] fit (incl. compile) {time.perf_counter() - t1:.1f} s; bandwidths past/obs/act/"
+        f"fo/fa "
+        + " ".join(
+            f"{float(m.bandwidth):.3g}"
+            for m in (model.past_map, model.obs_map, model.act_map, model.fut_obs_map, model.fut_act_map)
+        )
+    )
     # Refinement on the first N_REFINE usable training episodes (T trimmed to their longest).
     use = np.flatnonzero(len_tr > cfg.past_len + K)[:N_REFINE]
     t_r = int(len_tr[use].max())
@@ -95,13 +102,29 @@ def cp():
     l = jnp.asarray(len_tr[use])
     t1 = time.perf_counter()
     refined, hist = jax.block_until_ready(psr.refine(model, o, a, l, RCFG))
-    print(f"[CP] refine on {len(use)} usable episodes (T={t_r}) (max_epochs={RCFG.max_epochs}, "
-          f"else docs/method.md#refinement): {int(hist.num_epochs)} epochs in {time.perf_counter() - t1:.1f} s "
-          f"(incl. compile), val/episode {float(hist.val_init):.4f} -> {float(hist.best_val):.4f}")
+    print(
+        f"[CP] refine on {len(use)} usable episodes (T={t_r}) (max_epochs={RCFG.max_epochs}, "
+        f"else docs/method.md#refinement): {int(hist.num_epochs)} epochs in {time.perf_counter() - t1:.1f} s "
+        f"(incl. compile), val/episode {float(hist.val_init):.4f} -> {float(hist.best_val):.4f}"
+    )
     print("[CP] refine lr per epoch", np.asarray(hist.lr))
-    d = dict(model=model, model_2sr=model_2sr, refined=refined, cfg=cfg, t0=t0, full_tr=full_tr,
-             full_te=full_te, obs_tr=obs_tr, obs_te=obs_te, act_tr=act_tr, act_te=act_te, len_tr=len_tr,
-             len_te=len_te, q_tr=filter_states(model, obs_tr, act_tr), q_te=filter_states(model, obs_te, act_te))
+    d = dict(
+        model=model,
+        model_2sr=model_2sr,
+        refined=refined,
+        cfg=cfg,
+        t0=t0,
+        full_tr=full_tr,
+        full_te=full_te,
+        obs_tr=obs_tr,
+        obs_te=obs_te,
+        act_tr=act_tr,
+        act_te=act_te,
+        len_tr=len_tr,
+        len_te=len_te,
+        q_tr=filter_states(model, obs_tr, act_tr),
+        q_te=filter_states(model, obs_te, act_te),
+    )
     return d
 
 
@@ -110,13 +133,18 @@ def test_prediction_beats_training_mean(cp):
     q = cp["q_te"]
     n, t_max, _ = o.shape
     from rpsr_jax.psr.filter import predict_horizon, predict_one_step
-    one = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: predict_one_step(m, qq, aa)))(
-        jnp.asarray(q[:, :t_max]), jnp.asarray(a)))
+
+    one = np.asarray(
+        jax.vmap(jax.vmap(lambda qq, aa: predict_one_step(m, qq, aa)))(jnp.asarray(q[:, :t_max]), jnp.asarray(a))
+    )
     tt = np.arange(t_max)[None]
     v1 = (tt < lens[:, None]) & (tt >= 1)  # t = 0 is predicted from q0 alone
     idx = np.arange(t_max - K + 1)[:, None] + np.arange(K)[None]  # [T-K+1, K]
-    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: predict_horizon(m, qq, aa)))(
-        jnp.asarray(q[:, :t_max - K + 1]), jnp.asarray(a[:, idx])))  # [N, T-K+1, K, d_o]
+    hor = np.asarray(
+        jax.vmap(jax.vmap(lambda qq, aa: predict_horizon(m, qq, aa)))(
+            jnp.asarray(q[:, : t_max - K + 1]), jnp.asarray(a[:, idx])
+        )
+    )  # [N, T-K+1, K, d_o]
     th = np.arange(t_max - K + 1)[None]
     vk = (th + K <= lens[:, None]) & (th >= 1)
     mu = cp["obs_tr"][np.arange(t_max)[None] < cp["len_tr"][:, None]].mean(0)
@@ -126,12 +154,18 @@ def test_prediction_beats_training_mean(cp):
     hold1 = err(o[:, :-1], o[:, 1:], v1[:, 1:]).mean()
     tgt = o[:, idx]
     ek, meank, holdk = (err(x, tgt, vk).mean(0) for x in (hor, mu, last))  # per step of the horizon
-    print(f"\n[CP] held-out 1-step MSE: filter {e1:.5f}  train-mean {mean1:.5f}  "
-          f"hold-last {hold1:.5f}  ({int(v1.sum())} steps)")
-    print(f"[CP] held-out {K}-step horizon MSE/step: filter {ek.mean():.5f}  train-mean "
-          f"{meank.mean():.5f}  hold-last {holdk.mean():.5f}  ({int(vk.sum())} windows)")
-    print(f"[CP] held-out MSE at step {K} of the horizon: filter {ek[-1]:.5f}  train-mean "
-          f"{meank[-1]:.5f}  hold-last {holdk[-1]:.5f}")
+    print(
+        f"\n[CP] held-out 1-step MSE: filter {e1:.5f}  train-mean {mean1:.5f}  "
+        f"hold-last {hold1:.5f}  ({int(v1.sum())} steps)"
+    )
+    print(
+        f"[CP] held-out {K}-step horizon MSE/step: filter {ek.mean():.5f}  train-mean "
+        f"{meank.mean():.5f}  hold-last {holdk.mean():.5f}  ({int(vk.sum())} windows)"
+    )
+    print(
+        f"[CP] held-out MSE at step {K} of the horizon: filter {ek[-1]:.5f}  train-mean "
+        f"{meank[-1]:.5f}  hold-last {holdk[-1]:.5f}"
+    )
     assert e1 < mean1, (e1, mean1)
     assert ek.mean() < meank.mean() and ek[-1] < meank[-1], (ek, meank)
 
@@ -141,7 +175,7 @@ def test_state_reads_out_masked_velocities(cp):
         t_max = obs.shape[1]
         tt = np.arange(t_max)[None]
         v = (tt < lens[:, None]) & (tt >= 1)  # t >= 1 so o_{t-1} exists for the reference
-        qs = q[:, 1:t_max + 1][v]  # state after conditioning on o_t
+        qs = q[:, 1 : t_max + 1][v]  # state after conditioning on o_t
         o1 = obs[v]
         o2 = np.concatenate([obs, np.concatenate([obs[:, :1], obs[:, :-1]], 1)], -1)[v]
         return qs, o1, o2, full[..., VEL][v]
@@ -152,8 +186,10 @@ def test_state_reads_out_masked_velocities(cp):
     r2_o = ridge_r2(tr[1], tr[3], te[1], te[3])
     r2_oo = ridge_r2(tr[2], tr[3], te[2], te[3])
     fmt = lambda r: f"x_dot {r[0]:.3f}, theta_dot {r[1]:.3f}"
-    print(f"\n[CP] held-out velocity R^2 ({len(te[0])} steps): from q_t: {fmt(r2_q)}; "
-          f"from o_t: {fmt(r2_o)}; from [o_t, o_t-1] (reference): {fmt(r2_oo)}")
+    print(
+        f"\n[CP] held-out velocity R^2 ({len(te[0])} steps): from q_t: {fmt(r2_q)}; "
+        f"from o_t: {fmt(r2_o)}; from [o_t, o_t-1] (reference): {fmt(r2_oo)}"
+    )
     assert np.all(r2_q > r2_o + 0.2), (r2_q, r2_o)
 
 
@@ -172,9 +208,12 @@ def test_one_step_readout_refit(cp):
     o, a, lens = cp["obs_te"], cp["act_te"], cp["len_te"]
     t_max = o.shape[1]
     mu = cp["obs_tr"][np.arange(t_max)[None] < cp["len_tr"][:, None]].mean(0)
-    models = {"2SR, stage-1 read-out": cp["model_2sr"], "2SR, refit read-out": cp["model"],
-              "refined, stage-1 read-out": cp["refined"]._replace(W_1s=cp["model_2sr"].W_1s),
-              "refined, refit read-out": cp["refined"]}
+    models = {
+        "2SR, stage-1 read-out": cp["model_2sr"],
+        "2SR, refit read-out": cp["model"],
+        "refined, stage-1 read-out": cp["refined"]._replace(W_1s=cp["model_2sr"].W_1s),
+        "refined, refit read-out": cp["refined"],
+    }
     err = {}
     for name, m in models.items():
         out = psr.filter_episodes(m, o, a, lens)
@@ -183,8 +222,10 @@ def test_one_step_readout_refit(cp):
         err[name] = ((np.asarray(out.predictions)[:, :-1][v] - tgt) ** 2).mean()
     hold, mean = ((o[:, :-1][v] - tgt) ** 2).mean(), ((mu - tgt) ** 2).mean()
     for name, e in err.items():
-        print(f"[CP] held-out one-step MSE/value, {name}: {e:.6f} ({e / hold:.2f} x persistence {hold:.6f}; "
-              f"training mean {mean:.5f}; {int(v.sum())} steps)")
+        print(
+            f"[CP] held-out one-step MSE/value, {name}: {e:.6f} ({e / hold:.2f} x persistence {hold:.6f}; "
+            f"training mean {mean:.5f}; {int(v.sum())} steps)"
+        )
     # How well the state after o_t holds o_t itself: the bound on any read-out's one-step error.
     states = {}
     for part in ("tr", "te"):
@@ -195,8 +236,10 @@ def test_one_step_readout_refit(cp):
     w = np.linalg.solve(x.T @ x + 1e-6 * np.eye(x.shape[1]), x.T @ y)
     xt = np.c_[states["te"][0], np.ones(len(states["te"][0]))]
     recon = ((xt @ w - states["te"][1]) ** 2).mean()
-    print(f"[CP] held-out MSE/value of o_t read out from the refined state after o_t: {recon:.5f} "
-          f"({recon / hold:.1f} x persistence's one-step error)")
+    print(
+        f"[CP] held-out MSE/value of o_t read out from the refined state after o_t: {recon:.5f} "
+        f"({recon / hold:.1f} x persistence's one-step error)"
+    )
     assert err["2SR, refit read-out"] < err["2SR, stage-1 read-out"]
     assert err["refined, refit read-out"] < err["refined, stage-1 read-out"]
     assert err["refined, refit read-out"] < mean

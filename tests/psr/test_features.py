@@ -56,12 +56,17 @@ def test_percentile_bandwidth_is_numpys_percentile_of_pairwise_distances(kw):
 
 def _feature_map(d, num_rff=300, k=7, seed=0):
     kv, ku = jax.random.split(jax.random.PRNGKey(seed))
-    return psr.FeatureMap(V=jax.random.normal(kv, (d, num_rff)), U=jax.random.normal(ku, (2 * num_rff, k)) / 20,
-                          bandwidth=jnp.float32(1.0))
+    return psr.FeatureMap(
+        V=jax.random.normal(kv, (d, num_rff)),
+        U=jax.random.normal(ku, (2 * num_rff, k)) / 20,
+        bandwidth=jnp.float32(1.0),
+    )
 
 
-@pytest.mark.parametrize("shape, max_rows", [((37, 11, 3), 50), ((37, 11, 3), 11), ((37, 11, 3), 10_000),
-                                             ((1000, 2), 64), ((5, 4, 6, 3), 30), ((3,), 1)])
+@pytest.mark.parametrize(
+    "shape, max_rows",
+    [((37, 11, 3), 50), ((37, 11, 3), 11), ((37, 11, 3), 10_000), ((1000, 2), 64), ((5, 4, 6, 3), 30), ((3,), 1)],
+)
 def test_apply_features_blocked_gives_apply_features(shape, max_rows):
     fmap = _feature_map(shape[-1])
     x = jax.random.normal(jax.random.PRNGKey(1), shape)
@@ -79,7 +84,6 @@ def test_apply_features_blocked_never_holds_all_random_features():
 
     assert temp(lambda x: F.apply_features(fmap, x)) >= all_feats  # what blocking avoids
     assert temp(lambda x: F.apply_features_blocked(fmap, x, max_rows=2000)) < all_feats / 4
-
 
 
 def _numpy_bandwidth(x, mask, kw):
@@ -107,8 +111,10 @@ def test_masked_order_stats_over_blocks_are_the_whole_arrays(num_blocks):
     vals = np.round(vals * 8) / 8  # ties across blocks
     valid = rng.random((8, 50)) < 0.7
     rows = 8 // num_blocks
-    block = lambda i: (jax.lax.dynamic_slice_in_dim(jnp.asarray(vals), i * rows, rows),  # noqa: E731
-                       jax.lax.dynamic_slice_in_dim(jnp.asarray(valid), i * rows, rows))
+    block = lambda i: (
+        jax.lax.dynamic_slice_in_dim(jnp.asarray(vals), i * rows, rows),  # noqa: E731
+        jax.lax.dynamic_slice_in_dim(jnp.asarray(valid), i * rows, rows),
+    )
     n_valid = int(valid.sum())
     for rank in (0, 5, n_valid // 2, n_valid - 2, n_valid - 1):
         got = np.asarray(jax.jit(lambda r: F.masked_order_stats_blocked(block, num_blocks, r))(jnp.int32(rank)))
@@ -138,8 +144,9 @@ def test_randomized_basis_of_rows_made_in_blocks_is_the_whole_matrixs():
     V = jax.random.normal(jax.random.PRNGKey(5), (5, 60))
     rows = lambda xm: F.rff(V, xm[0]) * xm[1][:, None]  # noqa: E731
     whole = F.randomized_basis(key, rows((x, mask)), 6)
-    blocked = jax.jit(lambda x, m: F.randomized_basis(key, (x, m), 6, rows_fn=rows, block_rows=128,
-                                                      num_rows=F.rows_in_use(m)))(x, mask)
+    blocked = jax.jit(
+        lambda x, m: F.randomized_basis(key, (x, m), 6, rows_fn=rows, block_rows=128, num_rows=F.rows_in_use(m))
+    )(x, mask)
     assert blocked.shape == whole.shape == (120, 6)
     np.testing.assert_allclose(np.asarray(blocked.T @ blocked), np.eye(6), atol=1e-5)
     # the same projector onto the top-6 subspace
@@ -153,8 +160,18 @@ def test_fit_feature_map_temporaries_are_set_by_the_block_not_the_data():
     mask = jnp.ones(20_000, bool)
 
     def temp(block_rows):
-        fn = lambda k, x, m: F.fit_feature_map(k, x, m, 20, num_rff=1000, kw=90.0, max_rows=10_000,  # noqa: E731
-                                               power_iters=2, oversample=20, block_rows=block_rows)
+        fn = lambda k, x, m: F.fit_feature_map(
+            k,
+            x,
+            m,
+            20,
+            num_rff=1000,
+            kw=90.0,
+            max_rows=10_000,  # noqa: E731
+            power_iters=2,
+            oversample=20,
+            block_rows=block_rows,
+        )
         return jax.jit(fn).lower(jax.random.PRNGKey(0), x, mask).compile().memory_analysis().temp_size_in_bytes
 
     all_feats = 20_000 * 2000 * 4

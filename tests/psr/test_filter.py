@@ -9,17 +9,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from jax.experimental import checkify
 
 from rpsr_jax.psr import filter as psr_filter
 from rpsr_jax.psr import reference as ref
-
 from tests.psr._helpers import SIZES, fitted_filters, random_feats, random_params, spd_solve_autodiff
 
 
 class FilterUpdateTest(chex.TestCase):
-
     @chex.variants(with_jit=True, without_jit=True)
     def test_variants_agree_with_reference(self):
         P, q0 = random_params(0, **SIZES)
@@ -38,8 +37,9 @@ class FilterUpdateTest(chex.TestCase):
         po, pa = random_feats(1, 7, SIZES["k_o"], SIZES["k_a"])
         batched = self.variant(jax.vmap(psr_filter.filter_update, in_axes=(None, 0, 0, 0)))(P, q, po, pa)
         for i in range(7):
-            np.testing.assert_allclose(batched[i], psr_filter.filter_update(P, q[i], po[i], pa[i]),
-                                       rtol=1e-4, atol=1e-5)
+            np.testing.assert_allclose(
+                batched[i], psr_filter.filter_update(P, q[i], po[i], pa[i]), rtol=1e-4, atol=1e-5
+            )
 
 
 # Five fitted filters with eight held-out streams each (the fits are the suite's cost).
@@ -142,9 +142,9 @@ def test_float64_scan_vs_reference_subprocess(fitted, tmp_path):
         arrays[f"{k}/q0"] = _f64(f["q0"])
         arrays[f"{k}/obs_feats"] = _f64(f["obs_feats"])
         arrays[f"{k}/act_feats"] = _f64(f["act_feats"])
-        arrays[f"{k}/growth"] = np.array([
-            _perturbation_growth(f["params"], f["q0"], po, pa)[1]
-            for po, pa in zip(f["obs_feats"], f["act_feats"])])
+        arrays[f"{k}/growth"] = np.array(
+            [_perturbation_growth(f["params"], f["q0"], po, pa)[1] for po, pa in zip(f["obs_feats"], f["act_feats"])]
+        )
     path = tmp_path / "fitted.npz"
     np.savez(path, **arrays)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -194,8 +194,9 @@ def test_nonfinite_state_is_reported_with_its_step():
         psr_filter.checkify_filter_scan(P, q0, po_bad, pa)
 
 
-@pytest.mark.parametrize("solve_name,unroll", [("spd_solve", 4), ("spd_solve_sweep", 1), ("spd_solve_sweep", True),
-                                               ("spd_solve_lapack", 1)])
+@pytest.mark.parametrize(
+    "solve_name,unroll", [("spd_solve", 4), ("spd_solve_sweep", 1), ("spd_solve_sweep", True), ("spd_solve_lapack", 1)]
+)
 @pytest.mark.parametrize("n,m", [(5, 0), (12, 3), (20, 1)])
 def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unroll):
     """linalg.spd_solve's, spd_solve_sweep's and spd_solve_lapack's own VJPs against the
@@ -213,15 +214,15 @@ def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unr
         g = c.T @ c + 0.01 * jnp.eye(n, dtype=c.dtype)
         return jnp.sum(w * solve(g, b))
 
-    mine = jax.jit(jax.value_and_grad(lambda c, b: loss(lambda g, r: solve(g, r, unroll), c, b),
-                                      argnums=(0, 1)))(c, b)
+    mine = jax.jit(jax.value_and_grad(lambda c, b: loss(lambda g, r: solve(g, r, unroll), c, b), argnums=(0, 1)))(c, b)
     dense = jax.value_and_grad(lambda c, b: loss(jnp.linalg.solve, c, b), argnums=(0, 1))(c, b)
     np.testing.assert_allclose(mine[0], dense[0], rtol=1e-4)
     for got, want in zip(mine[1], dense[1]):
         np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()))
     # the VJP is used: the jaxpr of the gradient holds no derivative of the factorization loop
-    assert "custom_vjp_call" in str(jax.make_jaxpr(lambda c: solve(c, b[..., None] if m == 0 else b))(
-        c.T @ c + jnp.eye(n)))
+    assert "custom_vjp_call" in str(
+        jax.make_jaxpr(lambda c: solve(c, b[..., None] if m == 0 else b))(c.T @ c + jnp.eye(n))
+    )
 
 
 _X64_GRAD_SCRIPT = r"""
@@ -268,10 +269,14 @@ def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_p
                 continue
             out = {}
             for bptt in (False, True):
+
                 def loss(p, bptt=bptt):
                     return jnp.sum(jnp.sin(psr_filter.filter_scan(p, q0, po, pa, bptt=bptt)))
-                out[bptt] = (jax.jit(lambda p, bptt=bptt: psr_filter.filter_scan(p, q0, po, pa, bptt=bptt))(P),
-                             jax.jit(jax.grad(loss))(P))
+
+                out[bptt] = (
+                    jax.jit(lambda p, bptt=bptt: psr_filter.filter_scan(p, q0, po, pa, bptt=bptt))(P),
+                    jax.jit(jax.grad(loss))(P),
+                )
             got, want = np.asarray(out[True][0]), np.asarray(out[False][0])
             assert np.linalg.norm(want, axis=1).min() > 0.1
             # relative to each state's largest entry, as against the float64 reference above
@@ -326,8 +331,11 @@ def test_spd_solve_sweep_solves_like_cholesky_on_filter_like_matrices():
         r = rng.normal(size=20)
         want = np.linalg.solve(g, r)
         scale = np.abs(want).max()
-        for name, f in (("sweep", linalg.spd_solve_sweep), ("cholesky", linalg.spd_solve),
-                        ("lapack", linalg.spd_solve_lapack)):
+        for name, f in (
+            ("sweep", linalg.spd_solve_sweep),
+            ("cholesky", linalg.spd_solve),
+            ("lapack", linalg.spd_solve_lapack),
+        ):
             got = np.asarray(jax.jit(f)(jnp.asarray(g, jnp.float32), jnp.asarray(r, jnp.float32)), np.float64)
             worst[name] = max(worst[name], np.abs(got - want).max() / scale)
     # float32 solves of matrices with condition numbers up to ~1e4-1e6: all well within 1e-2 of
@@ -360,8 +368,9 @@ def test_spd_solve_lapack_calls_lapack_only_unbatched():
     for i in range(3):
         want = np.linalg.solve(np.asarray(g[i], np.float64), np.asarray(r[i], np.float64))
         np.testing.assert_allclose(got[i], want, rtol=1e-4, atol=1e-5 * np.abs(want).max())
-        np.testing.assert_allclose(np.asarray(jax.jit(linalg.spd_solve_lapack)(g[i], r[i])), want,
-                                   rtol=1e-4, atol=1e-5 * np.abs(want).max())
+        np.testing.assert_allclose(
+            np.asarray(jax.jit(linalg.spd_solve_lapack)(g[i], r[i])), want, rtol=1e-4, atol=1e-5 * np.abs(want).max()
+        )
 
 
 def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
@@ -376,15 +385,20 @@ def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
         return jnp.sum(jnp.sin(psr_filter.filter_scan(p, q0, po, pa, solve=solve)))
 
     grads = {}
-    for name, solve in (("vjp", linalg.spd_solve), ("sweep", linalg.spd_solve_sweep),
-                        ("lapack", linalg.spd_solve_lapack), ("autodiff", spd_solve_autodiff)):
+    for name, solve in (
+        ("vjp", linalg.spd_solve),
+        ("sweep", linalg.spd_solve_sweep),
+        ("lapack", linalg.spd_solve_lapack),
+        ("autodiff", spd_solve_autodiff),
+    ):
         grads[name] = jax.jit(jax.grad(loss), static_argnums=1)(params, solve)
     for name in ("vjp", "sweep", "lapack"):
         for f in ("W_s2ex", "W_s2oo", "U_efa", "U_efo", "U_oo", "U_st"):
             got, want = getattr(grads[name], f), getattr(grads["autodiff"], f)
             assert float(jnp.abs(want).max()) > 0, f
-            np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()),
-                                       err_msg=f"{name} {f}")
+            np.testing.assert_allclose(
+                got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()), err_msg=f"{name} {f}"
+            )
 
 
 def test_spd_solve_lapack_mapped_batches_call_lapack_matrix_by_matrix():

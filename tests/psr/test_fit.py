@@ -1,6 +1,5 @@
 """2SR fit (docs/method.md#features to #two-stage-regression), refinement (#refinement), data validation and model quality."""
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,12 +8,24 @@ import pytest
 from rpsr_jax import psr
 from rpsr_jax.psr import bptt
 from rpsr_jax.psr.regression import validate_data
-
 from tests.psr._helpers import linear_gaussian
 
 CFG = psr.PSRConfig(p=10, max_bandwidth_rows=2000, max_windows=6000)
-SMALL = psr.PSRConfig(p=4, K_h=5, K_o=6, K_a=3, K_fo=7, K_fa=2, K_efo=8, K_efa=5, K_oo=9,
-                      num_rff=40, max_bandwidth_rows=300, past_len=3, fut_len=2)
+SMALL = psr.PSRConfig(
+    p=4,
+    K_h=5,
+    K_o=6,
+    K_a=3,
+    K_fo=7,
+    K_fa=2,
+    K_efo=8,
+    K_efa=5,
+    K_oo=9,
+    num_rff=40,
+    max_bandwidth_rows=300,
+    past_len=3,
+    fut_len=2,
+)
 
 
 def test_config_errors_name_the_field():
@@ -43,7 +54,8 @@ def test_bad_data_raises_before_work():
         validate_data(obs[..., 0], act, lengths, cfg)
     with pytest.raises(ValueError, match="no usable window"):
         validate_data(obs, act, np.full(5, 20, np.int32), cfg)
-    bad = obs.copy(); bad[1, 3, 0] = np.nan
+    bad = obs.copy()
+    bad[1, 3, 0] = np.nan
     with pytest.raises(ValueError, match=r"not finite.*\[1, 3\]"):
         validate_data(bad, act, lengths, cfg)
 
@@ -84,12 +96,10 @@ def lg():
 
 def test_same_key_identical_different_key_differs(lg):
     d = lg
-    again = d["fitj"](jax.random.key(0), d["obs"][d["tr"]], d["act"][d["tr"]],
-                      d["lengths"][d["tr"]], CFG)
+    again = d["fitj"](jax.random.key(0), d["obs"][d["tr"]], d["act"][d["tr"]], d["lengths"][d["tr"]], CFG)
     for a, b in zip(jax.tree.leaves(again), jax.tree.leaves(d["model"])):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    other = d["fitj"](jax.random.key(1), d["obs"][d["tr"]], d["act"][d["tr"]],
-                      d["lengths"][d["tr"]], CFG)
+    other = d["fitj"](jax.random.key(1), d["obs"][d["tr"]], d["act"][d["tr"]], d["lengths"][d["tr"]], CFG)
     assert not np.allclose(other.past_map.V, d["model"].past_map.V)
 
 
@@ -104,8 +114,9 @@ def _eval(model, obs, act, lengths, k=10):
     e1 = ((one - obs) ** 2).sum(-1)[valid1].mean()
     idx = np.arange(t_max - k + 1)[:, None] + np.arange(k)[None]
     starts = np.maximum(np.arange(t_max - k + 1) - 1, 0)  # the window from t is predicted from the state at t - 1
-    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, a: psr.predict(model, qq, a)))(
-        jnp.asarray(q[:, starts]), jnp.asarray(act[:, idx])))
+    hor = np.asarray(
+        jax.vmap(jax.vmap(lambda qq, a: psr.predict(model, qq, a)))(jnp.asarray(q[:, starts]), jnp.asarray(act[:, idx]))
+    )
     validk = (np.arange(t_max - k + 1)[None] + k <= lengths[:, None]) & (np.arange(t_max - k + 1) >= 1)
     ek = ((hor - obs[:, idx]) ** 2).sum((-1, -2))[validk].mean() / k
     return e1, ek, q, valid1, validk, idx
@@ -125,10 +136,8 @@ def test_model_models_linear_gaussian(lg):
     persist1 = ((ote[:, 1:] - ote[:, :-1]) ** 2).sum(-1)[v1[:, 1:]].mean()
     last = np.concatenate([ote[:, :1], ote[:, :-1]], 1)  # o_{t-1} held for o_{t..t+k-1}
     persistk = ((ote[:, idx] - last[:, idx[:, :1]]) ** 2).sum((-1, -2))[vk].mean() / k
-    print(f"\n[LG] held-out 1-step MSE: filter {e1:.5f}  train-mean {mean1:.5f}  "
-          f"hold-last {persist1:.5f}")
-    print(f"[LG] held-out {k}-step MSE/step: filter {ek:.5f}  train-mean {meank:.5f}  "
-          f"hold-last {persistk:.5f}")
+    print(f"\n[LG] held-out 1-step MSE: filter {e1:.5f}  train-mean {mean1:.5f}  hold-last {persist1:.5f}")
+    print(f"[LG] held-out {k}-step MSE/step: filter {ek:.5f}  train-mean {meank:.5f}  hold-last {persistk:.5f}")
     assert e1 < 0.5 * mean1 and ek < 0.5 * meank
     # velocity read-out: ridge from the state after o_t vs from o_t alone
     qq = q[:, :-1][v1[:, :-1]]
@@ -137,7 +146,8 @@ def test_model_models_linear_gaussian(lg):
     e1_tr, _, q_tr, v1_tr, _, _ = _eval(m, obs[tr], act[tr], lengths[tr], k)
 
     def r2(xtr, ytr, xte, yte):
-        xtr = np.c_[xtr, np.ones(len(xtr))]; xte = np.c_[xte, np.ones(len(xte))]
+        xtr = np.c_[xtr, np.ones(len(xtr))]
+        xte = np.c_[xte, np.ones(len(xte))]
         w = np.linalg.solve(xtr.T @ xtr + 1e-3 * np.eye(xtr.shape[1]), xtr.T @ ytr)
         return 1 - ((xte @ w - yte) ** 2).mean() / yte.var()
 
@@ -160,8 +170,10 @@ def test_refinement_lowers_heldout_horizon_loss(lg):
     before, n = bptt.horizon_losses(d["model"], d["obs"][te], d["act"][te], d["lengths"][te])
     after, _ = bptt.horizon_losses(refined, d["obs"][te], d["act"][te], d["lengths"][te])
     b, a_ = float(before.sum() / n.sum()), float(after.sum() / n.sum())
-    print(f"\n[LG] refine: epochs {int(hist.num_epochs)}  val {float(hist.val_init):.4f} -> "
-          f"{float(hist.best_val):.4f}; held-out horizon loss/window {b:.5f} -> {a_:.5f}")
+    print(
+        f"\n[LG] refine: epochs {int(hist.num_epochs)}  val {float(hist.val_init):.4f} -> "
+        f"{float(hist.best_val):.4f}; held-out horizon loss/window {b:.5f} -> {a_:.5f}"
+    )
     print("[LG] refine train loss per epoch", np.round(np.asarray(hist.train_loss), 4))
     assert np.isfinite(a_) and a_ < b
 
@@ -174,8 +186,7 @@ def test_refinement_chunk_changes_only_the_unroll(lg):
     out = {}
     for chunk in (0, 10, 5):
         # chunk 5: RefineConfig's default growth (1.25); chunk 10: growth 2
-        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, chunk=chunk,
-                                growth=1.25 if chunk == 5 else 2.0)
+        rcfg = psr.RefineConfig(max_epochs=5, check_every=5, lr=1e-3, chunk=chunk, growth=1.25 if chunk == 5 else 2.0)
         out[chunk] = psr.refine(d["model"], o, a, l, rcfg)
     m_0, h_0 = out[0]
     # chunked: the same steps, skipped padding
@@ -211,9 +222,9 @@ def test_refine_prepare_features_in_blocks_are_the_whole_maps(lg):
 
 def test_states_upto_skips_only_states_past_n():
     """The chunked unroll's first n states are the full scan's; the rest are the skipped zeros."""
-    from tests.psr._helpers import random_feats, random_params
-    from rpsr_jax.psr.filter import filter_scan
     from rpsr_jax.psr.bptt import states_upto
+    from rpsr_jax.psr.filter import filter_scan
+    from tests.psr._helpers import random_feats, random_params
 
     params, q0 = random_params(3)
     # W_s2ex x 10: random_params' states collapse to exactly 0 within ~10 steps, which
@@ -250,8 +261,8 @@ def test_prefix_steps_grow_from_chunk_and_end_at_t():
 def test_traj_loss_and_grad_prefix_equals_the_full_unroll():
     """The prefix skip gives one full unroll's loss and gradient for every number of valid
     states, at and around the prefix lengths, and zeros for a trajectory with none."""
+    from rpsr_jax.psr.bptt import Trainable, TrajData, prefix_steps, traj_loss_and_grad
     from tests.psr._helpers import random_feats, random_params
-    from rpsr_jax.psr.bptt import TrajData, Trainable, prefix_steps, traj_loss_and_grad
 
     params, q0 = random_params(4)
     params = params._replace(W_s2ex=params.W_s2ex * 10)  # states that do not collapse to 0
@@ -265,22 +276,26 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll():
     model = psr.RPSRModel(**{f: None for f in psr.RPSRModel._fields})._replace(filter=params, q0=q0, W_h=w_h)
     tp = Trainable(W_h=w_h, W_s2ex=params.W_s2ex, W_s2oo=params.W_s2oo, q0=q0)
     assert prefix_steps(t, 5) == (5, 10, 20, 23) and prefix_steps(t, 3, 1.25) == (3, 6, 9, 12, 15, 21, 23)
-    f = {"prefix": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 5)),
-         "full": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 0)),
-         # the prefix lengths of growth 1.25 from chunk 3
-         "prefix-g1.25": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 3, 1.25))}
+    f = {
+        "prefix": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 5)),
+        "full": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 0)),
+        # the prefix lengths of growth 1.25 from chunk 3
+        "prefix-g1.25": jax.jit(lambda d: traj_loss_and_grad(model, tp, d, 3, 1.25)),
+    }
     rtol = 1e-5  # the same per-step products whatever the length
     for n in (0, 1, 2, 4, 5, 6, 7, 10, 11, 12, 13, 16, 17, 20, 21, 22, 23, 24):
-        d = TrajData(obs_feats=po, act_feats=pa, fut_act_feats=fut, targets=tgt,
-                     mask=(jnp.arange(t + 1) < n).astype(jnp.float32))
+        d = TrajData(
+            obs_feats=po, act_feats=pa, fut_act_feats=fut, targets=tgt, mask=(jnp.arange(t + 1) < n).astype(jnp.float32)
+        )
         want_l, want_g = f["full"](d)
         assert (float(want_l) > 0) == (n > 0), n
         for s in ("prefix", "prefix-g1.25"):
             got_l, got_g = f[s](d)
             np.testing.assert_allclose(got_l, want_l, rtol=rtol, err_msg=f"{s} {n}")
             for x, y in zip(jax.tree.leaves(got_g), jax.tree.leaves(want_g)):
-                np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5 * float(jnp.abs(y).max() + 1e-30),
-                                           err_msg=f"{s} {n}")
+                np.testing.assert_allclose(
+                    x, y, rtol=1e-4, atol=1e-5 * float(jnp.abs(y).max() + 1e-30), err_msg=f"{s} {n}"
+                )
         if n == 0:
             assert all(float(jnp.abs(x).max()) == 0 for x in jax.tree.leaves(f["prefix"](d)[1]))
 
@@ -295,4 +310,3 @@ def test_refine_config_rejects_bad_chunk():
     for bad in (-1, 2.5, True):
         with pytest.raises(ValueError, match="RefineConfig.chunk"):
             psr.RefineConfig(chunk=bad)
-

@@ -71,14 +71,15 @@ def sw():
     env = envs.make("swimmer", obs_mask="full")
     # One batch of independent episodes (one compile of the MJX rollout), split into train and held-out.
     full, act, lens = _episodes(env, jax.random.key(0), N_TRAIN + N_TEST)
-    (full_tr, full_te), (act_tr, act_te), (len_tr, len_te) = (
-        (x[:N_TRAIN], x[N_TRAIN:]) for x in (full, act, lens))
+    (full_tr, full_te), (act_tr, act_te), (len_tr, len_te) = ((x[:N_TRAIN], x[N_TRAIN:]) for x in (full, act, lens))
     obs_tr, obs_te = full_tr[..., MASK], full_te[..., MASK]
     info = regression.validate_data(obs_tr, act_tr, len_tr, BASE)
     cfg = psr.PSRConfig(**{**BASE.__dict__, "max_windows": -(-info["num_windows"] // 500) * 500})
-    print(f"\n[SW] exploration {time.perf_counter() - t0:.1f} s (incl. compile): train {N_TRAIN} x {T} "
-          f"(lengths {len_tr.min()}-{len_tr.max()}), {info['num_windows']} windows; held-out "
-          f"{N_TEST} x {T}, other episodes of the same batch")
+    print(
+        f"\n[SW] exploration {time.perf_counter() - t0:.1f} s (incl. compile): train {N_TRAIN} x {T} "
+        f"(lengths {len_tr.min()}-{len_tr.max()}), {info['num_windows']} windows; held-out "
+        f"{N_TEST} x {T}, other episodes of the same batch"
+    )
     t1 = time.perf_counter()
     # psr.fit is the 2SR followed by the read-out refit (tests/psr/test_api.py); run as the two
     # parts here so that the stage-1 read-out of the 2SR is there to compare with.
@@ -88,24 +89,44 @@ def sw():
     t1 = time.perf_counter()
     o, a, l = (jnp.asarray(x[:N_REFINE]) for x in (obs_tr, act_tr, len_tr))
     refined, hist = jax.block_until_ready(psr.refine(model, o, a, l, RCFG))
-    print(f"[SW] refine on {N_REFINE} episodes (max_epochs={RCFG.max_epochs}): {int(hist.num_epochs)} epochs "
-          f"in {time.perf_counter() - t1:.1f} s (incl. compile), val {float(hist.val_init):.4f} -> "
-          f"{float(hist.best_val):.4f}")
-    return dict(model=model, model_2sr=model_2sr, refined=refined, cfg=cfg, t0=t0, full_tr=full_tr, full_te=full_te, obs_tr=obs_tr, obs_te=obs_te,
-                act_tr=act_tr, act_te=act_te, len_tr=len_tr, len_te=len_te,
-                q_tr=filter_states(model, obs_tr, act_tr), q_te=filter_states(model, obs_te, act_te))
+    print(
+        f"[SW] refine on {N_REFINE} episodes (max_epochs={RCFG.max_epochs}): {int(hist.num_epochs)} epochs "
+        f"in {time.perf_counter() - t1:.1f} s (incl. compile), val {float(hist.val_init):.4f} -> "
+        f"{float(hist.best_val):.4f}"
+    )
+    return dict(
+        model=model,
+        model_2sr=model_2sr,
+        refined=refined,
+        cfg=cfg,
+        t0=t0,
+        full_tr=full_tr,
+        full_te=full_te,
+        obs_tr=obs_tr,
+        obs_te=obs_te,
+        act_tr=act_tr,
+        act_te=act_te,
+        len_tr=len_tr,
+        len_te=len_te,
+        q_tr=filter_states(model, obs_tr, act_tr),
+        q_te=filter_states(model, obs_te, act_te),
+    )
 
 
 def _prediction_errors(m, q, o, a, lens, o_train, len_train):
     """Held-out squared errors: 1-step (filter, mean, hold) and per horizon step (filter, mean, hold)."""
     t_max = o.shape[1]
-    one = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: predict_one_step(m, qq, aa)))(
-        jnp.asarray(q[:, :t_max]), jnp.asarray(a)))
+    one = np.asarray(
+        jax.vmap(jax.vmap(lambda qq, aa: predict_one_step(m, qq, aa)))(jnp.asarray(q[:, :t_max]), jnp.asarray(a))
+    )
     tt = np.arange(t_max)[None]
     v1 = (tt < lens[:, None]) & (tt >= 1)
     idx = np.arange(t_max - K + 1)[:, None] + np.arange(K)[None]
-    hor = np.asarray(jax.vmap(jax.vmap(lambda qq, aa: predict_horizon(m, qq, aa)))(
-        jnp.asarray(q[:, :t_max - K + 1]), jnp.asarray(a[:, idx])))
+    hor = np.asarray(
+        jax.vmap(jax.vmap(lambda qq, aa: predict_horizon(m, qq, aa)))(
+            jnp.asarray(q[:, : t_max - K + 1]), jnp.asarray(a[:, idx])
+        )
+    )
     th = np.arange(t_max - K + 1)[None]
     vk = (th + K <= lens[:, None]) & (th >= 1)
     mu = o_train[np.arange(t_max)[None] < len_train[:, None]].mean(0)
@@ -119,16 +140,21 @@ def _prediction_errors(m, q, o, a, lens, o_train, len_train):
 def test_prediction_beats_training_mean(sw):
     o, a, lens = sw["obs_te"], sw["act_te"], sw["len_te"]
     (e1, mean1, hold1), (ek, meank, holdk), n1, nk = _prediction_errors(
-        sw["model"], sw["q_te"], o, a, lens, sw["obs_tr"], sw["len_tr"])
+        sw["model"], sw["q_te"], o, a, lens, sw["obs_tr"], sw["len_tr"]
+    )
     q_ref = filter_states(sw["refined"], o, a)
     (r1, _, _), (rk, _, _), _, _ = _prediction_errors(sw["refined"], q_ref, o, a, lens, sw["obs_tr"], sw["len_tr"])
     (s1, _, _), _, _, _ = _prediction_errors(sw["model_2sr"], sw["q_te"], o, a, lens, sw["obs_tr"], sw["len_tr"])
     stale = sw["refined"]._replace(W_1s=sw["model_2sr"].W_1s)
     (rs1, _, _), _, _, _ = _prediction_errors(stale, q_ref, o, a, lens, sw["obs_tr"], sw["len_tr"])
-    print(f"\n[SW] held-out 1-step MSE: 2SR filter {e1:.5f} (stage-1 read-out {s1:.5f})  refined {r1:.5f} "
-          f"(stage-1 read-out {rs1:.5f})  train-mean {mean1:.5f}  hold-last {hold1:.5f}  ({n1} steps)")
-    print(f"[SW] held-out {K}-step horizon MSE/step: 2SR filter {ek.mean():.5f}  refined {rk.mean():.5f}  "
-          f"train-mean {meank.mean():.5f}  hold-last {holdk.mean():.5f}  ({nk} windows)")
+    print(
+        f"\n[SW] held-out 1-step MSE: 2SR filter {e1:.5f} (stage-1 read-out {s1:.5f})  refined {r1:.5f} "
+        f"(stage-1 read-out {rs1:.5f})  train-mean {mean1:.5f}  hold-last {hold1:.5f}  ({n1} steps)"
+    )
+    print(
+        f"[SW] held-out {K}-step horizon MSE/step: 2SR filter {ek.mean():.5f}  refined {rk.mean():.5f}  "
+        f"train-mean {meank.mean():.5f}  hold-last {holdk.mean():.5f}  ({nk} windows)"
+    )
     p3 = lambda x: np.array2string(x, precision=3)
     print(f"[SW] per horizon step: 2SR {p3(ek)}; refined {p3(rk)}; train-mean {p3(meank)}")
     assert e1 < mean1 and r1 < mean1, (e1, r1, mean1)
@@ -143,15 +169,17 @@ def test_state_reads_out_masked_velocities(sw):
         tt = np.arange(obs.shape[1])[None]
         v = (tt < lens[:, None]) & (tt >= 1)
         o2 = np.concatenate([obs, np.concatenate([obs[:, :1], obs[:, :-1]], 1)], -1)[v]
-        return q[:, 1:obs.shape[1] + 1][v], obs[v], o2, full[..., VEL][v]
+        return q[:, 1 : obs.shape[1] + 1][v], obs[v], o2, full[..., VEL][v]
 
     tr = rows(sw["q_tr"], sw["obs_tr"], sw["full_tr"], sw["len_tr"])
     te = rows(sw["q_te"], sw["obs_te"], sw["full_te"], sw["len_te"])
     r2_q, r2_o, r2_oo = (ridge_r2(tr[i], tr[3], te[i], te[3]) for i in range(3))
     fmt = lambda r: np.array2string(r, precision=3)
-    print(f"\n[SW] held-out R^2 of (v_x, v_y, tip, joint 1, joint 2 velocities), {len(te[0])} steps: "
-          f"from q_t {fmt(r2_q)} (mean {r2_q.mean():.3f}); from o_t {fmt(r2_o)} (mean {r2_o.mean():.3f}); "
-          f"from [o_t, o_t-1] (reference) {fmt(r2_oo)}")
+    print(
+        f"\n[SW] held-out R^2 of (v_x, v_y, tip, joint 1, joint 2 velocities), {len(te[0])} steps: "
+        f"from q_t {fmt(r2_q)} (mean {r2_q.mean():.3f}); from o_t {fmt(r2_o)} (mean {r2_o.mean():.3f}); "
+        f"from [o_t, o_t-1] (reference) {fmt(r2_oo)}"
+    )
     assert np.all(r2_q > r2_o), (r2_q, r2_o)
     assert r2_q.mean() > r2_o.mean() + 0.05, (r2_q, r2_o)
 

@@ -214,8 +214,13 @@ def test_sigkill_right_after_save_leaves_a_complete_checkpoint(tmp_path):
         """
     )
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, timeout=300,
-                          cwd=Path(__file__).resolve().parents[2])
+    proc = subprocess.run(
+        [sys.executable, "-c", script],
+        env=env,
+        capture_output=True,
+        timeout=300,
+        cwd=Path(__file__).resolve().parents[2],
+    )
     assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
     state, step, extra = Checkpointer(tmp_path, "h").restore(make_state())
     assert step == 5 and extra == {"ok": True}

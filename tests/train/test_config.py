@@ -93,8 +93,10 @@ BAD = [
     ({"algo": {"name": "drqn", "drqn": {"seq_len": 0}}}, "algo.drqn.seq_len must be an int >= 1, got 0"),
     ({"algo": {"name": "drqn", "drqn": {"burn_in": -1}}}, "algo.drqn.burn_in must be an int >= 0, got -1"),
     ({"algo": {"name": "drqn", "drqn": {"prev_action": "x"}}}, "algo.drqn.prev_action must be a bool"),
-    ({"algo": {"name": "rpsp", "rpsp": {"rollout_len": 4}}},
-     "algo.rpsp.rollout_len must be >= algo.psr.fut_len (10), got 4"),
+    (
+        {"algo": {"name": "rpsp", "rpsp": {"rollout_len": 4}}},
+        "algo.rpsp.rollout_len must be >= algo.psr.fut_len (10), got 4",
+    ),
     ({"algo": {"name": "rpsp", "rpsp": {"pred_weight": -1}}}, "algo.rpsp.pred_weight must be a finite float >= 0"),
     ({"algo": {"name": "rpsp", "rpsp": {"filter_lr": 0}}}, "algo.rpsp.filter_lr must be a finite float > 0"),
 ]
@@ -199,8 +201,16 @@ def test_resolve_matches_the_hyperparameter_table():
     }
     for env, (p, kw, hidden, lr, eps, bs, episodes, steps) in spec.items():
         c = resolve(from_dict({"env": {"name": env}, "budget": "paper"}))
-        got = (c.algo.psr.p, c.algo.psr.kw, c.algo.dqn.hidden, c.algo.dqn.lr, c.algo.dqn.eps_min,
-               c.algo.dqn.batch_size, c.train.episodes, c.env.max_steps)
+        got = (
+            c.algo.psr.p,
+            c.algo.psr.kw,
+            c.algo.dqn.hidden,
+            c.algo.dqn.lr,
+            c.algo.dqn.eps_min,
+            c.algo.dqn.batch_size,
+            c.train.episodes,
+            c.env.max_steps,
+        )
         assert got == (p, kw, hidden, lr, eps, bs, episodes, steps), env
 
 
@@ -251,8 +261,13 @@ def test_config_hash_is_stable_and_sensitive():
     # Bookkeeping fields are not part of it.
     same = from_dict({"run_dir": "elsewhere", "resume": True, "train": {"progress": False}})
     assert config_hash(same) == config_hash(a)
-    for change in ({"seeds": 5}, {"seed": 1}, {"algo": {"dqn": {"lr": 3e-4}}},
-                   {"env": {"name": "reacher"}}, {"train": {"episodes": 10}}):
+    for change in (
+        {"seeds": 5},
+        {"seed": 1},
+        {"algo": {"dqn": {"lr": 3e-4}}},
+        {"env": {"name": "reacher"}},
+        {"train": {"episodes": 10}},
+    ):
         assert config_hash(from_dict(change)) != config_hash(a), change
 
 
@@ -264,8 +279,10 @@ def test_config_hash_fixed_value():
     # resumes, only compiles or checks memory, and progress bars.
     assert config_hash(ExperimentConfig()) == "174a9886243d5ff6"
     assert config_hash(from_dict({"seeds": 3})) == "a299bbf715677795"
-    assert config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True,
-                                                        "memory_check": False}})) == "a299bbf715677795"
+    assert (
+        config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True, "memory_check": False}}))
+        == "a299bbf715677795"
+    )
 
 
 def test_unknown_task_without_defaults(monkeypatch):
@@ -303,8 +320,14 @@ def test_cpu_budget_shrinks_cartpole_only_and_keeps_explicit_values():
 # -- the algorithm registry and its config groups ------------------------------
 
 # Each algorithm's config holds the DQN settings and its own groups, nothing of another's.
-OWN_GROUPS = {"rpsr_dqn": {"psr"}, "dqn_1frame": set(), "dqn_kframes": {"kframes"}, "dqn_full": set(),
-              "drqn": {"drqn"}, "rpsp": {"psr", "rpsp"}}
+OWN_GROUPS = {
+    "rpsr_dqn": {"psr"},
+    "dqn_1frame": set(),
+    "dqn_kframes": {"kframes"},
+    "dqn_full": set(),
+    "drqn": {"drqn"},
+    "rpsp": {"psr", "rpsp"},
+}
 
 
 def test_registry_lists_every_algorithm_once():

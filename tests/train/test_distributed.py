@@ -19,21 +19,27 @@ import pytest
 
 from rpsr_jax.train import distributed
 from rpsr_jax.train.config import from_dict
-
 from tests.train._procs import kill_mid_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _env(devices=8, **extra):
-    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
-                            XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}", **extra)
+    return dict(
+        os.environ,
+        JAX_PLATFORMS="cpu",
+        PYTHONPATH=str(ROOT),
+        XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+        **extra,
+    )
 
 
 def _rows(run_dir):
     with open(Path(run_dir) / "episodes.csv") as f:
-        return sorted((int(r["seed"]), int(r["episode"]), r["return"], r["length"], r["env_steps_at_end"])
-                                    for r in csv.DictReader(f))
+        return sorted(
+            (int(r["seed"]), int(r["episode"]), r["return"], r["length"], r["env_steps_at_end"])
+            for r in csv.DictReader(f)
+        )
 
 
 # -- pure helpers ------------------------------------------------------------
@@ -118,18 +124,22 @@ _CPU_DEVICES_SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("requested, xla_count, want_set, want_devices", [
-    ("none", None, "cores", "cores"),  # the default: one device per core
-    ("none", 3, None, 3),  # the environment chose: left alone
-    ("2", 3, 2, 2),  # train.cpu_devices wins over the environment
-    ("1", None, 1, 1),
-])
+@pytest.mark.parametrize(
+    "requested, xla_count, want_set, want_devices",
+    [
+        ("none", None, "cores", "cores"),  # the default: one device per core
+        ("none", 3, None, 3),  # the environment chose: left alone
+        ("2", 3, 2, 2),  # train.cpu_devices wins over the environment
+        ("1", None, 1, 1),
+    ],
+)
 def test_set_cpu_devices_in_a_fresh_process(requested, xla_count, want_set, want_devices):
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
     env.pop("JAX_NUM_CPU_DEVICES", None)
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={xla_count}" if xla_count else ""
-    out = subprocess.run([sys.executable, "-c", _CPU_DEVICES_SCRIPT, requested], env=env, capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", _CPU_DEVICES_SCRIPT, requested], env=env, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout.strip().splitlines()[-1])
     cores = distributed.host_cores()
@@ -182,8 +192,14 @@ _SCRIPT = textwrap.dedent("""
 def _sharded_runs(tmp_path, parts):
     script = tmp_path / "s.py"
     script.write_text(_SCRIPT)
-    p = subprocess.run([sys.executable, str(script), str(tmp_path), ",".join(parts)], cwd=ROOT, env=_env(),
-                                          capture_output=True, text=True, timeout=900)
+    p = subprocess.run(
+        [sys.executable, str(script), str(tmp_path), ",".join(parts)],
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     res = json.loads((tmp_path / "res.json").read_text())
     for name, n, episodes, d in (("kframes8", 8, 40, 8), ("rpsr2", 2, 25, 2)):
@@ -224,13 +240,27 @@ def test_sharded_kframes_over_8_devices_equals_unsharded(tmp_path):
 
 
 def _cli(args, env):
-    return subprocess.Popen([sys.executable, "-m", "experiments.run", *args], cwd=ROOT, env=env,
-                                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "experiments.run", *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
-_RESUME_ARGS = ["algo=dqn_kframes", "algo.kframes.k=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=120",
-                                "seeds=4", "train.chunk_steps=100", "train.checkpoint_every=1", "train.progress=false",
-                "algo.dqn.buffer_capacity=4000"]
+_RESUME_ARGS = [
+    "algo=dqn_kframes",
+    "algo.kframes.k=2",
+    "algo.dqn.learning_starts_episodes=5",
+    "train.episodes=120",
+    "seeds=4",
+    "train.chunk_steps=100",
+    "train.checkpoint_every=1",
+    "train.progress=false",
+    "algo.dqn.buffer_capacity=4000",
+]
 
 
 # Opt-in (-m slow: suite time): the default suite kills and
@@ -263,14 +293,23 @@ def _free_port():
 def test_two_processes_write_their_seeds_and_process_0_the_summary(tmp_path):
     """Two real processes through jax.distributed on localhost against one (opt-in: suite
     time; the seed split it relies on is checked by the pure tests above)."""
-    args = ["algo=dqn_kframes", "algo.kframes.k=2", "algo.dqn.learning_starts_episodes=5", "train.episodes=30",
-                    "seeds=5", "train.chunk_steps=100", "train.progress=false"]
+    args = [
+        "algo=dqn_kframes",
+        "algo.kframes.k=2",
+        "algo.dqn.learning_starts_episodes=5",
+        "train.episodes=30",
+        "seeds=5",
+        "train.chunk_steps=100",
+        "train.progress=false",
+    ]
     port = _free_port()
     multi = tmp_path / "multi"
     procs = [
-            _cli([*args, f"run_dir={multi}"],
-                      _env(2, JAX_COORDINATOR_ADDRESS=f"localhost:{port}", JAX_NUM_PROCESSES="2", JAX_PROCESS_ID=str(i)))
-            for i in range(2)
+        _cli(
+            [*args, f"run_dir={multi}"],
+            _env(2, JAX_COORDINATOR_ADDRESS=f"localhost:{port}", JAX_NUM_PROCESSES="2", JAX_PROCESS_ID=str(i)),
+        )
+        for i in range(2)
     ]
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], "\n----\n".join(o[-3000:] for o in outs)

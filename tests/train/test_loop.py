@@ -15,7 +15,6 @@ import pytest
 
 from rpsr_jax.train import loop
 from rpsr_jax.train.config import from_dict, resolve
-
 from tests.train._procs import kill_mid_run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -127,8 +126,13 @@ def test_drqn_init_with_8_seeds_finishes_in_a_fresh_process():
 def _cli(args, **kw):
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
     return subprocess.Popen(
-        [sys.executable, "-m", "experiments.run", *args], cwd=ROOT, env=env,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw,
+        [sys.executable, "-m", "experiments.run", *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **kw,
     )
 
 
@@ -145,8 +149,13 @@ def _args(run_dir, algo_args):
 
 # A small replay capacity keeps each chunk's checkpoint small (the test checkpoints every chunk).
 ALGOS = {
-    "dqn_kframes": ["algo=dqn_kframes", "algo.kframes.k=2", "train.episodes=80", "algo.dqn.learning_starts_episodes=5",
-                    "algo.dqn.buffer_capacity=4000"],
+    "dqn_kframes": [
+        "algo=dqn_kframes",
+        "algo.kframes.k=2",
+        "train.episodes=80",
+        "algo.dqn.learning_starts_episodes=5",
+        "algo.dqn.buffer_capacity=4000",
+    ],
     "rpsr_dqn": [
         "train.episodes=80",
         "algo.dqn.buffer_capacity=4000",

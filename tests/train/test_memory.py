@@ -43,10 +43,15 @@ def test_refused_run_writes_nothing(tmp_path, monkeypatch):
 
 
 def _estimate(**kw):
-    base = dict(rss_compiled=1 * GiB, rss_peak_compiling=int(1.5 * GiB),
-                prepare=memory.ProgramMemory(temp=2 * GiB, argument=0, output=0, code=0), prepare_devices=2,
-                chunk=memory.ProgramMemory(temp=GiB // 10, argument=0, output=0, code=0), state=GiB // 2,
-                train_devices=2)
+    base = dict(
+        rss_compiled=1 * GiB,
+        rss_peak_compiling=int(1.5 * GiB),
+        prepare=memory.ProgramMemory(temp=2 * GiB, argument=0, output=0, code=0),
+        prepare_devices=2,
+        chunk=memory.ProgramMemory(temp=GiB // 10, argument=0, output=0, code=0),
+        state=GiB // 2,
+        train_devices=2,
+    )
     return memory.Estimate(**{**base, **kw})
 
 

@@ -17,10 +17,10 @@ def cfg(**kw):
 
 def write_two_seeds(rd, n0=30, n1=40):
     # seed 0: returns 0..n0-1, length 10; seed 1: returns 2*i, length 5.
-    rd.append_episodes(np.zeros(n0, int), np.arange(n0), np.arange(n0, dtype=float), np.full(n0, 10),
-                       10 * np.arange(1, n0 + 1))
-    rd.append_episodes(np.ones(n1, int), np.arange(n1), 2.0 * np.arange(n1), np.full(n1, 5),
-                       5 * np.arange(1, n1 + 1))
+    rd.append_episodes(
+        np.zeros(n0, int), np.arange(n0), np.arange(n0, dtype=float), np.full(n0, 10), 10 * np.arange(1, n0 + 1)
+    )
+    rd.append_episodes(np.ones(n1, int), np.arange(n1), 2.0 * np.arange(n1), np.full(n1, 5), 5 * np.arange(1, n1 + 1))
 
 
 def test_create_writes_resolved_config(tmp_path):
@@ -159,8 +159,12 @@ def test_summarize_without_episodes_raises(tmp_path):
 def test_plot_curves_by_steps_interpolates_with_nan_outside():
     from rpsr_jax.report import plots
 
-    x, c = plots.curves_by_steps({0: np.array([1.0, 3.0]), 1: np.array([5.0, 5.0, 5.0])},
-                                 {0: np.array([10, 20]), 1: np.array([10, 30, 40])}, smooth=1, points=4)
+    x, c = plots.curves_by_steps(
+        {0: np.array([1.0, 3.0]), 1: np.array([5.0, 5.0, 5.0])},
+        {0: np.array([10, 20]), 1: np.array([10, 30, 40])},
+        smooth=1,
+        points=4,
+    )
     np.testing.assert_allclose(x, [10, 20, 30, 40])
     np.testing.assert_allclose(c[0, :2], [1.0, 3.0])
     assert np.isnan(c[0, 2:]).all()
