@@ -14,7 +14,7 @@ What a user calls:
   PSREnv               an environment whose observation is a fitted filter's state
 """
 
-import importlib
+from rpsr_jax._lazy import exports
 
 _EXPORTS = {
     "make_agent": "rpsr_jax.agents.dqn_agent",
@@ -29,13 +29,4 @@ _EXPORTS = {
     "PSREnv": "rpsr_jax.agents.psr_env",
 }
 __all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name):  # the modules load on first use: importing the package stays cheap
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = exports(__name__, _EXPORTS)

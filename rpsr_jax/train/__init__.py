@@ -12,7 +12,7 @@ What a user calls (the CLI, ``python -m experiments.run``, wraps them):
   Checkpointer      orbax checkpoints of the whole training state
 """
 
-import importlib
+from rpsr_jax._lazy import exports
 
 _EXPORTS = {
     "train": "rpsr_jax.train.loop",
@@ -25,13 +25,4 @@ _EXPORTS = {
     "Checkpointer": "rpsr_jax.train.checkpoint",
 }
 __all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name):  # the modules load on first use: importing the package stays cheap
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = exports(__name__, _EXPORTS)

@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 
-from rpsr_jax.psr import FilterParams
+from rpsr_jax.psr import FilterParams, PSRConfig
 from rpsr_jax.psr.features import lowertri_index
 
 
@@ -130,3 +130,21 @@ def spd_solve_autodiff(g, rhs, unroll=False):
     from rpsr_jax.psr import linalg
 
     return linalg._solve_with(lambda g, b, un: linalg._cho_solve(linalg._cholesky(g, un), b, un), g, rhs, unroll)
+
+
+# Feature sizes small enough for fast fits of the linear-Gaussian system.
+SMALL_CONFIG = PSRConfig(
+    p=4,
+    K_h=5,
+    K_o=6,
+    K_a=3,
+    K_fo=7,
+    K_fa=2,
+    K_efo=8,
+    K_efa=5,
+    K_oo=9,
+    num_rff=40,
+    max_bandwidth_rows=300,
+    past_len=3,
+    fut_len=2,
+)

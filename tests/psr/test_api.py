@@ -10,23 +10,8 @@ import pytest
 
 from rpsr_jax import psr
 from rpsr_jax.psr import bptt, readout, regression
+from tests.psr._helpers import SMALL_CONFIG as SMALL
 from tests.psr._helpers import linear_gaussian
-
-SMALL = psr.PSRConfig(
-    p=4,
-    K_h=5,
-    K_o=6,
-    K_a=3,
-    K_fo=7,
-    K_fa=2,
-    K_efo=8,
-    K_efa=5,
-    K_oo=9,
-    num_rff=40,
-    max_bandwidth_rows=300,
-    past_len=3,
-    fut_len=2,
-)
 
 
 @pytest.fixture(scope="module")

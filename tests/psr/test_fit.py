@@ -8,24 +8,10 @@ import pytest
 from rpsr_jax import psr
 from rpsr_jax.psr import bptt
 from rpsr_jax.psr.regression import validate_data
+from tests.psr._helpers import SMALL_CONFIG as SMALL
 from tests.psr._helpers import linear_gaussian
 
 CFG = psr.PSRConfig(p=10, max_bandwidth_rows=2000, max_windows=6000)
-SMALL = psr.PSRConfig(
-    p=4,
-    K_h=5,
-    K_o=6,
-    K_a=3,
-    K_fo=7,
-    K_fa=2,
-    K_efo=8,
-    K_efa=5,
-    K_oo=9,
-    num_rff=40,
-    max_bandwidth_rows=300,
-    past_len=3,
-    fut_len=2,
-)
 
 
 def test_config_errors_name_the_field():
