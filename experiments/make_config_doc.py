@@ -82,13 +82,13 @@ def _cell(text: str) -> str:
     return _links(text).replace("|", "\\|").replace("\n", " ")
 
 
-def _table(cls: type, prefix: str) -> list[str]:
+def _table(cls: type, prefix: str, skip: tuple[str, ...] = ()) -> list[str]:
     lines = [
         "| option | type | default | per-task default (null) | allowed | description |",
         "|---|---|---|---|---|---|",
     ]
     for f in dataclasses.fields(cls):
-        if dataclasses.is_dataclass(C._hints(cls)[f.name]):
+        if dataclasses.is_dataclass(C._hints(cls)[f.name]) or f.name in skip:
             continue  # a section of its own
         dotted = f"{prefix}{f.name}"
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
@@ -168,6 +168,10 @@ def render() -> str:
         if entry.full_observation:
             desc += " The env is made with the full observation, whatever `env.obs_mask`."
         lines.append(f"| `{name}` | `{entry.config.__name__}` | {', '.join(f'`{g}`' for g in own)} | {_cell(desc)} |")
+    for name, entry in C.ALGORITHMS.items():
+        own = _table(entry.config, "algo.", skip=("name",))
+        if len(own) > 2:  # options of the algorithm itself, beside its groups
+            lines += ["", f"### algo={name}", "", f"The options of `algo={name}` itself.", "", *own]
     for group, (cls, users) in groups.items():
         every = len(users) == len(C.ALGORITHMS)
         used = "every algorithm" if every else ", ".join(f"`algo={u}`" for u in users)

@@ -7,8 +7,18 @@
 Arguments are run directories (holding config.json and episodes.csv, as
 written by ``python -m experiments.run``) or directories searched
 recursively for them (e.g. a ``--multirun`` sweep). Runs of the same
-(env, algo) pool their seeds; a warning is printed when their configs differ
-in more than seed/seeds (and the run bookkeeping fields).
+(env, algo, noise level, variant) pool their seeds. The noise level sigma is
+``env.obs_noise``; the variant is the label of the algorithm options that
+differ from their defaults (the paper's), in the order ``input_norm``
+(``algo.dqn.input_norm``), ``psr_input`` (``algo.psr_input``, rpsr_dqn
+only), ``loss`` (``algo.dqn.loss``), ``double`` (``algo.dqn.double``), as
+``name=value`` joined by ", " (e.g. ``loss=huber, double=true``), or
+``paper`` when none differs. A field missing from a run's config.json reads
+as its default. A warning is printed when the configs of one group's runs
+differ in more than seed/seeds, the run bookkeeping fields and these five.
+When every run is at sigma = 0 with the paper's variant, the outputs have no
+noise or variant column, key or claim; otherwise they gain them (see
+``rpsr_jax.report.compare``).
 
 Writes under ``--out`` (default ``results/``): table1.md, table2.md,
 table1.tex, table2.tex, speed.md, claims.md, comparison.json (every number)
@@ -42,6 +52,16 @@ IGNORED_KEYS = {
     "train.checkpoint_every",
     "train.chunk_steps",
 }
+# The algorithm options a variant is made of, in its label's order: (name, config path, default).
+VARIANT_OPTIONS = (
+    ("input_norm", ("algo", "dqn", "input_norm"), "none"),
+    ("psr_input", ("algo", "psr_input"), "q"),
+    ("loss", ("algo", "dqn", "loss"), "squared"),
+    ("double", ("algo", "dqn", "double"), False),
+)
+NOISE_PATH = ("env", "obs_noise")
+# Config keys a group is defined by: equal within a group (missing read as default), never warned about.
+SETTING_KEYS = {".".join(NOISE_PATH)} | {".".join(path) for _, path, _ in VARIANT_OPTIONS}
 
 
 class NoRunsError(RuntimeError):
@@ -87,6 +107,36 @@ def read_episodes(path: Path, max_episodes: int | None = None) -> dict[int, tupl
     return per
 
 
+def _get(cfg: dict, path: tuple[str, ...], default):
+    for k in path:
+        if not isinstance(cfg, dict) or cfg.get(k) is None:
+            return default
+        cfg = cfg[k]
+    return cfg
+
+
+def _option_text(v) -> str:
+    return str(v).lower() if isinstance(v, bool) else str(v)
+
+
+def variant_label(cfg: dict) -> str:
+    """'input_norm=explore, psr_input=q_obs, loss=huber, double=true' (the non-default options), or 'paper'."""
+    parts = []
+    for name, path, default in VARIANT_OPTIONS:
+        v = _get(cfg, path, default)
+        if v != default:
+            parts.append(f"{name}={_option_text(v)}")
+    return ", ".join(parts) or compare.PAPER_VARIANT
+
+
+def run_setting(cfg: dict) -> tuple[float, str]:
+    """(noise level sigma, variant label) of a run's resolved config dict; missing fields read as defaults."""
+    noise = float(_get(cfg, NOISE_PATH, 0.0))
+    if not noise >= 0.0:
+        raise ValueError(f"env.obs_noise must be >= 0, got {noise}")
+    return noise, variant_label(cfg)
+
+
 def _flat(d, prefix=""):
     out = {}
     for k, v in d.items():
@@ -99,7 +149,7 @@ def _flat(d, prefix=""):
 
 
 def load_groups(run_dirs: list[Path], max_episodes: int | None = None) -> tuple[dict, list[str]]:
-    """{(env, algo): compare.Group} and warnings.
+    """{(env, algo, noise, variant): compare.Group} and warnings.
 
     ``max_episodes``: every seed's first ``max_episodes`` episodes only (runs cut
     off at different points compared on one budget); a seed with fewer is
@@ -113,6 +163,7 @@ def load_groups(run_dirs: list[Path], max_episodes: int | None = None) -> tuple[
             meta = json.loads((d / "config.json").read_text())
             cfg = meta["config"]
             env, algo = cfg["env"]["name"], cfg["algo"]["name"]
+            noise, variant = run_setting(cfg)
         except (OSError, ValueError, KeyError, TypeError) as e:
             warnings.append(f"skipping {d}: unreadable config.json ({e!r})")
             continue
@@ -127,17 +178,16 @@ def load_groups(run_dirs: list[Path], max_episodes: int | None = None) -> tuple[
                 f"{d}: seed(s) {short} have fewer than --episodes={max_episodes} episodes "
                 f"(fewest {fewest}); used as they are"
             )
-        key = (env, algo)
-        g = groups.setdefault(key, compare.Group(env, algo))
-        flat = {k: v for k, v in _flat(cfg).items() if k not in IGNORED_KEYS}
+        key = (env, algo, noise, variant)
+        g = groups.setdefault(key, compare.Group(env, algo, noise=noise, variant=variant))
+        flat = {k: v for k, v in _flat(cfg).items() if k not in IGNORED_KEYS and k not in SETTING_KEYS}
+        name = f"{env}/{g.id}"
         for other, (ohash, oflat) in configs.get(key, {}).items():
             diff = sorted(k for k in set(flat) | set(oflat) if flat.get(k) != oflat.get(k))
             if diff:
-                warnings.append(f"{env}/{algo}: {d} and {other} differ in {', '.join(diff)} (seeds pooled anyway)")
+                warnings.append(f"{name}: {d} and {other} differ in {', '.join(diff)} (seeds pooled anyway)")
             if ohash is not None and ohash == meta.get("config_hash"):
-                warnings.append(
-                    f"{env}/{algo}: {d} and {other} have the same config hash: possibly the same seeds twice"
-                )
+                warnings.append(f"{name}: {d} and {other} have the same config hash: possibly the same seeds twice")
         configs.setdefault(key, {})[str(d)] = (meta.get("config_hash"), flat)
         g.sources.append(str(d))
         for s, (r, st) in sorted(eps.items()):
@@ -232,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         "speed.md": compare.render_speed_markdown(
             result["learning_speed"]["per_task"], result["learning_speed"]["thresholds"], args.window
         ),
-        "claims.md": compare.render_claims(result["claims"], result["tasks"]),
+        "claims.md": compare.render_claims(result["claims"], result["tasks"], result.get("best_groups")),
     }
     for name, text in texts.items():
         (out / name).write_text(text, encoding="utf-8")
@@ -240,13 +290,15 @@ def main(argv: list[str] | None = None) -> int:
         json.dumps(compare.jsonable(result), indent=2, allow_nan=False) + "\n", encoding="utf-8"
     )
     if not args.no_plots:
+        extended = compare.is_extended(groups)
         for task in result["tasks"]:
             compare.plot_task_curves(
                 task,
-                {a: g for (e, a), g in groups.items() if e == task},
+                {g.id: g for g in groups.values() if g.env == task},
                 out,
                 args.window,
                 result["learning_speed"]["thresholds"][task]["threshold"],
+                extended,
             )
     for name in ("table1.md", "table2.md", "speed.md", "claims.md"):
         print(texts[name])

@@ -1,7 +1,11 @@
-"""The DQN of docs/method.md#q-learning: epsilon-greedy acting, squared TD loss, update, target sync.
+"""The DQN of docs/method.md#q-learning: epsilon-greedy acting, TD loss, update, target sync.
 
 Mnih et al. 2015, "Human-level control through deep reinforcement learning".
-The loss is written for one transition and batched with ``jax.vmap``.
+The loss is written for one transition and batched with ``jax.vmap``. Two
+options beside the paper's (squared loss, max over the target network):
+the Huber loss of the TD error (delta 1, so its gradient is the error clipped
+to [-1, 1]), and double Q-learning's target (van Hasselt et al. 2016: the
+online network picks the next action, the target network values it).
 """
 
 from __future__ import annotations
@@ -35,8 +39,11 @@ class DQNState(NamedTuple):
     updates: jnp.ndarray  # shape=(), int32: gradient updates done so far
 
 
-def td_error(q_tm1: jnp.ndarray, a_tm1, r_t, discount_t, q_t_target: jnp.ndarray) -> jnp.ndarray:
-    """``r_t + discount_t * max_a Q_target(s_t, a) - Q(s_tm1, a_tm1)`` for one stream.
+LOSSES = ("squared", "huber")
+
+
+def td_error(q_tm1: jnp.ndarray, a_tm1, r_t, discount_t, q_t_target: jnp.ndarray, q_t_select=None) -> jnp.ndarray:
+    """``r_t + discount_t * Q_target(s_t, a*) - Q(s_tm1, a_tm1)`` for one stream.
 
     Args:
         q_tm1: ``[A]`` online values at ``s_tm1``.
@@ -44,9 +51,15 @@ def td_error(q_tm1: jnp.ndarray, a_tm1, r_t, discount_t, q_t_target: jnp.ndarray
         r_t: ``[]`` reward.
         discount_t: ``[]`` ``gamma * (1 - terminal_t)``.
         q_t_target: ``[A]`` target-network values at ``s_t``.
+        q_t_select: ``[A]`` values at ``s_t`` whose argmax is ``a*`` (double Q-learning:
+            the online network's); None: ``a*`` maximises ``q_t_target`` itself.
     """
     chex.assert_rank([q_tm1, a_tm1, r_t, discount_t, q_t_target], [1, 0, 0, 0, 1])
-    target = jax.lax.stop_gradient(r_t + discount_t * jnp.max(q_t_target))
+    if q_t_select is None:
+        next_value = jnp.max(q_t_target)
+    else:
+        next_value = q_t_target[jnp.argmax(q_t_select)]
+    target = jax.lax.stop_gradient(r_t + discount_t * next_value)
     return target - q_tm1[a_tm1]
 
 
@@ -77,7 +90,25 @@ class DQN(NamedTuple):
     update: Callable[[DQNState, Transition], tuple[DQNState, jnp.ndarray]]
 
 
-def make_dqn(apply_fn: Callable, init_fn: Callable, *, lr: float, gamma: float, target_sync: int) -> DQN:
+def td_loss(err: jnp.ndarray, loss: str) -> jnp.ndarray:
+    """The mean TD loss of errors ``err [B]``: ``squared`` (``mean(err^2)``) or ``huber`` (delta 1)."""
+    if loss == "squared":
+        return jnp.mean(jnp.square(err))
+    if loss == "huber":
+        return jnp.mean(optax.losses.huber_loss(err, delta=1.0))
+    raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+
+
+def make_dqn(
+    apply_fn: Callable,
+    init_fn: Callable,
+    *,
+    lr: float,
+    gamma: float,
+    target_sync: int,
+    loss: str = "squared",
+    double: bool = False,
+) -> DQN:
     """A DQN learner over a Q-network given as flax ``init``/``apply`` functions.
 
     Args:
@@ -86,19 +117,29 @@ def make_dqn(apply_fn: Callable, init_fn: Callable, *, lr: float, gamma: float, 
         lr: Adam learning rate (betas 0.9, 0.999).
         gamma: discount.
         target_sync: copy the online network to the target every this many updates.
+        loss: the TD loss, ``squared`` (the paper's) or ``huber``.
+        double: double Q-learning's target (the online network picks the next action).
     """
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
     optimiser = optax.adam(lr, b1=0.9, b2=0.999)
 
     def init(key: jax.Array, s_example: jnp.ndarray) -> DQNState:
         params = init_fn(key, s_example)
         return DQNState(params, params, optimiser.init(params), jnp.zeros((), jnp.int32))
 
+    loss_kind = loss
+
     def loss(params, target_params, batch: Transition) -> jnp.ndarray:
         q_tm1 = apply_fn(params, batch.s_tm1)
         q_t = apply_fn(target_params, batch.s_t)
         discount = gamma * (1.0 - batch.terminal_t)
-        err = jax.vmap(td_error)(q_tm1, batch.a_tm1, batch.r_t, discount, q_t)
-        return jnp.mean(jnp.square(err))
+        if double:
+            q_sel = apply_fn(params, batch.s_t)
+            err = jax.vmap(td_error)(q_tm1, batch.a_tm1, batch.r_t, discount, q_t, q_sel)
+        else:
+            err = jax.vmap(td_error)(q_tm1, batch.a_tm1, batch.r_t, discount, q_t)
+        return td_loss(err, loss_kind)
 
     def update(state: DQNState, batch: Transition) -> tuple[DQNState, jnp.ndarray]:
         value, grads = jax.value_and_grad(loss)(state.params, state.target_params, batch)

@@ -77,6 +77,8 @@ class AgentHyper(NamedTuple):
     target_sync: int
     learning_starts_episodes: int
     replay_ratio: int
+    loss: str = "squared"  # the TD loss: squared (the paper's) or huber (dqn.LOSSES)
+    double: bool = False  # double Q-learning's target
 
 
 # The name of the seed axis of the training loop's vmap (``train.loop.make_chunk``).
@@ -127,7 +129,9 @@ def make_agent(
     n_actions = int(action_values.shape[0])
     num_envs = int(venv.num_envs)
     net = QNetwork(hidden=tuple(hp.hidden), n_actions=n_actions)
-    dqn = make_dqn(net.apply, net.init, lr=hp.lr, gamma=hp.gamma, target_sync=hp.target_sync)
+    dqn = make_dqn(
+        net.apply, net.init, lr=hp.lr, gamma=hp.gamma, target_sync=hp.target_sync, loss=hp.loss, double=hp.double
+    )
     rb = replay_lib.make_replay(hp.buffer_capacity, hp.batch_size)
 
     enc_init = jax.vmap(encoder.init, in_axes=(None, 0))

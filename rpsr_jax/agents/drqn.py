@@ -35,8 +35,10 @@ import jax.numpy as jnp
 import optax
 
 from rpsr_jax.agents import sequence_replay as srb
-from rpsr_jax.agents.dqn import DQNState, epsilon_greedy, linear_epsilon, td_error
+from rpsr_jax.agents.dqn import DQNState, epsilon_greedy, linear_epsilon, td_error, td_loss
 from rpsr_jax.agents.dqn_agent import Agent, AgentHyper, StepMetrics
+from rpsr_jax.agents.encoders import Encoder, observation_encoder
+from rpsr_jax.agents.input_norm import Normalized
 
 Carry = tuple  # LSTM (c, h), each [H]
 
@@ -132,8 +134,10 @@ def unroll(apply_fn, params, carry: Carry, xs: jnp.ndarray, starts: jnp.ndarray)
     return carry, carries, qs
 
 
-def sequence_loss(apply_fn, params, target_params, seq: SeqStep, *, gamma: float, burn_in: int, hidden: int):
-    """Mean squared TD error over the last ``T`` steps of one sampled sequence.
+def sequence_loss(
+    apply_fn, params, target_params, seq: SeqStep, *, gamma: float, burn_in: int, hidden: int, loss: str = "squared"
+):
+    """The mean TD loss (``dqn.td_loss``: squared or Huber) over the last ``T`` steps of one sampled sequence.
 
     Args:
         seq: leaves ``[burn_in + T, ...]``; the first ``burn_in`` steps only warm
@@ -156,7 +160,7 @@ def sequence_loss(apply_fn, params, target_params, seq: SeqStep, *, gamma: float
     _, q_next = jax.vmap(lambda c, x: apply_fn(target_params, c, x))(carries_tg, seq.x_next)
     discount = gamma * (1.0 - seq.terminal)
     err = jax.vmap(td_error)(q, seq.a, seq.r, discount, q_next)
-    return jnp.mean(jnp.square(err))
+    return td_loss(err, loss)
 
 
 def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
@@ -176,13 +180,15 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
     rb = srb.make_sequence_replay(hp.buffer_capacity, hp.batch_size, total_len)
     batched = jax.vmap(net.apply, in_axes=(None, 0, 0))
 
-    def inputs(obs, ctrl):
-        return jnp.concatenate([obs, ctrl.astype(obs.dtype)], axis=-1) if dh.prev_action else obs
+    def inputs(enc_params, obs, ctrl):
+        x = jnp.concatenate([obs, ctrl.astype(obs.dtype)], axis=-1) if dh.prev_action else obs
+        # algo.dqn.input_norm=explore: the prepared parameters hold the inputs' standardisation.
+        return enc_params.norm.apply(x) if isinstance(enc_params, Normalized) else x
 
     def loss_fn(params, target_params, batch: SeqStep):
         per = jax.vmap(
             lambda s: sequence_loss(
-                net.apply, params, target_params, s, gamma=hp.gamma, burn_in=dh.burn_in, hidden=size
+                net.apply, params, target_params, s, gamma=hp.gamma, burn_in=dh.burn_in, hidden=size, loss=hp.loss
             )
         )(batch)
         return jnp.mean(per)
@@ -201,7 +207,7 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
         env_state = venv.reset(k_env)
         obs = env_state.obs
         prev_ctrl = jnp.zeros((num_envs, act_dim), obs.dtype)
-        x = inputs(obs, prev_ctrl)
+        x = inputs(enc_params, obs, prev_ctrl)
         params = net.init(k_net, zero_carry(size, obs.dtype), x[0])
         dqn_state = DQNState(params, params, optimiser.init(params), jnp.zeros((), jnp.int32))
         fz = jnp.zeros((num_envs,), obs.dtype)
@@ -232,14 +238,14 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
     def step(state: DRQNAgentState) -> tuple[DRQNAgentState, StepMetrics]:
         key, k_act, k_learn = jax.random.split(state.key, 3)
         obs = state.env_state.obs
-        x = inputs(obs, state.prev_ctrl)
+        x = inputs(state.enc_params, obs, state.prev_ctrl)
         carry, q = batched(state.dqn.params, state.carry, x)
         eps = linear_epsilon(state.dqn.updates, hp.eps_min, hp.eps_decay_updates)
         actions = jax.vmap(epsilon_greedy, in_axes=(0, 0, None))(jax.random.split(k_act, num_envs), q, eps)
         env_state = venv.step(state.env_state, actions)
         info = env_state.info
         ctrl = action_values[actions].astype(obs.dtype)
-        x_next = inputs(info["terminal_obs"], ctrl)
+        x_next = inputs(state.enc_params, info["terminal_obs"], ctrl)
         done = env_state.done > 0
         replay_state = rb.add(
             state.replay,
@@ -285,6 +291,19 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
         return unroll(net.apply, params, zero_carry(size, xs.dtype), xs, starts)[2]
 
     return Agent(init=init, step=step, q_values=q_values)
+
+
+def input_encoder(prev_action: bool, act_dim: int) -> Encoder:
+    """The LSTM's input at each step as an encoder: ``o_t``, with the control vector that produced
+    it when ``prev_action`` (zeros at an episode's first observation). The DRQN agent computes
+    the same input itself; the encoder serves ``input_norm.with_input_norm``'s statistics."""
+    if not prev_action:
+        return observation_encoder()
+    return Encoder(
+        init=lambda params, o0: jnp.concatenate([o0, jnp.zeros((act_dim,), o0.dtype)]),
+        update=lambda params, s, a, o: jnp.concatenate([o, a.astype(o.dtype)]),
+        features=lambda params, s: s,
+    )
 
 
 def agent_factory(dh: DRQNHyper = DRQNHyper()):

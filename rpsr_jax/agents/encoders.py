@@ -66,12 +66,31 @@ def kframes_encoder(k: int, act_dim: int) -> Encoder:
     return Encoder(init=init, update=update, features=lambda params, s: s.reshape(-1))
 
 
-def psr_encoder() -> Encoder:
-    """RPSR-DQN: the predictive state ``q_t [p]`` of a fitted, frozen filter (``params`` = RPSRModel)."""
-    return Encoder(
-        init=psr.init,
-        update=psr.update,
-        features=lambda model, q: q,
-        embed_action=psr.embed_action,
-        update_embedded=psr.update_embedded,
-    )
+PSR_INPUTS = ("q", "q_obs")
+
+
+def psr_encoder(psr_input: str = "q") -> Encoder:
+    """RPSR-DQN: the predictive state of a fitted, frozen filter (``params`` = RPSRModel).
+
+    Args:
+      psr_input: what the Q-network sees: ``q``, the state ``q_t [p]``; ``q_obs``,
+        ``q_t`` concatenated with the raw observation ``o_t`` (``[p + d_o]``; the
+        encoder's state is then the pair ``(q_t, o_t)``).
+    """
+    if psr_input == "q":
+        return Encoder(
+            init=psr.init,
+            update=psr.update,
+            features=lambda model, q: q,
+            embed_action=psr.embed_action,
+            update_embedded=psr.update_embedded,
+        )
+    if psr_input == "q_obs":
+        return Encoder(
+            init=lambda model, o0: (psr.init(model, o0), o0),
+            update=lambda model, s, a, o: (psr.update(model, s[0], a, o), o),
+            features=lambda model, s: jnp.concatenate([s[0], s[1].astype(s[0].dtype)]),
+            embed_action=psr.embed_action,
+            update_embedded=lambda model, s, e, o: (psr.update_embedded(model, s[0], e, o), o),
+        )
+    raise ValueError(f"psr_input must be one of {PSR_INPUTS}, got {psr_input!r}")

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 
 from rpsr_jax import psr
 from rpsr_jax.agents.encoders import psr_encoder
+from rpsr_jax.agents.input_norm import Normalized, feature_stats, standardized
 from rpsr_jax.envs.rollout import random_episodes
 
 # Rows of window data kept for the fit when the padded batch is much larger
@@ -101,14 +102,28 @@ def prediction_errors(model: psr.RPSRModel, obs, act, lengths) -> dict:
     }
 
 
-def make(env, fit: psr.PSRConfig, refine: psr.RefineConfig | None, *, explore_episodes: int, explore_max_len: int):
+def make(
+    env,
+    fit: psr.PSRConfig,
+    refine: psr.RefineConfig | None,
+    *,
+    explore_episodes: int,
+    explore_max_len: int,
+    psr_input: str = "q",
+    input_norm: bool = False,
+):
     """``(encoder, prepare)`` for RPSR-DQN on ``env``.
 
     Args:
       fit: the PSR fit (``psr.fit``); refine: the BPTT refinement (``psr.refine``), None for none.
       explore_episodes, explore_max_len: the random-policy exploration the fit is made on.
+      psr_input: the Q-network's input (``encoders.psr_encoder``): ``q`` or ``q_obs``.
+      input_norm: standardise the Q-network's input with its mean and standard
+        deviation over the exploration episodes, measured on the final filter
+        (``input_norm.feature_stats``); the parameters are then
+        ``input_norm.Normalized(model, norm)``.
 
-    ``prepare(key) -> (model, report)`` for one seed; ``report`` holds the
+    ``prepare(key) -> (params, report)`` for one seed; ``report`` holds the
     exploration counts and the prediction errors before/after refinement.
     """
     fit_cfg, ref_cfg = fit, refine
@@ -137,6 +152,9 @@ def make(env, fit: psr.PSRConfig, refine: psr.RefineConfig | None, *, explore_ep
             report["refine_epochs"] = hist.num_epochs
             report["refine_val_init"] = hist.val_init
             report["refine_val_best"] = hist.best_val
+        if input_norm:
+            return Normalized(model, feature_stats(encoder, model, data)), report
         return model, report
 
-    return psr_encoder(), prepare
+    encoder = psr_encoder(psr_input)
+    return (standardized(encoder) if input_norm else encoder), prepare

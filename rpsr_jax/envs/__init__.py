@@ -89,6 +89,7 @@ def make(
     obs_mask: Union[str, Sequence[int]] = "paper",
     actions: str = "paper",
     max_steps: Union[int, None] = None,
+    obs_noise: float = 0.0,
     **task_kwargs: Any,
 ) -> POEnv:
     """Builds a partially observable task.
@@ -102,6 +103,9 @@ def make(
         actions 1.2 - 0.4 n; Reacher 64 non-negative actions). See each task's
         module docstring.
       max_steps: time limit; None = task default (200 / 1000 / 50), 0 = none.
+      obs_noise: observation noise level sigma >= 0: Gaussian noise of standard
+        deviation sigma * the task's OBS_SCALE per observed component (0: none;
+        `POEnv.with_obs_noise`).
       **task_kwargs: task parameters (CartPole: theta_threshold_degrees,
         x_threshold, force_mag, reset_noise; Swimmer: frame_skip,
         forward_reward_weight, ctrl_cost_weight, reset_noise_scale; Reacher:
@@ -123,4 +127,4 @@ def make(
         action_values=action_values, obs_indices=_obs_indices(name, obs_mask), max_steps=max_steps, **task_kwargs
     )
     env.actions_preset = actions
-    return env
+    return env.with_obs_noise(obs_noise) if obs_noise else env

@@ -21,6 +21,18 @@ State fields (one unbatched env):
            1 only when the limit ends a non-terminated episode), 'steps' []
            int32 step counter.
 
+Observation noise (docs/method.md#tasks): with `obs_noise = sigma > 0`
+(`with_obs_noise`, or `make(..., obs_noise=sigma)`) the observation is the
+masked observation plus zero-mean Gaussian noise of standard deviation
+`sigma * obs_scale[i]` per component, where `obs_scale` is the task's
+per-component scale of the full observation (`obs_scale()`: the standard
+deviation of each component over the task's exploration data, generated into
+`rpsr_jax/envs/obs_scale.py` by `python -m experiments.make_obs_scale`).
+The noise is drawn from a key carried in `info['noise_key']` (made from the
+reset key, split at every step), so runs stay deterministic and every reset
+key gives its own noise. `info['full_obs']`, rewards and termination stay
+those of the true state. With `sigma = 0` nothing changes (no key is carried).
+
 brax's `VmapWrapper` and `AutoResetWrapper` apply unchanged (the env's own
 time limit makes brax's `EpisodeWrapper` unnecessary). brax's
 `EpisodeWrapper` also works, but it adds `action_repeat` to the
@@ -40,6 +52,9 @@ import numpy as np
 from brax.envs.base import Env, State
 
 __all__ = ["Env", "State", "POEnv", "float_dtype"]
+
+# fold_in constant that separates an episode's observation-noise stream from its reset key.
+_NOISE_STREAM = 0x6E6F6973
 
 
 def float_dtype():
@@ -61,10 +76,12 @@ class POEnv(Env, abc.ABC):
       obs_size, full_obs_size: ints.
       max_steps: time limit in steps; 0 means no time limit.
       metric_names: names of the reward terms in `state.metrics`.
+      obs_noise: the observation noise level sigma (0: none); see the module docstring.
     """
 
     name: str = "po_env"
     metric_names: Tuple[str, ...] = ()
+    obs_noise: float = 0.0
 
     def __init__(
         self,
@@ -100,6 +117,50 @@ class POEnv(Env, abc.ABC):
         env.max_steps = 0
         return env
 
+    def with_obs_noise(self, sigma: float) -> "POEnv":
+        """A copy of this env whose observations carry Gaussian noise of level ``sigma``.
+
+        Component ``i`` of the observation gets noise of standard deviation
+        ``sigma * obs_scale()[obs_indices[i]]``. ``sigma = 0`` gives an env equal
+        to this one in every output. The copy shares the model.
+
+        Raises:
+          ValueError: ``sigma`` negative or not finite.
+        """
+        import copy
+
+        sigma = float(sigma)
+        if not np.isfinite(sigma) or sigma < 0:
+            raise ValueError(f"obs_noise must be a finite float >= 0, got {sigma!r}")
+        self.obs_scale()
+        env = copy.copy(self)
+        env.obs_noise = sigma
+        return env
+
+    def obs_scale(self) -> np.ndarray:
+        """[full_obs_size] the scale of each full-observation component that obs_noise multiplies."""
+        from rpsr_jax.envs.obs_scale import OBS_SCALE
+
+        scale = np.asarray(OBS_SCALE.get(self.name, ()), np.float64)
+        if scale.shape != (self.full_obs_size,):
+            raise ValueError(f"{self.name}: no observation scale for its {self.full_obs_size} components")
+        return scale
+
+    def _noise_std(self) -> jax.Array:
+        """[obs_size] standard deviation of each observed component's noise."""
+        scale = self.obs_scale()[self._obs_idx]
+        return jnp.asarray(self.obs_noise * scale, self.dtype)
+
+    def _observe(self, full_obs: jax.Array, info: Dict[str, Any], noise_key: jax.Array | None) -> jax.Array:
+        """The observation of ``full_obs``; with noise, draws it from ``noise_key`` and stores the
+        key to carry on in ``info['noise_key']``."""
+        obs = full_obs[self._obs_idx]
+        if self.obs_noise <= 0:
+            return obs
+        carry, draw = jax.random.split(noise_key)
+        info["noise_key"] = carry
+        return obs + self._noise_std() * jax.random.normal(draw, obs.shape, self.dtype)
+
     # ---- brax Env interface -------------------------------------------------
 
     @property
@@ -126,16 +187,25 @@ class POEnv(Env, abc.ABC):
           State with reward = done = 0 and info['steps'] = 0.
         """
         pipeline_state = self._reset_physics(rng)
-        return self._initial_state(pipeline_state)
+        return self._initial_state(pipeline_state, self._noise_key(rng))
 
-    def from_physics(self, physics: jax.Array) -> State:
+    def _noise_key(self, rng: jax.Array | None) -> jax.Array | None:
+        """The observation-noise key of an episode reset with ``rng`` (its own stream of ``rng``)."""
+        if self.obs_noise <= 0:
+            return None
+        if rng is None:
+            raise ValueError(f"{self.name}: an env with obs_noise > 0 needs a key (from_physics(physics, rng))")
+        return jax.random.fold_in(rng, _NOISE_STREAM)
+
+    def from_physics(self, physics: jax.Array, rng: jax.Array | None = None) -> State:
         """A fresh State (steps = 0) at a given physical state.
 
         Args:
           physics: CartPole: [x, x_dot, theta, theta_dot]; MuJoCo tasks:
             concat(qpos, qvel) (gymnasium's `state_vector()`).
+          rng: the observation-noise key; needed only with obs_noise > 0.
         """
-        return self._initial_state(self._pipeline_from_physics(jnp.asarray(physics, self.dtype)))
+        return self._initial_state(self._pipeline_from_physics(jnp.asarray(physics, self.dtype)), self._noise_key(rng))
 
     def check_action(self, action: Any) -> jax.Array:
         """Validates an action index at trace time and clips it into range.
@@ -191,7 +261,7 @@ class POEnv(Env, abc.ABC):
         info.update(full_obs=full_obs, terminated=terminated, truncation=truncation, steps=steps)
         return state.replace(
             pipeline_state=pipeline_state,
-            obs=full_obs[self._obs_idx],
+            obs=self._observe(full_obs, info, info.get("noise_key")),
             reward=jnp.asarray(reward, self.dtype),
             done=done,
             metrics={k: jnp.asarray(metrics[k], self.dtype) for k in self.metric_names},
@@ -200,7 +270,7 @@ class POEnv(Env, abc.ABC):
 
     # ---- helpers ------------------------------------------------------------
 
-    def _initial_state(self, pipeline_state) -> State:
+    def _initial_state(self, pipeline_state, noise_key: jax.Array | None = None) -> State:
         full_obs = self._full_obs(pipeline_state)
         zero = jnp.zeros((), self.dtype)
         info: Dict[str, Any] = {
@@ -209,9 +279,10 @@ class POEnv(Env, abc.ABC):
             "truncation": zero,
             "steps": jnp.zeros((), jnp.int32),
         }
+        obs = self._observe(full_obs, info, noise_key)
         return State(
             pipeline_state=pipeline_state,
-            obs=full_obs[self._obs_idx],
+            obs=obs,
             reward=zero,
             done=zero,
             metrics={k: zero for k in self.metric_names},

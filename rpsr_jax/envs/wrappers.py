@@ -87,6 +87,8 @@ def auto_reset_step(env: POEnv, state: State, action: jax.Array) -> State:
         running_return=jnp.where(done, 0.0, running_return).astype(env.dtype),
         running_length=jnp.where(done, 0, running_length).astype(jnp.int32),
     )
+    if "noise_key" in fresh.info:  # observation noise: the new episode's stream
+        info["noise_key"] = jnp.where(done, fresh.info["noise_key"], nxt.info["noise_key"])
     return nxt.replace(
         pipeline_state=sel(fresh.pipeline_state, nxt.pipeline_state),
         obs=jnp.where(done, fresh.obs, nxt.obs),

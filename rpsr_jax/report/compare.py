@@ -4,6 +4,20 @@ Pure functions over per-seed episode-return arrays (docs/method.md#metrics); the
 CLI ``python -m experiments.table`` only reads run directories and writes
 what these functions return. NumPy/SciPy on the host, no JAX.
 
+Groups: a :class:`Group` holds the pooled seeds of one setting, (env, algo,
+noise level sigma, variant). The variant is a label of the algorithm options
+that differ from the paper's (e.g. ``loss=huber, double=true``; ``paper``
+when none does, see ``experiments/table.py``). The paper's setting is sigma = 0
+and the ``paper`` variant; such a group's identity in every table, in
+comparison.json and in the figures is its algorithm's name (``rpsr_dqn``),
+any other group's is :func:`group_id` (``rpsr_dqn[noise=0.1, loss=huber]``).
+When every group is in the paper's setting the outputs hold no noise or
+variant column, key or claim; otherwise ("extended") the tables get the
+columns noise sigma and variant (rows ordered by sigma, then algorithm, then
+variant, ``paper`` first), the paper's numbers stand beside the
+paper-setting rows only, and the cells and groups of comparison.json carry
+``algo``, ``noise`` and ``variant``.
+
 Definitions (all per seed, then mean and two-sided 95 % Student-t CI across
 seeds with :func:`rpsr_jax.report.metrics.mean_ci`):
 
@@ -20,7 +34,22 @@ seeds with :func:`rpsr_jax.report.metrics.mean_ci`):
   so the baseline is then the lowest across-seed mean of the first 25
   episodes over all algorithms (the start level). Both can be overridden.
   A seed that never reaches the threshold is *censored*: its value is the
-  run length (episodes, env steps), a lower bound on the true time.
+  run length (episodes, env steps), a lower bound on the true time. The
+  target and the start level are taken over the task's paper-setting groups
+  (over every group of the task when it has none), so that runs of other
+  settings leave them unchanged.
+* Claims 1-5 (``CLAIMS``) compare the paper-setting groups. In the extended
+  case, per task and noise level sigma at which both RPSR-DQN and DQN-kframes
+  have a group: claim 6, RPSR-DQN beats DQN-kframes (their ``paper``
+  variants at sigma), and claim 7, the best RPSR-DQN variant beats the best
+  DQN-kframes variant (best: the highest across-seed mean of the last-25
+  mean among that algorithm's groups at sigma; chosen on the same data, so
+  its p-values are optimistic), both on the last-25 mean and the best
+  reward. Also per task and sigma (:func:`best_groups`): the group with the
+  highest last-25 mean, and whether it is significantly above every
+  frame-based baseline group (``FRAME_BASELINES``, any variant, itself
+  excluded) at sigma on both metrics; where that group is not RPSR-DQN, the
+  same for the best RPSR-DQN group.
 * Claims: Welch's t-test (``scipy.stats.ttest_ind(equal_var=False)``), one
   sided where the claim is one-sided, level ``alpha`` = 0.05, no correction
   for multiple comparisons. The 95 % CI given for a difference is the
@@ -66,14 +95,26 @@ METRIC_TITLES = {
     "last25_mean": "Table 2: mean reward (mean return of the last 25 episodes)",
 }
 ALPHA = 0.05
+PAPER_VARIANT = "paper"
+# The baselines that see frames (one, the last k, or a recurrent network over them).
+FRAME_BASELINES = ("drqn", "dqn_1frame", "dqn_kframes")
+
+
+def group_id(algo: str, noise: float = 0.0, variant: str = PAPER_VARIANT) -> str:
+    """A group's name in tables and JSON: ``algo`` in the paper's setting, else ``algo[noise=σ, variant]``."""
+    if noise == 0 and variant == PAPER_VARIANT:
+        return algo
+    return f"{algo}[noise={noise:g}, {variant}]"
 
 
 @dataclass
 class Group:
-    """All seeds of one (env, algo), pooled over run directories.
+    """All seeds of one (env, algo, noise, variant), pooled over run directories.
 
     ``returns[i]`` [E_i] and ``env_steps[i]`` [E_i] belong to seed
     ``labels[i]`` (e.g. "runs/a:0"); seeds may differ in episode count.
+    ``noise`` is the observation noise level sigma, ``variant`` the label of
+    the algorithm options that differ from the paper's (``paper``: none).
     """
 
     env: str
@@ -82,6 +123,17 @@ class Group:
     env_steps: list[np.ndarray] = field(default_factory=list)
     labels: list[str] = field(default_factory=list)
     sources: list[str] = field(default_factory=list)
+    noise: float = 0.0
+    variant: str = PAPER_VARIANT
+
+    @property
+    def id(self) -> str:
+        return group_id(self.algo, self.noise, self.variant)
+
+    @property
+    def paper_setting(self) -> bool:
+        """sigma = 0 and the paper's variant."""
+        return self.noise == 0 and self.variant == PAPER_VARIANT
 
     def add_seed(self, label: str, returns: Sequence[float], env_steps: Sequence[int]) -> None:
         r = np.asarray(returns, np.float64)
@@ -113,6 +165,38 @@ def order_tasks(names: Iterable[str]) -> list[str]:
 
 def display_name(algo: str) -> str:
     return PAPER_NAMES.get(algo, {"dqn_kframes": "DQN-kframes", "dqn_full": "DQN-full"}.get(algo, algo))
+
+
+def is_extended(groups: Mapping) -> bool:
+    """Whether some group is outside the paper's setting (sigma != 0 or a non-paper variant)."""
+    return any(not g.paper_setting for g in groups.values())
+
+
+def _algo_key(algo: str) -> tuple:
+    return (0, ALGO_ORDER.index(algo), "") if algo in ALGO_ORDER else (1, 0, algo)
+
+
+def setting_key(algo: str, noise: float = 0.0, variant: str = PAPER_VARIANT) -> tuple:
+    """Row order: noise level, then algorithm (``order_algos``), then variant (``paper`` first)."""
+    return (noise, _algo_key(algo), (variant != PAPER_VARIANT, variant))
+
+
+def order_groups(groups: Iterable[Group]) -> list[Group]:
+    return sorted(groups, key=lambda g: setting_key(g.algo, g.noise, g.variant))
+
+
+def setting_label(algo: str, variant: str = PAPER_VARIANT) -> str:
+    """'RPSR-DQN (loss=huber)': the algorithm's name and its variant."""
+    return f"{display_name(algo)} ({variant})"
+
+
+def _setting_fields(g: Group) -> dict:
+    return {"algo": g.algo, "noise": float(g.noise), "variant": g.variant}
+
+
+def _meta(rid: str, d: Mapping) -> tuple[str, float, str]:
+    """(algo, noise, variant) of a table or speed entry (its row id alone in the paper's setting)."""
+    return d.get("algo", rid), float(d.get("noise", 0.0)), d.get("variant", PAPER_VARIANT)
 
 
 # -- per-seed metrics and table cells ---------------------------------------------
@@ -151,25 +235,50 @@ def _num(x: float | None, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
-def metric_table(groups: Mapping[tuple[str, str], Group], metric: str) -> dict:
-    """{task: {algo: cell}} for ``metric`` over every group."""
+def metric_table(groups: Mapping, metric: str) -> dict:
+    """{task: {group id: cell}} for ``metric`` over every group.
+
+    The group id is the algorithm's name in the paper's setting (:func:`group_id`);
+    in the extended case every cell also holds ``algo``, ``noise`` and ``variant``.
+    """
+    ext = is_extended(groups)
     out: dict = {}
-    for (env, algo), g in groups.items():
-        out.setdefault(env, {})[algo] = cell(per_seed(g.returns, metric))
+    for g in groups.values():
+        c = cell(per_seed(g.returns, metric))
+        if ext:
+            c.update(_setting_fields(g))
+        out.setdefault(g.env, {})[g.id] = c
     return out
 
 
-def _table_rows(table: Mapping, metric: str) -> tuple[list[str], list[str]]:
+def _paper_number(metric: str, algo: str, noise: float, variant: str, task: str) -> float | None:
+    if noise != 0 or variant != PAPER_VARIANT:
+        return None
+    return PAPER[metric].get(algo, {}).get(task)
+
+
+def _table_rows(table: Mapping, metric: str) -> tuple[list[str], list[tuple[str, str, float, str]], bool]:
+    """Tasks, rows [(row id, algo, noise, variant)] in ``setting_key`` order, extended?"""
     tasks = order_tasks(table)
-    present = {a for t in tasks for a in table[t]}
-    paper_algos = {a for a, row in PAPER[metric].items() if any(t in row for t in tasks)}
-    return tasks, order_algos(present | paper_algos)
+    meta: dict[str, tuple[str, float, str]] = {}
+    for t in tasks:
+        for rid, c in table[t].items():
+            meta.setdefault(rid, _meta(rid, c))
+    for a, row in PAPER[metric].items():
+        if any(t in row for t in tasks):
+            meta.setdefault(a, (a, 0.0, PAPER_VARIANT))
+    ext = any(n != 0 or v != PAPER_VARIANT for _, n, v in meta.values())
+    rows = sorted(meta, key=lambda r: setting_key(*meta[r]))
+    return tasks, [(r, *meta[r]) for r in rows], ext
 
 
 def render_markdown(table: Mapping, metric: str) -> str:
-    """Rows algorithms, per task a column 'this project' and one 'paper'."""
-    tasks, algos = _table_rows(table, metric)
-    head = ["algorithm"]
+    """Rows groups, per task a column 'this project' and one 'paper'.
+
+    Extended case: the columns 'noise σ' and 'variant' follow 'algorithm'.
+    """
+    tasks, rows, ext = _table_rows(table, metric)
+    head = ["algorithm"] + (["noise σ", "variant"] if ext else [])
     for t in tasks:
         head += [f"{t}: this project, mean ± 95 % CI (n=seeds)", f"{t}: paper"]
     lines = [
@@ -178,11 +287,11 @@ def render_markdown(table: Mapping, metric: str) -> str:
         "| " + " | ".join(head) + " |",
         "|" + "|".join(["---"] * len(head)) + "|",
     ]
-    for a in algos:
-        row = [display_name(a)]
+    for rid, a, noise, variant in rows:
+        row = [display_name(a)] + ([f"{noise:g}", variant] if ext else [])
         for t in tasks:
-            row.append(format_cell(table[t].get(a)))
-            p = PAPER[metric].get(a, {}).get(t)
+            row.append(format_cell(table[t].get(rid)))
+            p = _paper_number(metric, a, noise, variant, t)
             row.append("—" if p is None else f"{p:g}")
         lines.append("| " + " | ".join(row) + " |")
     lines += [
@@ -191,6 +300,12 @@ def render_markdown(table: Mapping, metric: str) -> str:
         "n = seeds pooled over run directories; 'paper': the paper's number (docs/method.md#metrics, "
         "no seeds or CI reported); '—': not in the paper; 'not run': no run directory.",
     ]
+    if ext:
+        lines[-1] += (
+            " 'noise σ': the observation noise level (env.obs_noise); 'variant': the algorithm options "
+            "that differ from the paper's ('paper': none). The paper's numbers stand beside the rows of "
+            "σ = 0 and variant 'paper' only."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -210,12 +325,13 @@ def _tex_cell(c: Mapping | None) -> str:
 
 
 def render_latex(table: Mapping, metric: str) -> str:
-    """A booktabs tabular: per task the columns 'ours' and 'paper'."""
-    tasks, algos = _table_rows(table, metric)
-    cols = "l" + "rr" * len(tasks)
-    top = " & ".join([""] + [f"\\multicolumn{{2}}{{c}}{{{_tex(TASK_TITLES.get(t, t))}}}" for t in tasks])
-    rules = " ".join(f"\\cmidrule(lr){{{2 + 2 * i}-{3 + 2 * i}}}" for i in range(len(tasks)))
-    sub = " & ".join(["Algorithm"] + ["this project", "paper"] * len(tasks))
+    """A booktabs tabular: per task the columns 'ours' and 'paper' (extended: after sigma and Variant)."""
+    tasks, rows, ext = _table_rows(table, metric)
+    lead = 3 if ext else 1  # the columns before the tasks'
+    cols = "l" * lead + "rr" * len(tasks)
+    top = " & ".join([""] * lead + [f"\\multicolumn{{2}}{{c}}{{{_tex(TASK_TITLES.get(t, t))}}}" for t in tasks])
+    rules = " ".join(f"\\cmidrule(lr){{{lead + 1 + 2 * i}-{lead + 2 + 2 * i}}}" for i in range(len(tasks)))
+    sub = " & ".join(["Algorithm"] + (["$\\sigma$", "Variant"] if ext else []) + ["this project", "paper"] * len(tasks))
     lines = [
         f"% {METRIC_TITLES[metric]}",
         "% this project: mean $\\pm$ 95 % Student-t CI half-width across seeds (n = seeds); paper: docs/method.md#metrics",
@@ -226,11 +342,11 @@ def render_latex(table: Mapping, metric: str) -> str:
         sub + " \\\\",
         "\\midrule",
     ]
-    for a in algos:
-        row = [_tex(display_name(a))]
+    for rid, a, noise, variant in rows:
+        row = [_tex(display_name(a))] + ([f"${noise:g}$", _tex(variant)] if ext else [])
         for t in tasks:
-            row.append(_tex_cell(table[t].get(a)))
-            p = PAPER[metric].get(a, {}).get(t)
+            row.append(_tex_cell(table[t].get(rid)))
+            p = _paper_number(metric, a, noise, variant, t)
             row.append("--" if p is None else f"${p:g}$")
         lines.append(" & ".join(row) + " \\\\")
     lines += ["\\bottomrule", "\\end{tabular}"]
@@ -246,7 +362,7 @@ def start_level(returns: Sequence[np.ndarray], k: int = metrics.LAST_K) -> float
 
 
 def task_thresholds(
-    groups: Mapping[tuple[str, str], Group],
+    groups: Mapping,
     fraction: float = 0.9,
     targets: Mapping[str, float] | None = None,
     baselines: Mapping[str, float] | None = None,
@@ -260,25 +376,29 @@ def task_thresholds(
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f"fraction must be in (0, 1], got {fraction}")
     targets, baselines = dict(targets or {}), dict(baselines or {})
+    ext = is_extended(groups)
     by_task: dict[str, list[Group]] = {}
-    for (env, _), g in groups.items():
-        by_task.setdefault(env, []).append(g)
+    for g in groups.values():
+        by_task.setdefault(g.env, []).append(g)
     out = {}
     for t in order_tasks(by_task):
-        gs = by_task[t]
+        gs = [g for g in by_task[t] if g.paper_setting]
+        where = " at noise 0, variant paper" if ext else ""
+        if not gs:
+            gs, where = by_task[t], " of every group (no run at noise 0, variant paper)"
         if t in targets:
             target, tsrc = float(targets[t]), "given (--target)"
         else:
-            finals = {g.algo: float(np.mean(per_seed(g.returns, "last25_mean"))) for g in gs}
+            finals = {g.id: float(np.mean(per_seed(g.returns, "last25_mean"))) for g in gs}
             best_algo = max(finals, key=finals.get)
-            target, tsrc = finals[best_algo], f"best last-25 mean over algorithms ({best_algo})"
+            target, tsrc = finals[best_algo], f"best last-25 mean over algorithms{where} ({best_algo})"
         if t in baselines:
             base, bsrc = float(baselines[t]), "given (--baseline)"
         elif target >= 0:
             base, bsrc = 0.0, "target >= 0, so threshold = fraction * target"
         else:
             base = min(start_level(g.returns) for g in gs)
-            bsrc = "start level: lowest mean of the first 25 episodes over algorithms (target < 0)"
+            bsrc = f"start level: lowest mean of the first 25 episodes over algorithms{where} (target < 0)"
         out[t] = {
             "target": target,
             "target_source": tsrc,
@@ -326,13 +446,15 @@ def time_to_threshold(
     }
 
 
-def learning_speed(
-    groups: Mapping[tuple[str, str], Group], thresholds: Mapping[str, Mapping], window: int = metrics.LAST_K
-) -> dict:
-    """{task: {algo: time_to_threshold(...)}}."""
+def learning_speed(groups: Mapping, thresholds: Mapping[str, Mapping], window: int = metrics.LAST_K) -> dict:
+    """{task: {group id: time_to_threshold(...)}}; extended case: each also with algo, noise, variant."""
+    ext = is_extended(groups)
     out: dict = {}
-    for (env, algo), g in groups.items():
-        out.setdefault(env, {})[algo] = time_to_threshold(g.returns, g.env_steps, thresholds[env]["threshold"], window)
+    for g in groups.values():
+        s = time_to_threshold(g.returns, g.env_steps, thresholds[g.env]["threshold"], window)
+        if ext:
+            s.update(_setting_fields(g))
+        out.setdefault(g.env, {})[g.id] = s
     return out
 
 
@@ -345,17 +467,25 @@ def render_speed_markdown(speed: Mapping, thresholds: Mapping, window: int) -> s
         "used as a lower bound, so a mean with censored seeds is a lower bound too (marked ≥; "
         "its CI is that of the lower bounds).",
         "",
-        "| task | algorithm | threshold | episodes, mean ± 95 % CI | env steps, mean ± 95 % CI | censored |",
-        "|---|---|---|---|---|---|",
+    ]
+    meta = {t: {rid: _meta(rid, s) for rid, s in speed[t].items()} for t in speed}
+    ext = any(n != 0 or v != PAPER_VARIANT for m in meta.values() for _, n, v in m.values())
+    setting_cols = "noise σ | variant | " if ext else ""
+    lines += [
+        f"| task | algorithm | {setting_cols}threshold | episodes, mean ± 95 % CI | env steps, mean ± 95 % CI "
+        "| censored |",
+        "|---|---|" + ("---|---|" if ext else "") + "---|---|---|---|",
     ]
     for t in order_tasks(speed):
         th = thresholds[t]
-        for a in order_algos(speed[t]):
-            s = speed[t][a]
+        for rid in sorted(speed[t], key=lambda r: setting_key(*meta[t][r])):
+            s = speed[t][rid]
+            a, noise, variant = meta[t][rid]
             n = len(s["censored"])
             lb = "≥ " if s["n_censored"] else ""
+            setting = f"{noise:g} | {variant} | " if ext else ""
             lines.append(
-                f"| {t} | {display_name(a)} | {th['threshold']:.4g} | {lb}{format_cell(s['episodes_ci'])} | "
+                f"| {t} | {display_name(a)} | {setting}{th['threshold']:.4g} | {lb}{format_cell(s['episodes_ci'])} | "
                 f"{lb}{format_cell(s['env_steps_ci'])} | {s['n_censored']}/{n} |"
             )
     lines.append("")
@@ -437,6 +567,15 @@ CLAIMS = (
     (5, "RPSR-DQN beats DQN-kframes (last-25 mean and best reward; not a paper claim)", "dqn_kframes"),
 )
 SUBJECT = "rpsr_dqn"
+# Extended case only (some group outside the paper's setting), per task and noise level.
+NOISE_CLAIMS = (
+    (6, "RPSR-DQN beats DQN-kframes at each noise level (paper variants; last-25 mean and best reward)"),
+    (
+        7,
+        "The best RPSR-DQN variant beats the best DQN-kframes variant at each noise level (last-25 mean and best reward)",
+    ),
+)
+NOISE_OTHER = "dqn_kframes"
 
 
 def _test_verdict(p: float, kind: str) -> str:
@@ -457,27 +596,55 @@ def _combine(verdicts: Sequence[str]) -> str:
     return "holds" if all(v == "holds" for v in verdicts) else "does not hold"
 
 
-def evaluate_claims(groups: Mapping[tuple[str, str], Group], speed: Mapping | None = None) -> list[dict]:
-    """Every claim (see ``CLAIMS``) on every task that has runs.
+def _metric_tests(ga: Group, gb: Group, ms: Sequence[str], kind: str, alt: str) -> tuple[list[dict], list[str]]:
+    """Welch's test of ga against gb per metric of ``ms``: the tests and their verdicts."""
+    tests, verdicts = [], []
+    for m in ms:
+        w = welch(per_seed(ga.returns, m), per_seed(gb.returns, m), alternative=alt)
+        v = _test_verdict(w["p"], kind)
+        w.update(metric=m, kind=kind, verdict=v)
+        tests.append(w)
+        verdicts.append(v)
+    return tests, verdicts
+
+
+def _untestable(pairs: Sequence[tuple[str, Group | None]], where: str = "") -> str:
+    """'' when every group exists with n >= 2, else the reason (names: ``pairs``' first items)."""
+    missing = [a for a, g in pairs if g is None]
+    small = [f"{a} (n={g.n})" for a, g in pairs if g is not None and g.n < 2]
+    return "; ".join(
+        ([f"no runs of {', '.join(missing)}{where}"] if missing else [])
+        + ([f"fewer than 2 seeds: {', '.join(small)}"] if small else [])
+    )
+
+
+def _mean_last25(g: Group) -> float:
+    return float(np.mean(per_seed(g.returns, "last25_mean")))
+
+
+def evaluate_claims(groups: Mapping, speed: Mapping | None = None) -> list[dict]:
+    """Every claim (see ``CLAIMS``) on every task that has runs, on its paper-setting groups.
+
+    In the extended case (:func:`is_extended`) the claims of ``NOISE_CLAIMS``
+    follow, per task and noise level (:func:`evaluate_noise_claims`).
 
     Returns:
       A list of {"claim", "statement", "task", "verdict", "reason", "tests":
       [{"metric", "kind", "verdict", **welch(...)}]}.
     """
-    tasks = order_tasks({env for env, _ in groups})
+    ext = is_extended(groups)
+    paper = {(g.env, g.algo): g for g in groups.values() if g.paper_setting}
+    tasks = order_tasks({g.env for g in groups.values()})
+    where = " at noise 0, variant paper" if ext else ""
     out = []
     for num, statement, other in CLAIMS:
         for t in tasks:
             rec = {"claim": num, "statement": statement, "task": t, "tests": [], "reason": ""}
-            ga, gb = groups.get((t, SUBJECT)), groups.get((t, other))
-            missing = [a for a, g in ((SUBJECT, ga), (other, gb)) if g is None]
-            small = [f"{a} (n={g.n})" for a, g in ((SUBJECT, ga), (other, gb)) if g is not None and g.n < 2]
-            if missing or small:
+            ga, gb = paper.get((t, SUBJECT)), paper.get((t, other))
+            reason = _untestable(((SUBJECT, ga), (other, gb)), where)
+            if reason:
                 rec["verdict"] = "inconclusive"
-                rec["reason"] = "; ".join(
-                    ([f"no runs of {', '.join(missing)}"] if missing else [])
-                    + ([f"fewer than 2 seeds: {', '.join(small)}"] if small else [])
-                )
+                rec["reason"] = reason
                 out.append(rec)
                 continue
             if num == 1:
@@ -509,34 +676,177 @@ def evaluate_claims(groups: Mapping[tuple[str, str], Group], speed: Mapping | No
                 rec["verdict"], rec["reason"] = v, "; ".join(reasons)
             else:
                 ms = ("last25_mean",) if num == 2 else ("last25_mean", "best")
-                verdicts = []
-                for m in ms:
-                    kind = "noninferior" if num == 2 else "superior"
-                    alt = "less" if num == 2 else "greater"
-                    w = welch(per_seed(ga.returns, m), per_seed(gb.returns, m), alternative=alt)
-                    v = _test_verdict(w["p"], kind)
-                    w.update(metric=m, kind=kind, verdict=v)
-                    rec["tests"].append(w)
-                    verdicts.append(v)
+                kind = "noninferior" if num == 2 else "superior"
+                alt = "less" if num == 2 else "greater"
+                rec["tests"], verdicts = _metric_tests(ga, gb, ms, kind, alt)
+                rec["verdict"] = _combine(verdicts)
+            out.append(rec)
+    if ext:
+        out += evaluate_noise_claims(groups)
+    return out
+
+
+def _by_setting(groups: Mapping) -> dict[tuple[str, float], list[Group]]:
+    """{(task, noise): [groups in ``setting_key`` order]}, tasks and noise levels in order."""
+    gs = order_groups(groups.values())
+    out: dict = {}
+    for t in order_tasks({g.env for g in gs}):
+        for g in gs:
+            if g.env == t:
+                out.setdefault((t, g.noise), []).append(g)
+    return out
+
+
+def _best(gs: Sequence[Group]) -> Group:
+    """The group of the highest across-seed mean of the last-25 mean (the first of equals)."""
+    return max(gs, key=_mean_last25)
+
+
+def evaluate_noise_claims(groups: Mapping) -> list[dict]:
+    """Claims 6 and 7 (``NOISE_CLAIMS``) per task and noise level sigma at which
+    both RPSR-DQN and DQN-kframes have a group (any variant).
+
+    Claim 6 tests the two ``paper`` variants at sigma, claim 7 each
+    algorithm's best variant at sigma (:func:`_best`), each with one-sided
+    Welch tests (H1: RPSR-DQN higher) on the last-25 mean and the best reward;
+    a claim holds iff both tests do (``_combine``).
+
+    Returns:
+      A list of {"claim", "statement", "task", "noise", "group_a", "group_b",
+      "label_a", "label_b", "variant_a", "variant_b", "verdict", "reason",
+      "tests"}; claim 7's statement names the chosen variants.
+    """
+    settings = _by_setting(groups)
+    out = []
+    for num, _ in NOISE_CLAIMS:
+        for (t, noise), gs in settings.items():
+            subj = [g for g in gs if g.algo == SUBJECT]
+            oth = [g for g in gs if g.algo == NOISE_OTHER]
+            if not subj or not oth:
+                continue
+            if num == 6:
+                ga = next((g for g in subj if g.variant == PAPER_VARIANT), None)
+                gb = next((g for g in oth if g.variant == PAPER_VARIANT), None)
+                va = vb = PAPER_VARIANT
+                statement = (
+                    f"RPSR-DQN beats DQN-kframes at noise σ = {noise:g} (paper variants; last-25 mean and best reward)"
+                )
+                label_a, label_b = display_name(SUBJECT), display_name(NOISE_OTHER)
+            else:
+                ga, gb = _best(subj), _best(oth)
+                va, vb = ga.variant, gb.variant
+                statement = (
+                    f"The best RPSR-DQN variant ({va}) beats the best DQN-kframes variant ({vb}) at noise "
+                    f"σ = {noise:g} (last-25 mean and best reward)"
+                )
+                label_a, label_b = setting_label(SUBJECT, va), setting_label(NOISE_OTHER, vb)
+            rec = {
+                "claim": num,
+                "statement": statement,
+                "task": t,
+                "noise": float(noise),
+                "group_a": None if ga is None else ga.id,
+                "group_b": None if gb is None else gb.id,
+                "label_a": label_a,
+                "label_b": label_b,
+                "variant_a": va,
+                "variant_b": vb,
+                "tests": [],
+                "reason": _untestable(((SUBJECT, ga), (NOISE_OTHER, gb)), f" at noise {noise:g}, variant paper"),
+            }
+            if rec["reason"]:
+                rec["verdict"] = "inconclusive"
+            else:
+                rec["tests"], verdicts = _metric_tests(ga, gb, ("last25_mean", "best"), "superior", "greater")
                 rec["verdict"] = _combine(verdicts)
             out.append(rec)
     return out
 
 
-def _test_line(w: Mapping, other: str) -> str:
-    alt = {"greater": "one-sided, H1: RPSR-DQN higher", "less": "one-sided, H1: RPSR-DQN lower"}.get(
+def _above_baselines(g: Group, gs: Sequence[Group], scope: str) -> dict:
+    """Whether ``g`` is significantly above every frame-based baseline group of ``gs`` (not itself)."""
+    base = [b for b in gs if b.algo in FRAME_BASELINES and b is not g]
+    rec = {
+        "task": g.env,
+        "noise": float(g.noise),
+        "scope": scope,
+        "group": g.id,
+        "algo": g.algo,
+        "variant": g.variant,
+        "label": setting_label(g.algo, g.variant),
+        "n": g.n,
+        "last25_mean": _mean_last25(g),
+        "baselines": [b.id for b in base],
+        "tests": [],
+        "reason": "",
+    }
+    if not base:
+        rec["verdict"], rec["reason"] = "inconclusive", "no frame-based baseline group at this noise level"
+        return rec
+    if g.n < 2:
+        rec["verdict"], rec["reason"] = "inconclusive", f"fewer than 2 seeds: {g.id} (n={g.n})"
+        return rec
+    verdicts, small = [], []
+    for b in base:
+        if b.n < 2:
+            small.append(f"{b.id} (n={b.n})")
+            continue
+        tests, vs = _metric_tests(g, b, ("last25_mean", "best"), "superior", "greater")
+        for w in tests:
+            w.update(group_b=b.id, label_b=setting_label(b.algo, b.variant))
+        rec["tests"] += tests
+        verdicts += vs
+    if small:
+        rec["reason"] = f"fewer than 2 seeds, not tested: {', '.join(small)}"
+    if "does not hold" in verdicts:
+        rec["verdict"] = "does not hold"
+    else:
+        rec["verdict"] = "inconclusive" if small else "holds"
+    return rec
+
+
+def best_groups(groups: Mapping) -> list[dict]:
+    """Per task and noise level: the best group (:func:`_best`) and whether it is
+    significantly above every frame-based baseline group (``FRAME_BASELINES``, any
+    variant, itself excluded) at that noise level on both the last-25 mean and the
+    best reward (one-sided Welch, each p < ``ALPHA``).
+
+    'does not hold' as soon as one test fails; 'inconclusive' when there is no
+    baseline group, the best group has fewer than 2 seeds, or an untested
+    baseline group (fewer than 2 seeds) could decide. Where the best group is
+    not RPSR-DQN, a second record (scope ``rpsr_dqn``) does the same for the
+    best RPSR-DQN group at that noise level, if any.
+
+    Returns:
+      A list of {"task", "noise", "scope" ('all' or 'rpsr_dqn'), "group",
+      "algo", "variant", "label", "n", "last25_mean", "baselines", "verdict",
+      "reason", "tests": [{"group_b", "label_b", "metric", ..., **welch(...)}]}.
+    """
+    out = []
+    for gs in _by_setting(groups).values():
+        best = _best(gs)
+        out.append(_above_baselines(best, gs, "all"))
+        subj = [g for g in gs if g.algo == SUBJECT]
+        if best.algo != SUBJECT and subj:
+            out.append(_above_baselines(_best(subj), gs, SUBJECT))
+    return out
+
+
+def _test_line(w: Mapping, other: str, name_a: str = "RPSR-DQN") -> str:
+    """One test of group ``name_a`` against ``other`` (an algorithm or a label)."""
+    alt = {"greater": f"one-sided, H1: {name_a} higher", "less": f"one-sided, H1: {name_a} lower"}.get(
         w["alternative"], "two-sided"
     )
     p = "n/a" if w["p"] is None else f"{w['p']:.3g}"
     s = (
-        f"{w['metric']}: RPSR-DQN {w['mean_a']:.4g} vs {display_name(other)} {w['mean_b']:.4g}, "
+        f"{w['metric']}: {name_a} {w['mean_a']:.4g} vs {display_name(other)} {w['mean_b']:.4g}, "
         f"difference {w['diff']:+.4g} (95 % CI {w['diff_lo']:+.4g} to {w['diff_hi']:+.4g}), "
         f"Welch p = {p} ({alt}; n = {w['n_a']} vs {w['n_b']}) -> {w['verdict']}"
     )
     if w["alternative"] != "two-sided" and w.get("p_opposite") is not None:
         if w["p"] >= ALPHA and w["p_opposite"] < ALPHA:
             other_way = "higher" if w["alternative"] == "less" else "lower"
-            s += f"; RPSR-DQN is significantly {other_way} (one-sided p = {w['p_opposite']:.3g})"
+            s += f"; {name_a} is significantly {other_way} (one-sided p = {w['p_opposite']:.3g})"
         elif w["p"] >= ALPHA and w["p_opposite"] >= ALPHA:
             s += "; no significant difference either way"
     if w.get("note"):
@@ -546,8 +856,14 @@ def _test_line(w: Mapping, other: str) -> str:
     return s
 
 
-def render_claims(claims: Sequence[Mapping], tasks_present: Sequence[str]) -> str:
-    """claims.md: per claim a summary over tasks, then one line per task."""
+def render_claims(
+    claims: Sequence[Mapping], tasks_present: Sequence[str], best: Sequence[Mapping] | None = None
+) -> str:
+    """claims.md: per claim a summary over tasks, then one line per task.
+
+    Claims 6 and 7 (when ``claims`` holds them) and ``best`` (:func:`best_groups`,
+    the extended case) follow, one line per task and noise level.
+    """
     lines = [
         "# Claims of docs/method.md#metrics, tested on these runs",
         "",
@@ -560,6 +876,16 @@ def render_claims(claims: Sequence[Mapping], tasks_present: Sequence[str]) -> st
         "has no runs or fewer than 2 seeds on the task, or (claim 1) censoring prevents a verdict.",
         "",
     ]
+    noise_recs = [c for c in claims if c["claim"] in {n for n, _ in NOISE_CLAIMS}]
+    if noise_recs or best:
+        lines += [
+            "Claims 1-5 compare the groups of the paper's setting (noise σ = 0, variant 'paper'). "
+            "Claims 6 and 7 (per task and noise level σ at which both RPSR-DQN and DQN-kframes have "
+            "runs) hold only if both the last-25 mean and the best reward tests hold; claim 7's best "
+            "variant of an algorithm is its group of the highest mean last-25 mean at σ, chosen on "
+            "the same data as the tests, so its p-values are optimistic.",
+            "",
+        ]
     all_tasks = [t for t in TASK_ORDER]
     for num, statement, other in CLAIMS:
         recs = [c for c in claims if c["claim"] == num]
@@ -583,10 +909,59 @@ def render_claims(claims: Sequence[Mapping], tasks_present: Sequence[str]) -> st
             for w in c["tests"]:
                 lines.append(f"  - {_test_line(w, other)}")
         lines.append("")
+    for num, statement in NOISE_CLAIMS:
+        recs = [c for c in noise_recs if c["claim"] == num]
+        if not recs:
+            continue
+        counts = {v: sum(c["verdict"] == v for c in recs) for v in ("holds", "does not hold", "inconclusive")}
+        lines += [
+            f"## Claim {num}: {statement}",
+            "",
+            f"Holds on {counts['holds']} of {len(recs)} (task, noise level) setting(s); does not hold on "
+            f"{counts['does not hold']}; inconclusive on {counts['inconclusive']}.",
+            "",
+        ]
+        for c in recs:
+            head = f"- {c['task']}, σ = {c['noise']:g}: **{c['verdict']}**"
+            if num == 7:
+                head += f" (best variants: RPSR-DQN {c['variant_a']}, DQN-kframes {c['variant_b']})"
+            if c["reason"]:
+                head += f" ({c['reason']})"
+            lines.append(head)
+            for w in c["tests"]:
+                lines.append(f"  - {_test_line(w, c['label_b'], c['label_a'])}")
+        lines.append("")
+    if best:
+        lines += [
+            "## Best group per task and noise level",
+            "",
+            "The group (any algorithm and variant) with the highest mean last-25 mean at each task and "
+            "noise level σ, and whether it is significantly above every frame-based baseline group "
+            f"({', '.join(display_name(a) for a in FRAME_BASELINES)}; any variant; itself excluded) at that σ in "
+            "both the last-25 mean and the best reward (one-sided Welch, p < 0.05 in every test). Where "
+            "that group is not RPSR-DQN, the best RPSR-DQN group follows.",
+            "",
+        ]
+        for b in best:
+            who = "best group" if b["scope"] == "all" else "best RPSR-DQN group"
+            head = (
+                f"- {b['task']}, σ = {b['noise']:g}: {who} {b['label']}, last-25 mean {b['last25_mean']:.4g} "
+                f"(n={b['n']}); significantly above every frame-based baseline group "
+                f"({len(b['baselines'])}) in both metrics: **{b['verdict']}**"
+            )
+            if b["reason"]:
+                head += f" ({b['reason']})"
+            lines.append(head)
+            for w in b["tests"]:
+                lines.append(f"  - {_test_line(w, w['label_b'], b['label'])}")
+        lines.append("")
     return "\n".join(lines)
 
 
 # -- figures ----------------------------------------------------------------------
+
+
+NOISE_LINESTYLES = ("-", "-.", ":", (0, (5, 1)))
 
 
 def plot_task_curves(
@@ -595,31 +970,46 @@ def plot_task_curves(
     out_dir: str | Path,
     smooth: int = metrics.LAST_K,
     threshold: float | None = None,
+    extended: bool | None = None,
 ) -> list[Path]:
-    """Figures 3/4: every algorithm's mean curve and 95 % band, vs episodes and env steps.
+    """Figures 3/4: every group's mean curve and 95 % band, vs episodes and env steps.
 
     Writes ``curves_<task>_episodes.png`` and ``curves_<task>_steps.png``;
     ``threshold`` (the learning-speed threshold) is drawn as a dashed line.
+    ``task_groups``: the task's groups (keys unused, e.g. group ids). In the
+    extended case (``extended``; None: whether some group of ``task_groups``
+    is outside the paper's setting) the legend names each group's variant and
+    noise level, one color per (algorithm, variant), one line style per
+    noise level.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    gs = order_groups(task_groups.values())
+    if extended is None:
+        extended = any(not g.paper_setting for g in gs)
+    kinds = list(dict.fromkeys((g.algo, g.variant) for g in gs))
+    noises = sorted({g.noise for g in gs})
     out_dir = Path(out_dir)
     paths = []
     for xname, xlabel in (("episodes", "episode"), ("steps", "environment steps")):
         fig = Figure(figsize=(7.0, 4.4), dpi=100)
         FigureCanvasAgg(fig)
         ax = fig.add_subplot(1, 1, 1)
-        for i, algo in enumerate(order_algos(task_groups)):
-            g = task_groups[algo]
+        for g in gs:
             rets = dict(enumerate(g.returns))
             if xname == "episodes":
                 x, c = plots.curves_by_episode(rets, smooth)
             else:
                 x, c = plots.curves_by_steps(rets, dict(enumerate(g.env_steps)), smooth)
             mean, lo, hi = metrics.band(c)
-            color = f"C{i % 10}"
-            ax.plot(x, mean, color=color, lw=1.6, label=f"{display_name(algo)} (n={g.n})")
+            color = f"C{kinds.index((g.algo, g.variant)) % 10}"
+            if extended:
+                ls = NOISE_LINESTYLES[noises.index(g.noise) % len(NOISE_LINESTYLES)]
+                label = f"{setting_label(g.algo, g.variant)}, σ = {g.noise:g} (n={g.n})"
+                ax.plot(x, mean, color=color, lw=1.6, ls=ls, label=label)
+            else:
+                ax.plot(x, mean, color=color, lw=1.6, label=f"{display_name(g.algo)} (n={g.n})")
             if g.n > 1:
                 ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
         if threshold is not None:
@@ -642,32 +1032,41 @@ def plot_task_curves(
 
 
 def compare(
-    groups: Mapping[tuple[str, str], Group],
+    groups: Mapping,
     fraction: float = 0.9,
     window: int = metrics.LAST_K,
     targets: Mapping[str, float] | None = None,
     baselines: Mapping[str, float] | None = None,
 ) -> dict:
-    """Tables, learning speed and claims of all groups, as one JSON-ready dict."""
+    """Tables, learning speed and claims of all groups, as one JSON-ready dict.
+
+    ``groups``: any mapping whose values are the :class:`Group` s (keys unused).
+    In the extended case (:func:`is_extended`) the result also holds
+    "noise_levels" (sorted), "variants" ({algo: [variant]}) and "best_groups"
+    (:func:`best_groups`), and every "groups" entry its "noise" and "variant".
+    """
     if not groups:
         raise ValueError("no runs to compare")
+    ext = is_extended(groups)
     thresholds = task_thresholds(groups, fraction, targets, baselines)
     speed = learning_speed(groups, thresholds, window)
     tables = {m: metric_table(groups, m) for m in ("best", "last25_mean")}
-    return {
-        "tasks": order_tasks({e for e, _ in groups}),
-        "algos": order_algos({a for _, a in groups}),
-        "groups": {
-            f"{e}/{a}": {
-                "env": e,
-                "algo": a,
-                "n_seeds": g.n,
-                "seeds": g.labels,
-                "sources": g.sources,
-                "episodes_per_seed": [int(r.size) for r in g.returns],
-            }
-            for (e, a), g in groups.items()
-        },
+    entries = {}
+    for g in groups.values():
+        entries[f"{g.env}/{g.id}"] = {
+            "env": g.env,
+            "algo": g.algo,
+            "n_seeds": g.n,
+            "seeds": g.labels,
+            "sources": g.sources,
+            "episodes_per_seed": [int(r.size) for r in g.returns],
+        }
+        if ext:
+            entries[f"{g.env}/{g.id}"].update(noise=float(g.noise), variant=g.variant)
+    out = {
+        "tasks": order_tasks({g.env for g in groups.values()}),
+        "algos": order_algos({g.algo for g in groups.values()}),
+        "groups": entries,
         "table1_best": tables["best"],
         "table2_last25_mean": tables["last25_mean"],
         "paper": PAPER,
@@ -675,27 +1074,46 @@ def compare(
         "claims": evaluate_claims(groups, speed),
         "alpha": ALPHA,
     }
+    if ext:
+        out["noise_levels"] = sorted({float(g.noise) for g in groups.values()})
+        variants: dict[str, list[str]] = {}
+        for g in order_groups(groups.values()):
+            if g.variant not in variants.setdefault(g.algo, []):
+                variants[g.algo].append(g.variant)
+        out["variants"] = {a: variants[a] for a in order_algos(variants)}
+        out["best_groups"] = best_groups(groups)
+    return out
 
 
 __all__ = [
     "ALGO_ORDER",
     "CLAIMS",
+    "FRAME_BASELINES",
+    "NOISE_CLAIMS",
     "PAPER",
+    "PAPER_VARIANT",
     "Group",
+    "best_groups",
     "cell",
     "compare",
     "evaluate_claims",
+    "evaluate_noise_claims",
     "format_cell",
+    "group_id",
+    "is_extended",
     "jsonable",
     "learning_speed",
     "metric_table",
     "order_algos",
+    "order_groups",
     "order_tasks",
     "plot_task_curves",
     "render_claims",
     "render_latex",
     "render_markdown",
     "render_speed_markdown",
+    "setting_key",
+    "setting_label",
     "task_thresholds",
     "time_to_threshold",
     "welch",

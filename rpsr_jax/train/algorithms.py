@@ -42,6 +42,8 @@ def agent_hyper(cfg: ExperimentConfig) -> AgentHyper:
         target_sync=int(d.target_sync),
         learning_starts_episodes=int(d.learning_starts_episodes),
         replay_ratio=int(d.replay_ratio),
+        loss=str(d.loss),
+        double=bool(d.double),
     )
 
 
@@ -103,6 +105,28 @@ def rpsp_hyper(cfg: ExperimentConfig) -> RPSPHyper:
     return RPSPHyper(rollout_len=int(r.rollout_len), pred_weight=float(r.pred_weight), filter_lr=float(r.filter_lr))
 
 
+def explore_budget(cfg: ExperimentConfig) -> tuple[int, int]:
+    """``(episodes, max_len)`` of the random-policy exploration: ``algo.psr``'s where the algorithm
+    has a filter, else the task's RPSR-DQN exploration at this budget (the frame baselines'
+    ``input_norm=explore`` statistics)."""
+    from rpsr_jax.train.config import BUDGET_DEFAULTS, TASK_DEFAULTS
+
+    if hasattr(cfg.algo, "psr"):
+        return int(cfg.algo.psr.explore_episodes), int(cfg.algo.psr.explore_max_len)
+    task = dict(TASK_DEFAULTS.get(cfg.env.name, {}))
+    task.update(BUDGET_DEFAULTS[cfg.budget].get(cfg.env.name, {}))
+    return int(task["algo.psr.explore_episodes"]), int(task["algo.psr.explore_max_len"])
+
+
+def _normalized(spec: AlgoSpec, cfg: ExperimentConfig, env) -> AlgoSpec:
+    """``spec`` with ``algo.dqn.input_norm=explore``'s standardised input where it is asked for."""
+    if cfg.algo.dqn.input_norm == "none":
+        return spec
+    from rpsr_jax.agents.input_norm import with_input_norm
+
+    return with_input_norm(spec, env, *explore_budget(cfg))
+
+
 def _prepare_args(cfg: ExperimentConfig) -> dict:
     """``rpsr_dqn.make``'s arguments after ``env``: the fit, the refinement (None: none) and the exploration."""
     pc = cfg.algo.psr
@@ -122,7 +146,13 @@ def rpsr_dqn(cfg: ExperimentConfig, env) -> AlgoSpec:
     from rpsr_jax.agents import rpsr_dqn as agent
     from rpsr_jax.agents.algorithms import AlgoSpec
 
-    return AlgoSpec(cfg.algo.name, *agent.make(env, **_prepare_args(cfg)))
+    encoder, prepare = agent.make(
+        env,
+        **_prepare_args(cfg),
+        psr_input=str(cfg.algo.psr_input),
+        input_norm=cfg.algo.dqn.input_norm == "explore",
+    )
+    return AlgoSpec(cfg.algo.name, encoder, prepare)
 
 
 def dqn_1frame(cfg: ExperimentConfig, env) -> AlgoSpec:
@@ -130,7 +160,7 @@ def dqn_1frame(cfg: ExperimentConfig, env) -> AlgoSpec:
     from rpsr_jax.agents.algorithms import AlgoSpec, no_prepare
     from rpsr_jax.agents.encoders import observation_encoder
 
-    return AlgoSpec(cfg.algo.name, observation_encoder(), no_prepare)
+    return _normalized(AlgoSpec(cfg.algo.name, observation_encoder(), no_prepare), cfg, env)
 
 
 dqn_full = dqn_1frame  # the same agent; the registry has its env made with the full observation
@@ -141,16 +171,21 @@ def dqn_kframes(cfg: ExperimentConfig, env) -> AlgoSpec:
     from rpsr_jax.agents.algorithms import AlgoSpec, no_prepare
     from rpsr_jax.agents.encoders import kframes_encoder
 
-    return AlgoSpec(cfg.algo.name, kframes_encoder(int(cfg.algo.kframes.k), env.act_dim), no_prepare)
+    return _normalized(
+        AlgoSpec(cfg.algo.name, kframes_encoder(int(cfg.algo.kframes.k), env.act_dim), no_prepare), cfg, env
+    )
 
 
 def drqn(cfg: ExperimentConfig, env) -> AlgoSpec:
     """DRQN: the LSTM Q-network reads the raw (masked) observation."""
     from rpsr_jax.agents import drqn as agent
     from rpsr_jax.agents.algorithms import AlgoSpec, no_prepare
-    from rpsr_jax.agents.encoders import observation_encoder
 
-    return AlgoSpec(cfg.algo.name, observation_encoder(), no_prepare, agent.agent_factory(drqn_hyper(cfg)))
+    dh = drqn_hyper(cfg)
+    spec = AlgoSpec(
+        cfg.algo.name, agent.input_encoder(dh.prev_action, env.act_dim), no_prepare, agent.agent_factory(dh)
+    )
+    return _normalized(spec, cfg, env)
 
 
 def rpsp(cfg: ExperimentConfig, env) -> AlgoSpec:

@@ -46,6 +46,9 @@ OBS_MASKS = ("paper", "full")
 ACTION_SETS: tuple[str, ...] = tuple(ACTION_PRESETS)
 BUDGETS = ("cpu", "paper")
 PREPARE_ON = ("default", "cpu")
+INPUT_NORMS = ("none", "explore")
+TD_LOSSES = ("squared", "huber")
+PSR_INPUTS = ("q", "q_obs")
 
 # The one table of task defaults: dotted field -> value, per task. Every
 # ``None`` field of a config is filled from here by ``resolve`` (fields the
@@ -323,6 +326,13 @@ class EnvConfig(_Checked):
     )
     max_steps: Optional[int] = _f(None, help="episode length limit of training episodes", lo=1)
     num_envs: int = _f(1, help="parallel environments per seed", lo=1)
+    obs_noise: float = _f(
+        0.0,
+        help="observation noise: Gaussian, standard deviation this times each observed component's "
+        "scale (its spread under the random policy; docs/method.md#tasks), in every algorithm's "
+        "observations, exploration included",
+        lo=0.0,
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -406,6 +416,14 @@ class DQNConfig(_Checked):
     learning_starts_episodes: int = _f(50, help="finished episodes before the first update", lo=0)
     gamma: float = _f(0.99, help="discount factor", lo=0.0, hi=1.0)
     replay_ratio: int = _f(1, help="updates per vector step once learning has started", lo=1)
+    loss: str = _f("squared", help="TD loss: squared (the paper's) or huber (delta 1)", choices=lambda: TD_LOSSES)
+    double: bool = _f(False, help="double Q-learning's target: the online network picks the next action")
+    input_norm: str = _f(
+        "none",
+        help="Q-network input: as it is (none), or standardised per dimension by its mean and "
+        "standard deviation over random-policy exploration episodes, frozen before training (explore)",
+        choices=lambda: INPUT_NORMS,
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -484,6 +502,11 @@ class RPSRDQNConfig(AlgoConfig):
 
     name: str = _algo_name("rpsr_dqn")
     psr: PSRConfigSpec = _f(factory=PSRConfigSpec)
+    psr_input: str = _f(
+        "q",
+        help="the Q-network's input: the filter state q_t (q), or q_t and the raw observation o_t (q_obs)",
+        choices=lambda: PSR_INPUTS,
+    )
 
 
 @dataclasses.dataclass(unsafe_hash=True)
@@ -515,6 +538,13 @@ class DRQNConfig(AlgoConfig):
     name: str = _algo_name("drqn")
     drqn: DRQNSettings = _f(factory=DRQNSettings)
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.dqn.double:
+            raise ValueError(
+                "algo.dqn.double must be false for drqn (its sequence loss has no double-Q target), got true"
+            )
+
 
 @dataclasses.dataclass(unsafe_hash=True)
 class RPSPConfig(AlgoConfig):
@@ -527,6 +557,17 @@ class RPSPConfig(AlgoConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        d = self.dqn
+        for name, value, default in (
+            ("loss", d.loss, "squared"),
+            ("double", d.double, False),
+            ("input_norm", d.input_norm, "none"),
+        ):
+            if value != default:
+                raise ValueError(
+                    f"algo.dqn.{name} must be {str(default).lower()} for rpsp (it trains a policy, not a "
+                    f"Q-network), got {str(value).lower()}"
+                )
         if self.rpsp.rollout_len < self.psr.fut_len:
             raise ValueError(
                 f"algo.rpsp.rollout_len must be >= algo.psr.fut_len ({self.psr.fut_len}), got {self.rpsp.rollout_len}"
@@ -854,13 +895,16 @@ __all__ = [
     "EnvConfig",
     "ExperimentConfig",
     "KFramesConfig",
+    "INPUT_NORMS",
     "OBS_MASKS",
+    "PSR_INPUTS",
     "PREPARE_ON",
     "PSRConfigSpec",
     "RPSPConfig",
     "RPSPSettings",
     "RPSRDQNConfig",
     "TASK_DEFAULTS",
+    "TD_LOSSES",
     "TrainConfig",
     "config_hash",
     "error_message",

@@ -49,6 +49,7 @@ def build(cfg) -> Setup:
         obs_mask=obs_mask,
         actions=cfg.env.actions,
         max_steps=cfg.env.max_steps,
+        obs_noise=float(cfg.env.obs_noise),
     )
     venv = envs.VectorEnv(env, cfg.env.num_envs)
     spec = train_algorithms.build(cfg, env)

@@ -2,8 +2,9 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from rpsr_jax.agents.dqn import Transition, epsilon_greedy, linear_epsilon, make_dqn, td_error
+from rpsr_jax.agents.dqn import Transition, epsilon_greedy, linear_epsilon, make_dqn, td_error, td_loss
 from rpsr_jax.agents.networks import QNetwork
 
 
@@ -68,3 +69,50 @@ def test_update_lowers_loss_and_syncs_target():
             chex.assert_trees_all_equal(state.target_params, prev_target)
     assert float(loss) < 0.1 * float(first)
     assert int(state.updates) == 30
+
+
+def test_double_q_target_takes_the_online_argmax():
+    q_tm1 = jnp.array([1.0, 2.0, 0.0])
+    q_t_target = jnp.array([3.0, 5.0, 4.0])
+    q_t_online = jnp.array([0.0, -1.0, 7.0])  # picks action 2, valued 4.0 by the target network
+    np.testing.assert_allclose(td_error(q_tm1, 1, 1.0, 0.9, q_t_target, q_t_online), 1.0 + 0.9 * 4.0 - 2.0, rtol=1e-6)
+    np.testing.assert_allclose(td_error(q_tm1, 1, 1.0, 0.9, q_t_target), 1.0 + 0.9 * 5.0 - 2.0, rtol=1e-6)
+
+
+def test_td_losses():
+    err = jnp.array([0.5, -2.0, 3.0])
+    np.testing.assert_allclose(td_loss(err, "squared"), (0.25 + 4.0 + 9.0) / 3, rtol=1e-6)
+    # Huber, delta 1: 0.5 e^2 inside [-1, 1], |e| - 0.5 outside.
+    np.testing.assert_allclose(td_loss(err, "huber"), (0.125 + 1.5 + 2.5) / 3, rtol=1e-6)
+    with pytest.raises(ValueError, match="loss must be one of"):
+        td_loss(err, "l1")
+
+
+def _batch(n=32):
+    return Transition(
+        s_tm1=jax.random.normal(jax.random.PRNGKey(1), (n, 4)),
+        a_tm1=jnp.zeros((n,), jnp.int32),
+        r_t=100.0 * jnp.ones((n,)),
+        s_t=jax.random.normal(jax.random.PRNGKey(2), (n, 4)),
+        terminal_t=jnp.zeros((n,)),
+    )
+
+
+def test_huber_bounds_the_gradient_and_double_q_changes_the_target():
+    net = QNetwork(hidden=(16,), n_actions=3)
+    batch = _batch()
+    make = lambda **kw: make_dqn(net.apply, net.init, lr=1e-3, gamma=0.9, target_sync=3, **kw)
+    params = make().init(jax.random.PRNGKey(0), jnp.zeros((4,))).params
+    norm = lambda g: float(jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree.leaves(g))))
+    # Targets (r = 100) far from the untrained values: Huber's error gradient is clipped to 1.
+    g_sq = jax.grad(make().loss)(params, params, batch)
+    g_hu = jax.grad(make(loss="huber").loss)(params, params, batch)
+    assert norm(g_hu) < 0.05 * norm(g_sq)
+    # Equal networks pick the same next action: the same loss; a target network unlike the
+    # online one (negated) makes the online argmax differ from the target's, and the loss with it.
+    plain, double = make().loss, make(double=True).loss
+    np.testing.assert_array_equal(plain(params, params, batch), double(params, params, batch))
+    other = jax.tree.map(lambda x: -x, params)
+    assert float(double(params, other, batch)) < float(plain(params, other, batch))
+    with pytest.raises(ValueError, match="loss must be one of"):
+        make(loss="l1")

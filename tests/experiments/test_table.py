@@ -22,8 +22,13 @@ from rpsr_jax.report import compare
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def make_run(path, env, algo, returns_per_seed, steps_per_episode=10, seed=0, extra=None):
-    """Writes a run dir; returns_per_seed: list of lists (seed index -> returns)."""
+def make_run(
+    path, env, algo, returns_per_seed, steps_per_episode=10, seed=0, extra=None, env_extra=None, algo_extra=None
+):
+    """Writes a run dir; returns_per_seed: list of lists (seed index -> returns).
+
+    ``extra`` updates config.algo.dqn, ``env_extra`` config.env, ``algo_extra`` config.algo.
+    """
     path = Path(path)
     path.mkdir(parents=True)
     cfg = {
@@ -38,7 +43,10 @@ def make_run(path, env, algo, returns_per_seed, steps_per_episode=10, seed=0, ex
     }
     if extra:
         cfg["algo"]["dqn"].update(extra)
-    (path / "config.json").write_text(json.dumps({"config_hash": f"{env}-{algo}-{seed}-{extra}", "config": cfg}))
+    cfg["env"].update(env_extra or {})
+    cfg["algo"].update(algo_extra or {})
+    chash = f"{env}-{algo}-{seed}-{extra}-{env_extra}-{algo_extra}"
+    (path / "config.json").write_text(json.dumps({"config_hash": chash, "config": cfg}))
     lines = ["seed,episode,return,length,env_steps_at_end"]
     for s, rets in enumerate(returns_per_seed):
         for e, r in enumerate(rets):
@@ -248,7 +256,7 @@ def test_two_run_dirs_of_same_env_algo_pool_their_seeds(tmp_path):
     dirs = table.find_run_dirs([str(tmp_path / "sweep")])
     assert len(dirs) == 2
     groups, warnings = table.load_groups(dirs)
-    g = groups[("cartpole", "rpsr_dqn")]
+    g = groups[("cartpole", "rpsr_dqn", 0.0, "paper")]
     assert g.n == 3 and len(g.sources) == 2
     assert compare.metric_table(groups, "last25_mean")["cartpole"]["rpsr_dqn"]["mean"] == pytest.approx(20)
     assert any("algo.dqn.lr" in w for w in warnings)
@@ -344,3 +352,281 @@ def test_episodes_option_cuts_every_seed_to_one_budget(tmp_path):
         text=True,
     )
     assert out.returncode != 0 and "--episodes must be >= 1" in out.stderr
+
+
+# -- noise levels and variants ---------------------------------------------------------
+
+HUBER = {"loss": "huber"}
+NOISY = {"obs_noise": 0.1}
+
+
+def test_noise_levels_and_variants_make_separate_groups_with_labels(tmp_path):
+    rng = np.random.default_rng(3)
+    r = lambda lvl: noisy(lvl, 2, rng)  # noqa: E731
+    specs = {
+        "paper": ("cartpole", "rpsr_dqn", r(100), 10, 0, None, None, None),
+        "noisy": ("cartpole", "rpsr_dqn", r(90), 10, 0, None, NOISY, None),
+        "hd": ("cartpole", "rpsr_dqn", r(110), 10, 0, {"loss": "huber", "double": True}, None, None),
+        # given out of the label's order: the label still reads input_norm first, then psr_input.
+        "all4": (
+            "cartpole",
+            "rpsr_dqn",
+            r(120),
+            10,
+            0,
+            {"double": True, "loss": "huber", "input_norm": "explore"},
+            NOISY,
+            {"psr_input": "q_obs"},
+        ),
+        "k": ("cartpole", "dqn_kframes", r(80), 10, 0, None, None, None),
+        "kn": ("cartpole", "dqn_kframes", r(70), 10, 0, {"input_norm": "explore"}, {"obs_noise": 0.25}, None),
+    }
+    dirs = [make_run(tmp_path / n, *spec) for n, spec in specs.items()]
+    groups, warnings = table.load_groups(dirs)
+    assert not warnings
+    assert set(groups) == {
+        ("cartpole", "rpsr_dqn", 0.0, "paper"),
+        ("cartpole", "rpsr_dqn", 0.1, "paper"),
+        ("cartpole", "rpsr_dqn", 0.0, "loss=huber, double=true"),
+        ("cartpole", "rpsr_dqn", 0.1, "input_norm=explore, psr_input=q_obs, loss=huber, double=true"),
+        ("cartpole", "dqn_kframes", 0.0, "paper"),
+        ("cartpole", "dqn_kframes", 0.25, "input_norm=explore"),
+    }
+    assert all(g.n == 2 and len(g.sources) == 1 for g in groups.values())
+    ids = {g.id for g in groups.values()}
+    assert "rpsr_dqn" in ids and "dqn_kframes" in ids  # the paper's setting: the algorithm's name
+    assert "rpsr_dqn[noise=0.1, paper]" in ids and "rpsr_dqn[noise=0, loss=huber, double=true]" in ids
+    assert compare.is_extended(groups)
+
+    t = compare.metric_table(groups, "last25_mean")
+    c = t["cartpole"]["rpsr_dqn[noise=0.1, paper]"]
+    assert (c["algo"], c["noise"], c["variant"]) == ("rpsr_dqn", 0.1, "paper")
+    assert c["mean"] == pytest.approx(np.mean([np.mean(s[-25:]) for s in specs["noisy"][2]]))
+    md = compare.render_markdown(t, "last25_mean")
+    head = md.splitlines()[2]
+    assert head.startswith("| algorithm | noise σ | variant | cartpole: this project")
+    rows = [[x.strip() for x in ln.split("|")[1:-1]] for ln in md.splitlines()[4:] if ln.startswith("| ")]
+    # noise level, then algorithm (paper order, paper-only rows included), then variant ('paper' first).
+    assert [r[:3] for r in rows] == [
+        ["RPSR-DQN", "0", "paper"],
+        ["RPSR-DQN", "0", "loss=huber, double=true"],
+        ["DRQN", "0", "paper"],
+        ["DQN-1frame", "0", "paper"],
+        ["DQN-kframes", "0", "paper"],
+        ["RPSP", "0", "paper"],
+        ["RPSR-DQN", "0.1", "paper"],
+        ["RPSR-DQN", "0.1", "input_norm=explore, psr_input=q_obs, loss=huber, double=true"],
+        ["DQN-kframes", "0.25", "input_norm=explore"],
+    ]
+    assert rows[0][4] == "194" and rows[2][3] == "not run" and rows[2][4] == "189"
+    assert rows[1][4] == "—" and rows[6][4] == "—"  # the paper's number: paper setting only
+    tex = compare.render_latex(t, "last25_mean")
+    assert "\\begin{tabular}{lllrr}" in tex and "\\cmidrule(lr){4-5}" in tex
+    assert "Algorithm & $\\sigma$ & Variant & this project & paper" in tex
+    assert "input\\_norm=explore" in tex
+    body = [ln for ln in tex.splitlines() if ln.endswith("\\\\")]
+    assert all(ln.count("&") == 4 for ln in body[1:])
+    th = compare.task_thresholds(groups)
+    sp = compare.learning_speed(groups, th)
+    smd = compare.render_speed_markdown(sp, th, 25)
+    assert "| task | algorithm | noise σ | variant | threshold |" in smd
+    assert "| cartpole | DQN-kframes | 0.25 | input_norm=explore | " in smd
+
+
+def test_missing_setting_keys_read_as_defaults(tmp_path):
+    # An old run (no new key) and one with every new key at its default: one group, no warning.
+    defaults = {"input_norm": "none", "loss": "squared", "double": False}
+    make_run(tmp_path / "old", "cartpole", "rpsr_dqn", [const(10), const(20)], seed=0)
+    make_run(
+        tmp_path / "new",
+        "cartpole",
+        "rpsr_dqn",
+        [const(30)],
+        seed=5,
+        extra=defaults,
+        env_extra={"obs_noise": 0.0},
+        algo_extra={"psr_input": "q"},
+    )
+    groups, warnings = table.load_groups(table.find_run_dirs([str(tmp_path)]))
+    assert list(groups) == [("cartpole", "rpsr_dqn", 0.0, "paper")]
+    assert groups[("cartpole", "rpsr_dqn", 0.0, "paper")].n == 3 and warnings == []
+    assert not compare.is_extended(groups)
+    assert table.run_setting({"env": {"name": "cartpole"}, "algo": {"name": "dqn_kframes"}}) == (0.0, "paper")
+    cfg = {"env": {"obs_noise": None}, "algo": {"dqn": {"double": True}, "psr_input": "q_obs"}}
+    assert table.run_setting(cfg) == (0.0, "psr_input=q_obs, double=true")
+
+
+def test_variants_do_not_warn_against_each_other_but_a_group_still_does(tmp_path):
+    make_run(tmp_path / "a", "cartpole", "rpsr_dqn", [const(10), const(11)], seed=0)
+    make_run(tmp_path / "b", "cartpole", "rpsr_dqn", [const(10), const(11)], seed=1, extra=HUBER)
+    make_run(tmp_path / "c", "cartpole", "rpsr_dqn", [const(10), const(11)], seed=2, env_extra=NOISY)
+    make_run(tmp_path / "d", "cartpole", "rpsr_dqn", [const(10), const(11)], seed=3, algo_extra={"psr_input": "q_obs"})
+    groups, warnings = table.load_groups(table.find_run_dirs([str(tmp_path)]))
+    assert len(groups) == 4 and warnings == []
+    # Within one group (huber): a learning rate differs -> the warning, naming the group and that key only.
+    make_run(tmp_path / "e", "cartpole", "rpsr_dqn", [const(12)], seed=4, extra={"loss": "huber", "lr": 3e-4})
+    groups, warnings = table.load_groups(table.find_run_dirs([str(tmp_path)]))
+    assert len(groups) == 4 and groups[("cartpole", "rpsr_dqn", 0.0, "loss=huber")].n == 3
+    assert len(warnings) == 1
+    assert warnings[0].startswith("cartpole/rpsr_dqn[noise=0, loss=huber]: ")
+    assert warnings[0].split("differ in ")[1].split(" (seeds pooled")[0] == "algo.dqn.lr"
+
+
+def noise_claim_groups(tmp_path):
+    """Cartpole at sigma 0 and 0.2; one group clearly best at each (see the levels)."""
+    rng = np.random.default_rng(4)
+    r = lambda lvl: noisy(lvl, 3, rng, 60)  # noqa: E731
+    n2 = {"obs_noise": 0.2}
+    runs = [
+        # sigma = 0: DQN-kframes best (160), RPSR-DQN 150, DRQN 100.
+        ("r0", "rpsr_dqn", r(150), None, None),
+        ("k0", "dqn_kframes", r(160), None, None),
+        ("d0", "drqn", r(100), None, None),
+        # sigma = 0.2: RPSR-DQN huber best (150) > DQN-kframes paper (120) > RPSR-DQN paper (100).
+        ("r2", "rpsr_dqn", r(100), None, n2),
+        ("r2h", "rpsr_dqn", r(150), HUBER, n2),
+        ("k2", "dqn_kframes", r(120), None, n2),
+        ("k2d", "dqn_kframes", r(110), {"double": True}, n2),
+        ("d2", "drqn", r(60), None, n2),
+        ("f2", "dqn_1frame", r(40), None, n2),
+    ]
+    dirs = [
+        make_run(tmp_path / n, "cartpole", a, rets, seed=i, extra=x, env_extra=e)
+        for i, (n, a, rets, x, e) in enumerate(runs)
+    ]
+    groups, warnings = table.load_groups(dirs)
+    assert not warnings
+    return groups
+
+
+def test_noise_claims_and_best_groups_on_clear_data(tmp_path):
+    groups = noise_claim_groups(tmp_path)
+    res = compare.compare(groups)
+    # Claims 1-5: the paper-setting groups only (sigma = 0, paper), as without the other runs.
+    paper_only = {k: g for k, g in groups.items() if g.paper_setting}
+    res0 = compare.compare(paper_only)
+    old = [c for c in res["claims"] if c["claim"] <= 5]
+    assert [c["verdict"] for c in old] == [c["verdict"] for c in res0["claims"]]
+    assert [[w["p"] for w in c["tests"]] for c in old] == [[w["p"] for w in c["tests"]] for c in res0["claims"]]
+    assert (
+        res["learning_speed"]["thresholds"]["cartpole"]["target"]
+        == res0["learning_speed"]["thresholds"]["cartpole"]["target"]
+    )
+    c5 = next(c for c in old if c["claim"] == 5)
+    assert c5["verdict"] == "does not hold" and c5["tests"][0]["mean_a"] == pytest.approx(150, abs=1)
+
+    new = {(c["claim"], c["noise"]): c for c in res["claims"] if c["claim"] > 5}
+    assert set(new) == {(6, 0.0), (6, 0.2), (7, 0.0), (7, 0.2)}
+    assert new[(6, 0.2)]["verdict"] == "does not hold"  # paper variants: 100 vs 120
+    assert new[(6, 0.2)]["tests"][0]["mean_a"] == pytest.approx(100, abs=1)
+    assert new[(6, 0.2)]["tests"][0]["mean_b"] == pytest.approx(120, abs=1)
+    c7 = new[(7, 0.2)]
+    assert c7["verdict"] == "holds"  # best variants: huber 150 vs paper 120
+    assert (c7["variant_a"], c7["variant_b"]) == ("loss=huber", "paper")
+    assert "(loss=huber)" in c7["statement"] and "(paper)" in c7["statement"] and "0.2" in c7["statement"]
+    assert [w["metric"] for w in c7["tests"]] == ["last25_mean", "best"]
+    assert all(w["alternative"] == "greater" and w["p"] < 0.01 for w in c7["tests"])
+    assert new[(6, 0.0)]["verdict"] == "does not hold" and new[(7, 0.0)]["verdict"] == "does not hold"
+    # The same Welch numbers as the test itself, on the chosen groups.
+    ga = groups[("cartpole", "rpsr_dqn", 0.2, "loss=huber")]
+    gb = groups[("cartpole", "dqn_kframes", 0.2, "paper")]
+    w = compare.welch(compare.per_seed(ga.returns, "best"), compare.per_seed(gb.returns, "best"), "greater")
+    assert c7["tests"][1]["p"] == w["p"] and c7["tests"][1]["diff_lo"] == w["diff_lo"]
+
+    best = {(b["noise"], b["scope"]): b for b in res["best_groups"]}
+    assert set(best) == {(0.0, "all"), (0.0, "rpsr_dqn"), (0.2, "all")}
+    b2 = best[(0.2, "all")]
+    assert (b2["algo"], b2["variant"], b2["verdict"]) == ("rpsr_dqn", "loss=huber", "holds")
+    # every frame-based baseline group at 0.2 (RPSR-DQN's paper variant is none), both metrics each
+    assert sorted(b2["baselines"]) == sorted(
+        ["dqn_kframes[noise=0.2, paper]", "dqn_kframes[noise=0.2, double=true]", "drqn[noise=0.2, paper]"]
+        + ["dqn_1frame[noise=0.2, paper]"]
+    )
+    assert len(b2["tests"]) == 8
+    b0 = best[(0.0, "all")]
+    assert (b0["algo"], b0["verdict"], b0["baselines"]) == ("dqn_kframes", "holds", ["drqn"])  # above DRQN
+    r0 = best[(0.0, "rpsr_dqn")]
+    assert r0["group"] == "rpsr_dqn" and r0["verdict"] == "does not hold"  # below DQN-kframes
+
+    md = compare.render_claims(res["claims"], res["tasks"], res["best_groups"])
+    assert md.startswith(compare.render_claims(res0["claims"], res0["tasks"]).split("\n## Claim 1")[0])
+    assert "## Claim 6: " in md and "## Claim 7: " in md and "## Best group per task and noise level" in md
+    assert "- cartpole, σ = 0.2: **holds** (best variants: RPSR-DQN loss=huber, DQN-kframes paper)" in md
+    assert "last25_mean: RPSR-DQN (loss=huber) " in md and " vs DQN-kframes (paper) " in md
+    assert "- cartpole, σ = 0.2: best group RPSR-DQN (loss=huber), last-25 mean" in md
+    assert "in both metrics: **holds**" in md and "Claims 1-5 compare the groups of the paper's setting" in md
+
+
+def test_noise_claim_inconclusive_without_a_paper_variant(tmp_path):
+    rng = np.random.default_rng(5)
+    dirs = [
+        make_run(tmp_path / "h", "swimmer", "rpsr_dqn", noisy(30, 2, rng), extra=HUBER, env_extra=NOISY),
+        make_run(tmp_path / "k", "swimmer", "dqn_kframes", noisy(20, 2, rng), env_extra=NOISY),
+        make_run(tmp_path / "one", "swimmer", "drqn", noisy(10, 1, rng), env_extra=NOISY),
+    ]
+    groups, _ = table.load_groups(dirs)
+    res = compare.compare(groups)
+    c6 = next(c for c in res["claims"] if c["claim"] == 6)
+    assert c6["verdict"] == "inconclusive" and "no runs of rpsr_dqn at noise 0.1, variant paper" in c6["reason"]
+    assert next(c for c in res["claims"] if c["claim"] == 7)["verdict"] == "holds"
+    assert all(c["verdict"] == "inconclusive" for c in res["claims"] if c["claim"] <= 5)
+    assert "at noise 0, variant paper" in res["claims"][0]["reason"]
+    b = res["best_groups"][0]
+    # above DQN-kframes in both metrics, but DRQN's single seed cannot be tested
+    assert b["group"] == "rpsr_dqn[noise=0.1, loss=huber]" and b["verdict"] == "inconclusive"
+    assert "drqn[noise=0.1, paper] (n=1)" in b["reason"] and len(b["tests"]) == 2
+    th = res["learning_speed"]["thresholds"]["swimmer"]
+    assert "every group" in th["target_source"] and th["target"] == pytest.approx(30, abs=1)
+
+
+def test_all_default_runs_have_no_noise_or_variant_outputs(tmp_path):
+    rng = np.random.default_rng(6)
+    groups, _ = groups_of(
+        tmp_path,
+        {
+            "r": ("cartpole", "rpsr_dqn", noisy(150, 3, rng)),
+            "k": ("cartpole", "dqn_kframes", noisy(100, 3, rng)),
+            "d": ("cartpole", "drqn", noisy(50, 3, rng)),
+        },
+    )
+    res = compare.compare(groups)
+    assert not compare.is_extended(groups)
+    assert {c["claim"] for c in res["claims"]} == {1, 2, 3, 4, 5}
+    assert not {"best_groups", "noise_levels", "variants"} & set(res)
+    assert set(res["groups"]["cartpole/rpsr_dqn"]) == {
+        "env",
+        "algo",
+        "n_seeds",
+        "seeds",
+        "sources",
+        "episodes_per_seed",
+    }
+    assert set(res["table2_last25_mean"]["cartpole"]) == {"rpsr_dqn", "dqn_kframes", "drqn"}
+    assert "algo" not in res["table2_last25_mean"]["cartpole"]["rpsr_dqn"]
+    md = compare.render_claims(res["claims"], res["tasks"])
+    assert "Claim 6" not in md and "Best group" not in md and "σ" not in md
+    assert "noise" not in compare.render_markdown(res["table1_best"], "best")
+    # The same result whatever the groups' keys (the old (env, algo) keys included).
+    legacy = {(g.env, g.algo): g for g in groups.values()}
+    assert json.dumps(compare.jsonable(compare.compare(legacy))) == json.dumps(compare.jsonable(res))
+
+
+def test_cli_with_noise_and_variants(tmp_path):
+    rng = np.random.default_rng(7)
+    for name, algo, lvl, x, e in [
+        ("r", "rpsr_dqn", 150, None, None),
+        ("rh", "rpsr_dqn", 160, HUBER, NOISY),
+        ("k", "dqn_kframes", 100, None, NOISY),
+    ]:
+        make_run(tmp_path / "runs" / name, "cartpole", algo, noisy(lvl, 2, rng), extra=x, env_extra=e)
+    out = tmp_path / "res"
+    assert table.main([str(tmp_path / "runs"), "--out", str(out)]) == 0
+    data = json.loads((out / "comparison.json").read_text())
+    assert data["noise_levels"] == [0.0, 0.1] and data["variants"]["rpsr_dqn"] == ["paper", "loss=huber"]
+    assert data["groups"]["cartpole/rpsr_dqn[noise=0.1, loss=huber]"]["variant"] == "loss=huber"
+    assert (out / "table2.md").read_text() == compare.render_markdown(data["table2_last25_mean"], "last25_mean")
+    assert (out / "table1.tex").read_text() == compare.render_latex(data["table1_best"], "best")
+    claims = (out / "claims.md").read_text()
+    assert "## Claim 7" in claims and "- cartpole, σ = 0.1: **holds** (best variants: RPSR-DQN loss=huber" in claims
+    assert "## Claim 6" in claims and "no runs of rpsr_dqn at noise 0.1, variant paper" in claims
+    assert (out / "curves_cartpole_steps.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -80,6 +80,15 @@ BAD = [
     ({"algo": {"dqn": {"learning_starts_episodes": -1}}}, "algo.dqn.learning_starts_episodes must be an int >= 0"),
     ({"algo": {"dqn": {"gamma": 1.01}}}, "algo.dqn.gamma must be a finite float >= 0 and <= 1"),
     ({"algo": {"dqn": {"replay_ratio": 0}}}, "algo.dqn.replay_ratio must be an int >= 1"),
+    ({"algo": {"dqn": {"loss": "l1"}}}, "algo.dqn.loss must be one of ['squared', 'huber'], got 'l1'"),
+    ({"algo": {"dqn": {"double": "maybe"}}}, "algo.dqn.double must be a bool"),
+    ({"algo": {"dqn": {"input_norm": "batch"}}}, "algo.dqn.input_norm must be one of ['none', 'explore'], got 'batch'"),
+    ({"algo": {"psr_input": "obs"}}, "algo.psr_input must be one of ['q', 'q_obs'], got 'obs'"),
+    ({"env": {"obs_noise": -0.1}}, "env.obs_noise must be a finite float >= 0, got -0.1"),
+    ({"algo": {"name": "drqn", "dqn": {"double": True}}}, "algo.dqn.double must be false for drqn"),
+    ({"algo": {"name": "rpsp", "dqn": {"loss": "huber"}}}, "algo.dqn.loss must be squared for rpsp"),
+    ({"algo": {"name": "rpsp", "dqn": {"double": True}}}, "algo.dqn.double must be false for rpsp"),
+    ({"algo": {"name": "rpsp", "dqn": {"input_norm": "explore"}}}, "algo.dqn.input_norm must be none for rpsp"),
     ({"train": {"episodes": 0}}, "train.episodes must be an int >= 1 or None, got 0"),
     ({"train": {"chunk_steps": 0}}, "train.chunk_steps must be an int >= 1"),
     ({"train": {"checkpoint_every": 0}}, "train.checkpoint_every must be an int >= 1"),
@@ -121,6 +130,7 @@ def test_every_bad_value_names_field_value_and_allowed(override, message):
         ({"algo": {"name": "dqn_kframes", "drqn": {"seq_len": 3}}}, ["algo.drqn"]),
         ({"algo": {"name": "drqn", "kframes": {"k": 2}}}, ["algo.kframes"]),
         ({"algo": {"name": "rpsr_dqn", "rpsp": {"rollout_len": 8}}}, ["algo.rpsp"]),
+        ({"algo": {"name": "dqn_kframes", "psr_input": "q_obs"}}, ["algo.psr_input"]),
         # a flat name of before the per-algorithm groups
         ({"algo": {"name": "drqn", "drqn_seq_len": 8}}, ["algo.drqn_seq_len"]),
     ],
@@ -277,11 +287,11 @@ def test_config_hash_fixed_value():
     # The hash covers the resolved config's every key and value (algo: only the selected
     # algorithm's own groups) except _HASH_EXCLUDED: where a run writes and runs, whether it
     # resumes, only compiles or checks memory, and progress bars.
-    assert config_hash(ExperimentConfig()) == "174a9886243d5ff6"
-    assert config_hash(from_dict({"seeds": 3})) == "a299bbf715677795"
+    assert config_hash(ExperimentConfig()) == "342a965d4c6a05bb"
+    assert config_hash(from_dict({"seeds": 3})) == "81e54919c6ba3c46"
     assert (
         config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True, "memory_check": False}}))
-        == "a299bbf715677795"
+        == "81e54919c6ba3c46"
     )
 
 
@@ -321,7 +331,7 @@ def test_cpu_budget_shrinks_cartpole_only_and_keeps_explicit_values():
 
 # Each algorithm's config holds the DQN settings and its own groups, nothing of another's.
 OWN_GROUPS = {
-    "rpsr_dqn": {"psr"},
+    "rpsr_dqn": {"psr", "psr_input"},
     "dqn_1frame": set(),
     "dqn_kframes": {"kframes"},
     "dqn_full": set(),
