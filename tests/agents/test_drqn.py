@@ -190,6 +190,8 @@ LEARN = {
 }
 
 
+# a learning run, opt-in for test time; DRQN's unit tests stay in the default suite.
+@pytest.mark.slow
 def test_drqn_learns_partially_observed_cartpole(tmp_path):
     cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path)}))
     loop.train(cfg, tmp_path)

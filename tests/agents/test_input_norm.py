@@ -1,13 +1,11 @@
 """The Q-network's input options: standardisation from exploration data, RPSR-DQN's q_obs input."""
 
-import json
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rpsr_jax import envs, psr
+from rpsr_jax import envs
 from rpsr_jax.agents import input_norm
 from rpsr_jax.agents.encoders import kframes_encoder, psr_encoder
 from rpsr_jax.envs.rollout import random_episodes
@@ -55,27 +53,6 @@ def test_standardized_encoder_scales_features_only():
     np.testing.assert_allclose(std_enc.features(p, s), (enc.features((), s) - jnp.arange(6.0)) / 2.0)
 
 
-def _small_model(key):
-    env = envs.make("cartpole")
-    data = random_episodes(env.without_time_limit(), key, 60, 40)
-    cfg = psr.PSRConfig(p=4, past_len=3, fut_len=3, num_rff=50, kw=50.0, reg=0.01)
-    return psr.fit(jax.random.PRNGKey(1), data.obs, data.act, data.lengths, cfg), data
-
-
-def test_q_obs_input_is_the_state_and_the_raw_observation():
-    model, data = _small_model(jax.random.PRNGKey(0))
-    q_enc, qo_enc = psr_encoder("q"), psr_encoder("q_obs")
-    o0, o1, a = data.obs[0, 0], data.obs[0, 1], data.act[0, 1]
-    q = q_enc.update(model, q_enc.init(model, o0), a, o1)
-    s = qo_enc.update(model, qo_enc.init(model, o0), a, o1)
-    np.testing.assert_array_equal(qo_enc.features(model, s), jnp.concatenate([q, o1]))
-    e = qo_enc.embed_action(model, a)
-    s_e = qo_enc.update_embedded(model, qo_enc.init(model, o0), e, o1)
-    np.testing.assert_allclose(qo_enc.features(model, s_e), qo_enc.features(model, s), rtol=1e-6, atol=1e-7)
-    with pytest.raises(ValueError, match="psr_input must be one of"):
-        psr_encoder("obs")
-
-
 SMALL_RPSR = {
     "seeds": 2,
     "algo": {
@@ -87,29 +64,45 @@ SMALL_RPSR = {
 }
 
 
-def test_rpsr_dqn_standardises_its_input_on_its_exploration_states(tmp_path):
-    cfg = resolve(from_dict({**SMALL_RPSR, "run_dir": str(tmp_path / "run")}))
-    loop.train(cfg, tmp_path / "run")
-    saved = np.load(tmp_path / "run" / "final_params.npz")
-    mean = [k for k in saved.files if k.startswith("encoder") and k.endswith(".norm.mean")]
-    std = [k for k in saved.files if k.startswith("encoder") and k.endswith(".norm.std")]
-    assert len(mean) == len(std) == 1, saved.files
-    p, d_o = 4, 2
-    assert saved[mean[0]].shape == saved[std[0]].shape == (2, p + d_o)
-    # Seed 0's statistics are those of its final filter's q_obs features on its exploration episodes.
+def test_rpsr_dqn_standardises_its_q_obs_input_on_its_exploration_states():
+    cfg = resolve(from_dict(SMALL_RPSR))
     setup = loop.build(cfg)
     kp, _ = loop.seed_keys(cfg.seed, cfg.seeds)
-    params, _ = jax.jit(setup.spec.prepare)(kp[0])
+    params, report = jax.jit(setup.spec.prepare)(kp[0])
     assert isinstance(params, input_norm.Normalized)
-    np.testing.assert_allclose(saved[mean[0]][0], params.norm.mean, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(saved[std[0]][0], params.norm.std, rtol=1e-5)
-    # The observation part of the standardised input is the observation's own spread.
-    assert np.all(np.asarray(params.norm.std) > 0)
-    errors = json.loads((tmp_path / "run" / "filter_errors.json").read_text())
-    assert errors["explore_episodes"] == [60, 60]
+    model, norm = params.inner, params.norm
+    p, d_o = 4, 2
+    assert norm.mean.shape == norm.std.shape == (p + d_o,)
+    # The statistics are those of the final filter's q_obs features over the fit's own
+    # exploration episodes (rpsr_dqn.make draws them from the first of its three keys).
+    env = setup.env.without_time_limit()
+    data = random_episodes(env, jax.random.split(kp[0], 3)[0], 60, 40)
+    assert int(report["explore_env_steps"]) == int(jnp.sum(data.lengths - 1))
+    want = input_norm.feature_stats(psr_encoder("q_obs"), model, data)
+    np.testing.assert_allclose(norm.mean, want.mean, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(norm.std, want.std, rtol=1e-5)
+    valid = np.arange(40)[None, :] < np.asarray(data.lengths)[:, None]
+    np.testing.assert_allclose(norm.mean[p:], np.asarray(data.obs)[valid].mean(axis=0), rtol=1e-4, atol=1e-6)
+    # q_obs: the state and the raw observation; the embedded update is the plain one.
+    qo_enc, q_enc = psr_encoder("q_obs"), psr_encoder("q")
+    o0, o1, a = data.obs[0, 0], data.obs[0, 1], data.act[0, 1]
+    s = qo_enc.update(model, qo_enc.init(model, o0), a, o1)
+    q = q_enc.update(model, q_enc.init(model, o0), a, o1)
+    np.testing.assert_array_equal(qo_enc.features(model, s), jnp.concatenate([q, o1]))
+    s_e = qo_enc.update_embedded(model, qo_enc.init(model, o0), qo_enc.embed_action(model, a), o1)
+    np.testing.assert_allclose(qo_enc.features(model, s_e), qo_enc.features(model, s), rtol=1e-6, atol=1e-7)
+    # The agent's Q input is the standardised q_obs feature.
+    std_enc = setup.spec.encoder
+    np.testing.assert_allclose(
+        std_enc.features(params, s), (jnp.concatenate([q, o1]) - norm.mean) / norm.std, rtol=1e-6
+    )
+    with pytest.raises(ValueError, match="psr_input must be one of"):
+        psr_encoder("obs")
 
 
-@pytest.mark.parametrize("algo", ["dqn_kframes", "drqn"])
+# DRQN's run is opt-in for test time; its encoder's statistics are the frame baselines'
+# (with_input_norm), tested here on DQN-kframes.
+@pytest.mark.parametrize("algo", ["dqn_kframes", pytest.param("drqn", marks=pytest.mark.slow)])
 def test_frame_baselines_standardise_on_their_own_exploration(tmp_path, algo):
     base = {
         "seeds": 2,

@@ -103,6 +103,8 @@ LEARN = {
 
 # `python -m pytest -s tests/agents/test_rpsp.py -k learns` prints the last-25 mean
 # against the random policy's.
+# a learning run, opt-in for test time; the joint-loss gradient test stays in the default suite.
+@pytest.mark.slow
 def test_rpsp_learns_partially_observed_cartpole(tmp_path):
     cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path)}))
     loop.train(cfg, tmp_path)

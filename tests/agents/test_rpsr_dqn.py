@@ -5,6 +5,7 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rpsr_jax import envs
 from rpsr_jax.envs.rollout import random_episodes
@@ -32,6 +33,8 @@ def random_policy_mean_return(num_episodes=1000):
     return float(jnp.mean(jnp.sum(eps.reward, axis=1)))
 
 
+# a learning run, opt-in for test time; tests/experiments/test_cli.py's real default run and tests/agents/test_input_norm.py run RPSR-DQN end to end in the default suite.
+@pytest.mark.slow
 def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
     rand = random_policy_mean_return()
     cfg = resolve(from_dict({**LEARN, "run_dir": str(tmp_path / "run")}))

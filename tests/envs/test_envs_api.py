@@ -116,7 +116,10 @@ def test_out_of_range_indices_are_clipped():
 # ------------------------------------------------------- keys and states ---
 
 
-@pytest.mark.parametrize("name", envs.ENV_NAMES)
+# The MuJoCo tasks' are opt-in for test time; the parity tests reset and step them in the default suite.
+@pytest.mark.parametrize(
+    "name", ["cartpole"] + [pytest.param(n, marks=pytest.mark.slow) for n in envs.ENV_NAMES if n != "cartpole"]
+)
 def test_reset_keys_and_dtypes(name):
     env = envs.make(name)
     reset = jax.jit(jax.vmap(env.reset))
@@ -330,7 +333,10 @@ def test_random_episodes_vmapped_over_seeds_and_truncation():
     assert one.obs.shape == (5, 1, 2) and (np.asarray(one.lengths) == 1).all()
 
 
-@pytest.mark.parametrize("name", ["reacher", pytest.param("swimmer", marks=pytest.mark.slow)])
+# Swimmer's is opt-in for test time; test_random_episodes_mujoco_without_time_limit runs both.
+@pytest.mark.parametrize(
+    "name", [pytest.param("reacher", marks=pytest.mark.slow), pytest.param("swimmer", marks=pytest.mark.slow)]
+)
 def test_random_episodes_mujoco(name):
     env = envs.make(name, max_steps=6)
     ep = jax.device_get(random_episodes(env, jax.random.PRNGKey(2), 3, 10))

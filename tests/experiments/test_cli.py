@@ -102,7 +102,10 @@ def test_yaml_holds_no_option_values():
         ("env.name=pong", "env.name must be one of ['cartpole', 'swimmer', 'reacher'], got 'pong'"),
         ("algo=ppo", "algo must be one of ['dqn_1frame', 'dqn_full', 'dqn_kframes', 'drqn', 'rpsp', 'rpsr_dqn']"),
         ("algo.name=drqn", "algo.name must be 'rpsr_dqn', the algorithm selected"),
-        ("algo.kframes.k=2", "unknown config key(s) algo.kframes at algo; allowed keys: ['dqn', 'name', 'psr']"),
+        (
+            "algo.kframes.k=2",
+            "unknown config key(s) algo.kframes at algo; allowed keys: ['dqn', 'name', 'psr', 'psr_input']",
+        ),
         ("algo.psr.explore_max_len=5", "algo.psr.explore_max_len must be an int >= 21"),
         ("resume=true", "holds no run to resume"),
     ],
@@ -224,6 +227,8 @@ def test_real_default_run_tiny_budget(tmp_path):
     check_complete(tmp_path / "run", 2, 3)
 
 
+# opt-in for test time; tests/train/test_loop.py's SIGKILL + resume stays in the default suite.
+@pytest.mark.slow
 def test_real_resume_same_run_dir(tmp_path):
     r = cli(DQN1 + TINY + ["run_dir=run"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -237,6 +242,8 @@ def test_real_resume_same_run_dir(tmp_path):
     assert r.returncode != 0 and "another config" in r.stderr
 
 
+# opt-in for test time; the default suite's peer: the fake-loop multirun test.
+@pytest.mark.slow
 def test_real_multirun_two_values(tmp_path):
     args = [a for a in TINY if not a.startswith("seeds=")]
     r = cli(["--multirun", "seeds=1,2", "run_dir=sweep", *DQN1, *args], tmp_path)

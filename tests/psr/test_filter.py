@@ -243,6 +243,8 @@ np.savez(%r, **out)
 """
 
 
+# opt-in for test time; the default suite's peer: test_filter_bptt_gradient_same_with_or_without_the_solves_vjp.
+@pytest.mark.slow
 def test_filter_scan_bptt_solve_gives_the_same_states_and_gradient(fitted, tmp_path):
     """filter_scan(bptt=True) (refinement's solve, `filter._solver`) against the
     default (the Cholesky solve): states and gradient over 200 steps of 2SR-fitted filters.

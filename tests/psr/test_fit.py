@@ -46,6 +46,8 @@ def test_bad_data_raises_before_work():
         validate_data(bad, act, lengths, cfg)
 
 
+# opt-in for test time; the default suite's peer: tests/psr/test_api.py's fit tests.
+@pytest.mark.slow
 def test_small_fit_shapes_all_sizes_differ_and_vmap_over_seeds():
     obs, act, lengths, _ = linear_gaussian(1, 12, 20, min_len=8)
     one = lambda k, o, a, l: psr.fit(k, o, a, l, SMALL)
@@ -164,6 +166,8 @@ def test_refinement_lowers_heldout_horizon_loss(lg):
     assert np.isfinite(a_) and a_ < b
 
 
+# opt-in for test time; the default suite's peer: test_refinement_lowers_heldout_horizon_loss.
+@pytest.mark.slow
 def test_refinement_chunk_changes_only_the_unroll(lg):
     """RefineConfig.chunk (skipping padding, with its growth) gives the same refinement as one unroll."""
     d = lg

@@ -264,7 +264,7 @@ _RESUME_ARGS = [
 
 
 # Opt-in (-m slow: suite time): the default suite kills and
-# resumes an RPSR-DQN run (test_loop.py::test_sigkill_then_resume_equals_uninterrupted)
+# resumes a DQN-kframes run (test_loop.py::test_sigkill_then_resume_equals_uninterrupted)
 # and checks sharded against unsharded episodes (above).
 @pytest.mark.slow
 def test_sharded_sigkill_then_resume_on_another_mesh_equals_one_device_run(tmp_path):

@@ -167,9 +167,9 @@ ALGOS = {
 }
 
 
-# dqn_kframes is opt-in (-m slow) for test time, like its kill and resume on another
-# device mesh in test_distributed.py; RPSR-DQN's kill and resume is the default suite's.
-@pytest.mark.parametrize("algo", ["rpsr_dqn", pytest.param("dqn_kframes", marks=pytest.mark.slow)])
+# RPSR-DQN's kill and resume is opt-in (-m slow) for test time; the default suite kills and
+# resumes dqn_kframes (the loop and checkpoint are the same for every algorithm).
+@pytest.mark.parametrize("algo", [pytest.param("rpsr_dqn", marks=pytest.mark.slow), "dqn_kframes"])
 def test_sigkill_then_resume_equals_uninterrupted(tmp_path, algo):
     full, killed = tmp_path / "full", tmp_path / "killed"
     p = _cli(_args(full, ALGOS[algo]))

@@ -24,6 +24,8 @@ def test_default_preparation_temporaries_are_bounded():
 SMALL_PSR = {"explore_episodes": 60, "explore_max_len": 60, "refine": False, "num_rff": 400}
 
 
+# opt-in for test time; test_default_preparation_temporaries_are_bounded stays in the default suite.
+@pytest.mark.slow
 def test_block_rows_sets_the_fits_temporaries():
     """Fewer rows a block, less memory: the fit's temporaries follow algo.psr.block_rows."""
     temps = {}
@@ -36,7 +38,8 @@ def test_block_rows_sets_the_fits_temporaries():
 def test_refused_run_writes_nothing(tmp_path, monkeypatch):
     """The preflight runs before the run directory is made: a refused run leaves no trace."""
     monkeypatch.setattr(memory, "available_bytes", lambda: 2**20)
-    cfg = resolve(from_dict({"algo": {"psr": SMALL_PSR}, "seeds": 1}))
+    # A baseline compiles quickest; the preflight's order is the loop's, whatever the algorithm.
+    cfg = resolve(from_dict({"algo": {"name": "dqn_kframes"}, "seeds": 1}))
     with pytest.raises(memory.InsufficientMemory, match="needs about"):
         loop.train(cfg, tmp_path / "run")
     assert not (tmp_path / "run").exists()
