@@ -12,7 +12,9 @@ with q_t the filter's pre-state of step t (docs/method.md#filter: it has seen
 directly onto the raw observation (no chain through phi_o). t = 0 (q_t the
 initial state q0, before any observation) is left out, as in the reported
 one-step errors. Rows whose state is not finite are left out. The normal
-equations are summed ``block_rows`` rows at a time.
+equations are summed ``block_rows`` rows at a time, time-major, and the
+filter runs only up to the longest episode's end (random CartPole episodes
+fill about an eighth of their padded exploration batch).
 """
 
 from __future__ import annotations
@@ -24,20 +26,44 @@ from rpsr_jax.psr.features import BLOCK_ROWS, apply_features_blocked, kron_rows,
 from rpsr_jax.psr.filter import filter_scan
 from rpsr_jax.psr.linalg import spd_solve
 
+# Steps per chunk of `pre_states`' scan when episode lengths are given.
+STATE_CHUNK = 10
 
-def pre_states(model, obs: jax.Array, act: jax.Array, block_rows: int = BLOCK_ROWS):
+
+def pre_states(model, obs: jax.Array, act: jax.Array, block_rows: int = BLOCK_ROWS, lengths: jax.Array | None = None):
     """The filter's pre-states over padded episodes. obs [N, T, d_o], act [N, T, d_a] ->
 
     (states [N, T+1, p] with states[:, t] the pre-state q_t of docs/method.md#filter
     (states[:, 0] = q0), phi_a(act) [N, T, K_a]). Steps past an episode's end
-    run on its padding: mask them.
+    run on its padding: mask them. With ``lengths [N]``, the scan runs in chunks of
+    ``STATE_CHUNK`` steps and stops after the chunk that holds the longest episode's
+    last step; the states after it are 0 (the same states up to there).
     """
     obs = obs.astype(jnp.float32)
     act = act.astype(jnp.float32)
     po = apply_features_blocked(model.obs_map, obs, block_rows)
     pa = apply_features_blocked(model.act_map, act, block_rows)
-    states = jax.vmap(lambda o, a: filter_scan(model.filter, model.q0, o, a))(po, pa)
-    return states, pa
+    scan = jax.vmap(lambda q, o, a: filter_scan(model.filter, q, o, a))
+    n, t_max = po.shape[:2]
+    q0 = jnp.broadcast_to(model.q0, (n, model.q0.shape[0]))
+    if lengths is None:
+        return scan(q0, po, pa), pa
+    c = STATE_CHUNK
+    chunks = -(-t_max // c)
+    pad = ((0, 0), (0, chunks * c - t_max), (0, 0))
+    po_c, pa_c = jnp.pad(po, pad), jnp.pad(pa, pad)
+    states = jnp.zeros((n, chunks * c + 1, q0.shape[1]), q0.dtype).at[:, 0].set(q0)
+    used = jnp.clip((jnp.max(lengths) + c - 1) // c, 1, chunks)
+
+    def chunk(i, carry):
+        q, st = carry
+        o = jax.lax.dynamic_slice_in_dim(po_c, i * c, c, axis=1)
+        a = jax.lax.dynamic_slice_in_dim(pa_c, i * c, c, axis=1)
+        s = scan(q, o, a)  # [N, c + 1, p], s[:, 0] = q
+        return s[:, -1], jax.lax.dynamic_update_slice_in_dim(st, s[:, 1:], i * c + 1, axis=1)
+
+    _, states = jax.lax.fori_loop(0, used, chunk, (q0, states))
+    return states[:, : t_max + 1], pa
 
 
 def one_step_readout(
@@ -49,15 +75,18 @@ def one_step_readout(
     """
     obs = obs.astype(jnp.float32)
     n, t_max, d_o = obs.shape
-    states, pa = pre_states(model, obs, act, block_rows)
+    states, pa = pre_states(model, obs, act, block_rows, lengths)
     t = jnp.arange(1, t_max)
     valid = t[None, :] < lengths[:, None]  # [N, T-1]: targets o_t, t = 1 .. T-1
     q = states[:, 1:t_max]  # q_t
     ok = valid & jnp.all(jnp.isfinite(q), axis=-1)
-    q = jnp.where(ok[..., None], q, 0.0).reshape(-1, q.shape[-1])
-    a_f = pa[:, 1:].reshape(-1, pa.shape[-1])
-    y = jnp.where(ok[..., None], obs[:, 1:], 0.0).reshape(-1, d_o)
-    m = ok.reshape(-1).astype(jnp.float32)
+    # Rows time-major, (t, n): the rows past the longest episode come last and are skipped.
+    time_major = lambda x: jnp.swapaxes(x, 0, 1).reshape(-1, x.shape[-1])  # noqa: E731
+    q = time_major(jnp.where(ok[..., None], q, 0.0))
+    a_f = time_major(pa[:, 1:])
+    y = time_major(jnp.where(ok[..., None], obs[:, 1:], 0.0))
+    m = jnp.swapaxes(ok, 0, 1).reshape(-1).astype(jnp.float32)
+    num_rows = (jnp.max(lengths) - 1) * n
     width = q.shape[1] * a_f.shape[1]
 
     def normal_eqs(blk):  # X^T [X, Y] of a block; zero for masked rows
@@ -65,7 +94,7 @@ def one_step_readout(
         x = kron_rows(qb, ab) * mb[:, None]
         return x.T @ jnp.concatenate([x, yb], axis=1)
 
-    g = sum_row_blocks(normal_eqs, (q, a_f, y, m), max(1, int(block_rows)))
+    g = sum_row_blocks(normal_eqs, (q, a_f, y, m), max(1, int(block_rows)), num_rows=jnp.maximum(num_rows, 1))
     gram = g[:, :width] + reg * jnp.eye(width, dtype=g.dtype)
     return spd_solve(gram, g[:, width:])
 

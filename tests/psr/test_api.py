@@ -202,6 +202,18 @@ def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
     np.testing.assert_allclose(m.W_1s, w, rtol=2e-3, atol=2e-3 * np.abs(w).max())
 
 
+def test_pre_states_with_lengths_stop_after_the_longest_episode(small):
+    m, obs, act = small["model"], jnp.asarray(small["obs"]), jnp.asarray(small["act"])
+    lengths = jnp.minimum(jnp.asarray(small["lengths"]), 7)  # the scan's chunks past step 7 are skipped
+    full, pa_full = readout.pre_states(m, obs, act)
+    part, pa = readout.pre_states(m, obs, act, lengths=lengths)
+    assert part.shape == full.shape and obs.shape[1] > readout.STATE_CHUNK
+    np.testing.assert_array_equal(np.asarray(pa), np.asarray(pa_full))
+    upto = readout.STATE_CHUNK + 1  # states 0 .. 10: the chunk holding steps 0 .. 6 (and its rest)
+    np.testing.assert_allclose(np.asarray(part[:, :upto]), np.asarray(full[:, :upto]), rtol=1e-5, atol=1e-6)
+    assert not np.any(np.asarray(part[:, upto:]))
+
+
 # ----------------------------------------------------------------------------
 # refine
 
