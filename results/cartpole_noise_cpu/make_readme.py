@@ -23,8 +23,15 @@ BASELINES = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "drqn")
 
 def table_command() -> list[str]:
     runs = [str((NOISELESS / f"cartpole-{a}").relative_to(ROOT)) for a in BASELINES]
-    return [sys.executable, "-m", "experiments.table", *runs, str((HERE / "runs").relative_to(ROOT)),
-            "--out", str((HERE / "tables").relative_to(ROOT))]
+    return [
+        sys.executable,
+        "-m",
+        "experiments.table",
+        *runs,
+        str((HERE / "runs").relative_to(ROOT)),
+        "--out",
+        str((HERE / "tables").relative_to(ROOT)),
+    ]
 
 
 def log_lines() -> list[str]:
