@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # CartPole at the paper's budget, 8 seeds, under observation noise: the runs of this folder.
 # Each setting runs once (a finished run is skipped), logged with GNU time -v.
-#   bash results/cartpole_noise_cpu/run_all.sh [sigma ...]      (default: 0.3 0.1)
+#   bash results/cartpole_noise_cpu/run_all.sh [sigma ...]      (default: 0.3 0.1 0)
 set -u
 cd "$(dirname "$0")/../.."
 HERE=results/cartpole_noise_cpu
@@ -16,10 +16,12 @@ SETTINGS=(
   "rpsr_dqn-q_obs|algo=rpsr_dqn algo.psr_input=q_obs"
 )
 SIGMAS=("$@")
-[ ${#SIGMAS[@]} -eq 0 ] && SIGMAS=(0.3 0.1)
+[ ${#SIGMAS[@]} -eq 0 ] && SIGMAS=(0.3 0.1 0)
 for sigma in "${SIGMAS[@]}"; do
   for entry in "${SETTINGS[@]}"; do
     name="${entry%%|*}"; args="${entry#*|}"
+    # sigma = 0 with the paper's settings is results/cartpole_cpu_2026-12-17's runs: only the variants run.
+    if [ "$sigma" = "0" ] && [[ "$name" != *-* ]]; then continue; fi
     run="$HERE/runs/noise${sigma}-${name}"
     [ -f "$run/summary.json" ] && continue
     log="$HERE/logs/noise${sigma}-${name}.log"
