@@ -57,6 +57,8 @@ def _chunks(setup, cfg, k_agent, enc, n, embed, skip):
     return state, np.concatenate(dones, axis=1)
 
 
+# opt-in for test time; the default suite's peer: test_psr_encoder_embedded_update_is_its_update.
+@pytest.mark.slow
 def test_step_shortcuts_give_the_plain_steps_values(prepared):
     cfg, setup, k_agent, enc = prepared
     plain, done_plain = _chunks(setup, cfg, k_agent, enc, 3, False, False)

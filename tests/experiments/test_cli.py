@@ -221,6 +221,8 @@ def check_complete(run_dir, seeds, episodes):
     return rows
 
 
+# opt-in for test time; the default suite runs the loop in-process (tests/train/test_loop.py) and the CLI over the fake loop.
+@pytest.mark.slow
 def test_real_default_run_tiny_budget(tmp_path):
     r = cli(TINY + TINY_PSR + ["run_dir=run"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]

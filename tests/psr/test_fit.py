@@ -82,6 +82,8 @@ def lg():
     return dict(obs=obs, act=act, lengths=lengths, vel=vel, tr=tr, te=te, model=model, fitj=fitj)
 
 
+# opt-in for test time; tests/train/test_loop.py's same-config test checks determinism end to end.
+@pytest.mark.slow
 def test_same_key_identical_different_key_differs(lg):
     d = lg
     again = d["fitj"](jax.random.key(0), d["obs"][d["tr"]], d["act"][d["tr"]], d["lengths"][d["tr"]], CFG)

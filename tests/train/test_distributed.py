@@ -215,6 +215,8 @@ def _sharded_runs(tmp_path, parts):
     return res
 
 
+# opt-in for test time, like the other runs over several devices below; the default suite checks the device layout's rules above.
+@pytest.mark.slow
 def test_sharded_runs_equal_unsharded_seed_by_seed(tmp_path):
     """RPSR-DQN's seeds over 2 devices (fit and filter inside shard_map) against 1 device.
     DQN-kframes over 8 devices, over 4 and 2 with a kill and a resume, and the
