@@ -40,6 +40,10 @@ with contextlib.redirect_stdout(io.StringIO()):  # the MuJoCo stack's import-tim
 
 README = ROOT / "README.md"
 COMPARISON = ROOT / "results" / "cpu_2026-12-17_tables" / "comparison.json"
+# Further comparisons the "which input" lines read where they exist (noise levels, variants).
+EXTRA_COMPARISONS = (ROOT / "results" / "cartpole_noise_cpu" / "tables" / "comparison.json",)
+# The inputs a user can give a partially observed task, simplest first (DQN-full needs the full state).
+SIMPLEST_FIRST = ("dqn_1frame", "dqn_kframes", "drqn", "rpsr_dqn", "rpsp")
 START, END = "<!-- results-summary:start -->", "<!-- results-summary:end -->"
 TITLES = {"cartpole": "CartPole", "swimmer": "Swimmer", "reacher": "Reacher"}
 
@@ -179,8 +183,60 @@ def claim_lines(comp: dict) -> list[str]:
     return out
 
 
+def _groups(comps: list[dict]) -> dict:
+    """The groups of every comparison's run directories, each run directory once."""
+    from experiments.table import find_run_dirs, load_groups
+
+    dirs = find_run_dirs([str(ROOT / d) for c in comps for d in c["args"]["run_dirs"]])
+    with contextlib.redirect_stdout(io.StringIO()):
+        groups, _ = load_groups(dirs)
+    return groups
+
+
+def label(g) -> str:
+    """'DQN-kframes' in the paper's setting, else 'DQN-kframes (input_norm=explore)'."""
+    if g.variant == compare.PAPER_VARIANT:
+        return compare.display_name(g.algo)
+    return compare.setting_label(g.algo, g.variant)
+
+
+def pick_lines(comps: list[dict], alpha: float) -> list[str]:
+    """Per task and noise level: the partially observing inputs level with the best, and the simplest of them.
+
+    The best is the group of the highest across-seed last-25 mean; a group is level with it unless
+    the two-sided Welch test of their last-25 means has p < ``alpha``. The pick is the simplest
+    level group (``SIMPLEST_FIRST``; among one algorithm's variants, the higher last-25 mean).
+    """
+    by_setting: dict = {}
+    for g in _groups(comps).values():
+        if g.algo in SIMPLEST_FIRST:
+            by_setting.setdefault((g.env, g.noise), []).append(g)
+    out = []
+    for task in compare.order_tasks({t for t, _ in by_setting}):
+        parts = []
+        for noise in sorted(n for t, n in by_setting if t == task):
+            gs = by_setting[(task, noise)]
+            last = {id(g): compare.per_seed(g.returns, "last25_mean") for g in gs}
+            best = max(gs, key=lambda g: last[id(g)].mean())
+            p = {id(g): compare.welch(last[id(g)], last[id(best)])["p"] for g in gs if g is not best}
+            level = [best] + sorted(
+                (g for g in gs if g is not best and p[id(g)] >= alpha), key=lambda g: -last[id(g)].mean()
+            )
+            pick = min(level, key=lambda g: (SIMPLEST_FIRST.index(g.algo), -last[id(g)].mean()))
+            seeds = sorted({len(g.returns) for g in gs})
+            others = ", ".join(f"{label(g)} {last[id(g)].mean():.4g} (p = {p[id(g)]:.2g})" for g in level[1:])
+            parts.append(
+                f"σ = {noise:g}: **{label(pick)}** (best {label(best)} {last[id(best)].mean():.4g}; level: "
+                f"{others or 'none'}; {len(level)} of {len(gs)} settings level, "
+                f"{seeds[0] if len(seeds) == 1 else f'{seeds[0]}-{seeds[-1]}'} seeds each)"
+            )
+        out.append(f"- {TITLES.get(task, task)}: " + "; ".join(parts) + ".")
+    return out
+
+
 def block() -> str:
     comp = json.loads(COMPARISON.read_text())
+    extra = [json.loads(p.read_text()) for p in EXTRA_COMPARISONS if p.is_file()]
     here = rel(COMPARISON.parent)
     cmd = "python -m experiments.table " + " ".join(comp["args"]["run_dirs"]) + f" --out {here}"
     parts = [
@@ -202,11 +258,18 @@ def block() -> str:
     parts += [
         f"Claims, Welch's t-test at level {comp['alpha']:g} per task "
         f"([`{here}/claims.md`]({here}/claims.md) has every test; "
-        "[docs/results.md](docs/results.md) reads them):",
+        f"[docs/results.md](docs/results.md) reads them; tables, claims and curves: `{cmd}`):",
         "",
         *claim_lines(comp),
         "",
-        f"Tables, claims and curves: `{cmd}`.",
+        "Which input to pick, per task and observation noise σ (`env.obs_noise`): the simplest input level "
+        "with the best (in this order: one frame, k frames, DRQN's LSTM, the predictive state of RPSR-DQN, "
+        "RPSP), where *level* means the two-sided Welch test of the last-25 means has p ≥ "
+        f"{comp['alpha']:g} (DQN-full, which sees the full state, is left out; from "
+        + ", ".join(f"[`{rel(p.parent)}`]({rel(p.parent)})" for p in (COMPARISON, *EXTRA_COMPARISONS) if p.is_file())
+        + "):",
+        "",
+        *pick_lines([comp, *extra], comp["alpha"]),
         END,
     ]
     return "\n".join(parts)

@@ -29,6 +29,8 @@ RUNS = (
     "checks/swimmer-dqn_full-150ep",
     "checks/swimmer-dqn_full-150ep-lr1e-5",
     "checks/swimmer-dqn_full-lr1e-5",
+    "checks/swimmer-dqn_full-150ep-huber",
+    "checks/swimmer-dqn_full-150ep-double",
 )
 EPSILONS = (0.0, 0.1)
 KEY = 123  # rollout keys: split(PRNGKey(KEY), seeds); the same for every run
@@ -79,6 +81,8 @@ def check(run: pathlib.Path) -> dict:
     out = {
         "algo": algo,
         "lr": float(cfg["algo"]["dqn"]["lr"]),
+        "loss": cfg["algo"]["dqn"].get("loss", "squared"),
+        "double": bool(cfg["algo"]["dqn"].get("double", False)),
         "episodes": int(cfg["train"]["episodes"]),
         "gamma": gamma,
         "seeds": seeds,

@@ -102,8 +102,7 @@ def greedy_note() -> str:
         f"mean return over the 50 episodes after `learning_starts_episodes` is {mean_return(full_run, start, 2 * start)}, "
         f"DQN-1frame's {mean_return(one_run, start, 2 * start)} (the first 50 random-policy episodes are the same "
         "for both). Its observation adds the five velocities, unscaled as gymnasium gives them, to the three angles; "
-        "the DQN settings are the paper's for every algorithm (squared TD loss, no input scaling). Whether a Huber "
-        "loss or input scaling would cure it was not tested; a smaller learning rate was. "
+        "the DQN settings are the paper's for every algorithm (squared TD loss, no input scaling). "
         f"Two short runs of {n} episodes (`checks/`, the same 8 seeds and config but `train.episodes={n}`, one "
         f"with `algo.dqn.lr={g[low]['lr']:g}`) look at its start. At the paper's learning rate "
         f"({g[base]['lr']:g}) the short run's episodes are "
@@ -122,7 +121,40 @@ def greedy_note() -> str:
         "the same command; `logs/check-swimmer-dqn_full-lr1e-5.log`) ends with a median max Q at the first "
         f"state of {q(long)}:\n\n| run (Swimmer, 8 seeds) | last-25 mean ± 95 % CI | best ± 95 % CI |\n"
         f"|---|---|---|\n{table}\n\nIt is a check of one setting, not a row of the paper's tables."
+        + loss_note(g, base, med, q, mean_return)
     )
+
+
+LOSS_CHECKS = {
+    "huber": "the Huber TD loss (`algo.dqn.loss=huber`)",
+    "double": "double Q-learning (`algo.dqn.double=true`)",
+}
+
+
+def loss_note(g: dict, base: str, med, q, mean_return) -> str:
+    """The Huber-loss and double-Q short runs beside the squared loss's (`run_loss_checks.sh`), where they ran."""
+    runs = {k: f"{base}-{k}" for k in LOSS_CHECKS if f"{base}-{k}" in g}
+    missing = [LOSS_CHECKS[k] for k in LOSS_CHECKS if k not in runs]
+    n = g[base]["episodes"]
+    parts = []
+    if runs:
+        assert all(g[r]["key"] == g[base]["key"] and g[r]["lr"] == g[base]["lr"] for r in runs.values())
+        each = "; ".join(
+            f"{LOSS_CHECKS[k]}: {q(r)}, {med(base) / med(r):.3g} times lower than the squared loss's, mean "
+            f"return over episodes {n - 50}-{n - 1} {mean_return(r, n - 50, n)}"
+            for k, r in runs.items()
+        )
+        parts.append(
+            f"\n\nThe same short run of {n} episodes at the paper's learning rate ({g[base]['lr']:g}) with each "
+            "TD option in turn (`bash results/swimmer_cpu_2026-12-17/run_loss_checks.sh`, `logs/check-*.log`; "
+            f"the squared loss's run, above, ran at an earlier commit): median max Q at the first state against "
+            f"the discounted return collected, as above, with {each} (squared loss: {q(base)}, "
+            f"{mean_return(base, n - 50, n)})."
+        )
+    if missing:
+        parts.append(f" Not run: {' and '.join(missing)}.")
+    parts.append(" Input scaling (`algo.dqn.input_norm=explore`) was not tried on Swimmer.")
+    return "".join(parts)
 
 
 if __name__ == "__main__":
