@@ -4,12 +4,17 @@ CartPole at the paper's budget, 8 seeds, on this project's 2-core CPU, with
 observation noise (``env.obs_noise``) and the Q-input variants, beside the
 noiseless paper-setting runs of results/cartpole_cpu_2026-12-17.
 
-    bash results/cartpole_noise_cpu/run_all.sh        # the runs (skips finished ones)
-    python results/cartpole_noise_cpu/make_readme.py  # tables/ and README.md
+    bash results/cartpole_noise_cpu/run_all.sh                # the runs (skips finished ones)
+    python results/cartpole_noise_cpu/make_readme.py --probe  # tables/, the read-out probe and README.md
+
+``--probe`` first runs probe.py over the RPSR-DQN runs whose filters are on disk
+(``final_params.npz``, not committed); without it the committed tables/probe.* are used.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import pathlib
 import re
 import subprocess
@@ -49,7 +54,64 @@ def log_lines() -> list[str]:
     return rows
 
 
-def main() -> int:
+def probe_command() -> list[str]:
+    """The probe over the RPSR-DQN runs whose filters are here (``final_params.npz``), lowest σ first."""
+    runs = sorted(
+        (d for d in (HERE / "runs").iterdir() if (d / "final_params.npz").is_file() and d.name.endswith("-rpsr_dqn")),
+        key=lambda d: float(d.name.removeprefix("noise").split("-")[0]),
+    )
+    return [sys.executable, str((HERE / "probe.py").relative_to(ROOT)), *(str(d.relative_to(ROOT)) for d in runs)]
+
+
+def probe_lines() -> list[str]:
+    """The read-out section from tables/probe.md (written by probe.py), if it ran."""
+    md, js = HERE / "tables" / "probe.md", HERE / "tables" / "probe.json"
+    if not md.is_file():
+        return ["## What each input tells of the hidden state", "", "Not measured: `probe.py` has not run.", ""]
+    runs = [r["run"] for r in json.loads(js.read_text())]
+    return [
+        "## What each input tells of the hidden state",
+        "",
+        "Held-out R² of a linear read-out (ridge) of each component of the true state from what each "
+        "Q-network sees, on random-policy episodes of the task at that σ (`results/cartpole_noise_cpu/probe.py`'s "
+        "docstring says how; `tables/probe.json`). `q_t` is the filter of each seed of the RPSR-DQN runs "
+        f"{', '.join(f'`{pathlib.Path(r).name}`' for r in runs)} (mean ± standard deviation over seeds); the "
+        "frame inputs are one value. Command: `python " + " ".join(probe_command()[1:]) + "`.",
+        "",
+        md.read_text().strip(),
+        "",
+    ]
+
+
+def goal_lines(comp: dict) -> list[str]:
+    """Whether some RPSR-DQN setting is significantly above every frame-based baseline, per noise level."""
+    recs = [b for b in comp.get("best_groups", []) if b["algo"] == "rpsr_dqn"]
+    found = [b for b in recs if b["verdict"] == "holds"]
+    lines = ["## Where the predictive state pays", ""]
+    for b in recs:
+        lines.append(
+            f"- σ = {b['noise']:g}: the best RPSR-DQN setting, {b['label']} (last-25 mean {b['last25_mean']:.4g}), "
+            f"is significantly above every frame-based baseline setting at σ in both metrics: **{b['verdict']}**."
+        )
+    lines += [
+        "",
+        (
+            "Settings where RPSR-DQN is significantly above every frame-based baseline in both metrics: "
+            + ", ".join(f"σ = {b['noise']:g} with {b['label']}" for b in found)
+            + "."
+            if found
+            else "In this grid no RPSR-DQN setting is significantly above every frame-based baseline in both metrics."
+        ),
+        "",
+    ]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--probe", action="store_true", help="run probe.py over the RPSR-DQN runs' filters first")
+    if ap.parse_args(argv).probe:
+        subprocess.run(probe_command(), cwd=ROOT, check=True)
     cmd = table_command()
     subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
     tables = HERE / "tables"
@@ -79,6 +141,8 @@ def main() -> int:
         "",
         (tables / "claims.md").read_text().strip(),
         "",
+        *probe_lines(),
+        *goal_lines(json.loads((tables / "comparison.json").read_text())),
     ]
     (HERE / "README.md").write_text("\n".join(text))
     print(f"wrote {HERE / 'README.md'}")
