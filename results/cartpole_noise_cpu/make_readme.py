@@ -55,12 +55,19 @@ def log_lines() -> list[str]:
 
 
 def probe_command() -> list[str]:
-    """The probe over the RPSR-DQN runs whose filters are here (``final_params.npz``), lowest σ first."""
-    runs = sorted(
-        (d for d in (HERE / "runs").iterdir() if (d / "final_params.npz").is_file() and d.name.endswith("-rpsr_dqn")),
-        key=lambda d: float(d.name.removeprefix("noise").split("-")[0]),
-    )
-    return [sys.executable, str((HERE / "probe.py").relative_to(ROOT)), *(str(d.relative_to(ROOT)) for d in runs)]
+    """The probe over one RPSR-DQN run per noise level whose filters are here (``final_params.npz``).
+
+    Every RPSR-DQN setting at one σ fits the same filters (the same preparation keys and fit; the
+    variants change only the Q-network's input), so the paper variant's run is taken, else a variant's.
+    """
+    chosen: dict[float, pathlib.Path] = {}
+    for suffix in ("rpsr_dqn", "rpsr_dqn-q_obs", "rpsr_dqn-input_norm"):
+        for d in sorted((HERE / "runs").glob(f"noise*-{suffix}")):
+            sigma = float(d.name.removeprefix("noise").split("-")[0])
+            if (d / "final_params.npz").is_file():
+                chosen.setdefault(sigma, d)
+    runs = [str(chosen[s].relative_to(ROOT)) for s in sorted(chosen)]
+    return [sys.executable, str((HERE / "probe.py").relative_to(ROOT)), *runs]
 
 
 def probe_lines() -> list[str]:
