@@ -2,6 +2,7 @@
 # CartPole at the paper's budget, 8 seeds, under observation noise: the runs of this folder.
 # Each setting runs once (a finished run is skipped), logged with GNU time -v.
 #   bash results/cartpole_noise_cpu/run_all.sh [sigma ...]      (default: 0.3 0.1 0)
+#   RUN_ONLY="rpsr_dqn dqn_kframes" bash results/cartpole_noise_cpu/run_all.sh 0.1   (only these settings)
 set -u
 cd "$(dirname "$0")/../.."
 HERE=results/cartpole_noise_cpu
@@ -20,6 +21,7 @@ SIGMAS=("$@")
 for sigma in "${SIGMAS[@]}"; do
   for entry in "${SETTINGS[@]}"; do
     name="${entry%%|*}"; args="${entry#*|}"
+    if [ -n "${RUN_ONLY:-}" ] && [[ " $RUN_ONLY " != *" $name "* ]]; then continue; fi
     # sigma = 0 with the paper's settings is results/cartpole_cpu_2026-12-17's runs: only the variants run.
     if [ "$sigma" = "0" ] && [[ "$name" != *-* ]]; then continue; fi
     run="$HERE/runs/noise${sigma}-${name}"
