@@ -114,6 +114,78 @@ def goal_lines(comp: dict) -> list[str]:
     return lines
 
 
+def _groups() -> dict:
+    """{(noise, algo, variant): Group} of the table's runs."""
+    import contextlib
+    import io
+
+    sys.path.insert(0, str(ROOT))
+    from experiments.table import find_run_dirs, load_groups
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        groups, _ = load_groups(find_run_dirs([str(ROOT / r) for r in table_command()[3:-2]]))
+    return {(g.noise, g.algo, g.variant): g for g in groups.values()}
+
+
+def reading_lines() -> list[str]:
+    """RPSR-DQN against DQN-kframes (paper variants) per noise level, beside the probe's velocity R²."""
+    from rpsr_jax.report import compare, metrics
+
+    groups = _groups()
+    probe_js = HERE / "tables" / "probe.json"
+    probe = {r["obs_noise"]: r for r in json.loads(probe_js.read_text())} if probe_js.is_file() else {}
+    window = metrics.authors_window("cartpole")
+    limit = int(json.loads((NOISELESS / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"])
+    lines = ["## Reading", ""]
+    for noise in sorted({n for n, _, _ in groups}):
+        a, b = groups.get((noise, "rpsr_dqn", "paper")), groups.get((noise, "dqn_kframes", "paper"))
+        if a is None or b is None:
+            continue
+        vals = {
+            "last-25 mean": [compare.per_seed(g.returns, "last25_mean") for g in (a, b)],
+            f"best running mean ({window} episodes)": [
+                [metrics.best_running_mean(r, window) for r in g.returns] for g in (a, b)
+            ],
+            "best episode": [compare.per_seed(g.returns, "best") for g in (a, b)],
+        }
+        tests = []
+        for name, (x, y) in vals.items():
+            w = compare.welch(x, y)
+            tests.append(
+                f"{name} {w['mean_a']:.4g} against {w['mean_b']:.4g} (difference {w['diff']:+.4g}, 95 % CI "
+                f"{w['diff_lo']:+.4g} to {w['diff_hi']:+.4g}, two-sided Welch p = {w['p']:.2g})"
+            )
+        at_limit = all(v == limit for v in vals["best episode"][0]) and all(v == limit for v in vals["best episode"][1])
+        text = f"- σ = {noise:g}, RPSR-DQN against DQN-kframes (paper variants, n = {a.n} and {b.n}): " + "; ".join(
+            tests
+        )
+        if at_limit:
+            text += (
+                f". Every seed of both reached the {limit}-step limit in its best episode, so the best-episode "
+                "test cannot tell them apart"
+            )
+        r = probe.get(noise)
+        if r is not None:
+            names = ("x_dot", "theta_dot")
+            idx = {"x_dot": 1, "theta_dot": 3}
+            frames = next(k for k in r["r2"] if k.endswith("frames"))
+
+            def r2(inp: str, comp: str) -> str:
+                v = [row[idx[comp]] for row in r["r2"][inp]]
+                return f"{sum(v) / len(v):.3f}"
+
+            text += (
+                ". Held-out linear read-out R² of the hidden velocities (x_dot, theta_dot): from q_t "
+                + ", ".join(r2("q_t", c) for c in names)
+                + f"; from {frames} "
+                + ", ".join(r2(frames, c) for c in names)
+                + "; from o_t "
+                + ", ".join(r2("o_t", c) for c in names)
+            )
+        lines.append(text + ".")
+    return [*lines, ""]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--probe", action="store_true", help="run probe.py over the RPSR-DQN runs' filters first")
@@ -150,6 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         *probe_lines(),
         *goal_lines(json.loads((tables / "comparison.json").read_text())),
+        *reading_lines(),
     ]
     (HERE / "README.md").write_text("\n".join(text))
     print(f"wrote {HERE / 'README.md'}")
