@@ -40,18 +40,28 @@ def table_command() -> list[str]:
 
 
 def log_lines() -> list[str]:
+    """One row per log; a log that holds several invocations gives the last one's wall time and peak."""
     rows = ["| run | started (UTC), machine, commit | wall | peak RSS |", "|---|---|---|---|"]
+    notes = []
     for log in sorted((HERE / "logs").glob("*.log")):
         text = log.read_text(errors="replace")
         head = text.splitlines()[0].removeprefix("# started ") if text.startswith("# started") else "?"
         done = (HERE / "runs" / log.stem / "summary.json").exists()
-        wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (\S+)", text)
-        rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", text)
+        walls = re.findall(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (\S+)", text)
+        rss = re.findall(r"Maximum resident set size \(kbytes\): (\d+)", text)
+        starts = text.count("\nrun directory: ")
         rows.append(
-            f"| `{log.stem}` | {head} | {wall[1] if wall and done else 'not finished'} | "
-            f"{f'{int(rss[1]) / 2**20:.2f} GiB' if rss and done else '—'} |"
+            f"| `{log.stem}` | {head} | {walls[-1] if walls and done else 'not finished'} | "
+            f"{f'{int(rss[-1]) / 2**20:.2f} GiB' if rss and done else '—'} |"
         )
-    return rows
+        if starts > 1:
+            notes.append(
+                f"`logs/{log.stem}.log` holds {starts} invocations of the same command, the later one started by "
+                "the run script re-reading itself after an edit while it ran; with `overwrite=true` each replaced "
+                "the run directory, so the files under `runs/` are the last one's, and so are the wall time and "
+                f"peak above (the earlier: {', '.join(walls[:-1]) or 'no GNU time record'})."
+            )
+    return rows + ([""] + notes if notes else [])
 
 
 def probe_command() -> list[str]:
