@@ -104,12 +104,27 @@ def goal_lines(comp: dict) -> list[str]:
     """Whether some RPSR-DQN setting is significantly above every frame-based baseline, per noise level."""
     recs = [b for b in comp.get("best_groups", []) if b["algo"] == "rpsr_dqn"]
     found = [b for b in recs if b["verdict"] == "holds"]
+    limit = int(json.loads((NOISELESS / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"])
     lines = ["## Where the predictive state pays", ""]
+    separable = []
     for b in recs:
-        lines.append(
+        last = [w for w in b["tests"] if w["metric"] == "last25_mean"]
+        failed_best = [w for w in b["tests"] if w["metric"] == "best" and w["verdict"] != "holds"]
+        ties = [w for w in failed_best if w["mean_a"] == w["mean_b"] == limit and w["note"]]
+        text = (
             f"- σ = {b['noise']:g}: the best RPSR-DQN setting, {b['label']} (last-25 mean {b['last25_mean']:.4g}), "
-            f"is significantly above every frame-based baseline setting at σ in both metrics: **{b['verdict']}**."
+            f"is significantly above every frame-based baseline setting at σ in both metrics: **{b['verdict']}**. "
+            f"In the last-25 mean alone it is above {sum(w['verdict'] == 'holds' for w in last)} of {len(last)} "
+            "(one-sided Welch, p < 0.05)"
         )
+        if failed_best:
+            text += (
+                f"; of the {len(failed_best)} best-episode tests that fail, {len(ties)} compare seeds that all "
+                f"reached the {limit}-step limit on both sides (no test can separate a tie at the limit)"
+            )
+        lines.append(text + ".")
+        if last and all(w["verdict"] == "holds" for w in last) and len(ties) == len(failed_best):
+            separable.append(b)
     lines += [
         "",
         (
@@ -121,6 +136,13 @@ def goal_lines(comp: dict) -> list[str]:
         ),
         "",
     ]
+    if separable and not found:
+        lines += [
+            "Settings where RPSR-DQN is significantly above every frame-based baseline in every test that can "
+            "separate them (the last-25 mean everywhere, the best episode wherever it is not a tie at the "
+            f"{limit}-step limit): " + ", ".join(f"σ = {b['noise']:g} with {b['label']}" for b in separable) + ".",
+            "",
+        ]
     return lines
 
 
