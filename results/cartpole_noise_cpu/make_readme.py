@@ -24,6 +24,12 @@ HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 NOISELESS = ROOT / "results" / "cartpole_cpu_2026-12-17" / "runs"
 BASELINES = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "drqn")
+# What else ran on the machine during a run (its wall time is then not a clean timing).
+SHARED = {
+    "noise0-dqn_kframes-input_norm": "the Swimmer greedy check (`results/swimmer_cpu_2026-12-17/greedy_check.py`, "
+    "22:22-22:34 UTC) ran beside this run from its 15th second to its end",
+    "noise0-rpsr_dqn-input_norm": "the Swimmer greedy check ran beside this run's first 8 minutes",
+}
 
 
 def table_command() -> list[str]:
@@ -54,6 +60,8 @@ def log_lines() -> list[str]:
             f"| `{log.stem}` | {head} | {walls[-1] if walls and done else 'not finished'} | "
             f"{f'{int(rss[-1]) / 2**20:.2f} GiB' if rss and done else '—'} |"
         )
+        if log.stem in SHARED:
+            notes.append(f"`{log.stem}`: {SHARED[log.stem]}.")
         if starts > 1:
             notes.append(
                 f"`logs/{log.stem}.log` holds {starts} invocations of the same command, the later one started by "
