@@ -30,7 +30,7 @@ SHARED = {
     "22:22-22:34 UTC) ran beside this run from its 15th second to its end",
     "noise0-rpsr_dqn-input_norm": "the Swimmer greedy check ran beside this run's first 8 minutes",
     "noise0.1-dqn_kframes": "`probe.py` (22:44:24-22:45:33 UTC) ran beside this run's last 10 seconds",
-    "noise0.1-rpsr_dqn": "`probe.py` ran beside this run's first minute",
+    "noise0.1-rpsr_dqn": "`probe.py` ran beside its first minute, and this folder's README scripts for about a minute twice",
 }
 
 
