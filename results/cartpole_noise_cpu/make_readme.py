@@ -110,11 +110,16 @@ def probe_lines() -> list[str]:
     ]
 
 
+def step_limit() -> int:
+    """CartPole's time limit in these runs (``env.max_steps``): the largest return an episode can have."""
+    return int(json.loads((NOISELESS / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"])
+
+
 def goal_lines(comp: dict) -> list[str]:
     """Whether some RPSR-DQN setting is significantly above every frame-based baseline, per noise level."""
     recs = [b for b in comp.get("best_groups", []) if b["algo"] == "rpsr_dqn"]
     found = [b for b in recs if b["verdict"] == "holds"]
-    limit = int(json.loads((NOISELESS / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"])
+    limit = step_limit()
     lines = ["## Where the predictive state pays", ""]
     separable = []
     for b in recs:
@@ -177,7 +182,7 @@ def reading_lines() -> list[str]:
     probe_js = HERE / "tables" / "probe.json"
     probe = {r["obs_noise"]: r for r in json.loads(probe_js.read_text())} if probe_js.is_file() else {}
     window = metrics.authors_window("cartpole")
-    limit = int(json.loads((NOISELESS / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"])
+    limit = step_limit()
     lines = ["## Reading", ""]
     for noise in sorted({n for n, _, _ in groups}):
         a, b = groups.get((noise, "rpsr_dqn", "paper")), groups.get((noise, "dqn_kframes", "paper"))
