@@ -1,12 +1,12 @@
 """How well each Q-network input determines the hidden state: linear read-out R² on held-out episodes.
 
-    python results/cartpole_noise_cpu/probe.py RUN_DIR ... [--out tables/probe]
+    python results/noise_probe.py RUN_DIR ... [--out results/<task>_noise_cpu/tables/probe]
 
 Each RUN_DIR is a finished RPSR-DQN run (its ``config.json`` and ``final_params.npz``:
 the frozen filter of every seed). For each run, on random-policy episodes of its
 task at its noise level (``env.obs_noise``), drawn from a key of their own
 (``PRNGKey(PROBE_SEED)``, not any run's), the script regresses every component
-of the true full state (CartPole: x, x_dot, theta, theta_dot) at step t on each
+of the true full state (``STATE_NAMES``: the task's full observation) at step t on each
 input a Q-network can see at t:
 
 * ``o_t``: the observation (DQN-1frame);
@@ -42,7 +42,7 @@ from rpsr_jax.agents.encoders import kframes_encoder
 from rpsr_jax.train import loop
 from rpsr_jax.train.config import TASK_DEFAULTS, experiment_schema, from_dict, resolve
 
-HERE = pathlib.Path(__file__).resolve().parent
+RESULTS = pathlib.Path(__file__).resolve().parent
 PROBE_SEED = 12345
 NUM_EPISODES = 400
 RIDGE = 1e-6
@@ -134,7 +134,10 @@ def probe(run_dir: pathlib.Path) -> dict:
     }
 
 
-STATE_NAMES = {"cartpole": ("x", "x_dot", "theta", "theta_dot")}
+STATE_NAMES = {
+    "cartpole": ("x", "x_dot", "theta", "theta_dot"),
+    "reacher": ("cos q1", "cos q2", "sin q1", "sin q2", "target x", "target y", "q1_dot", "q2_dot", "dx", "dy"),
+}
 
 
 def render(results: list[dict]) -> str:
@@ -158,11 +161,23 @@ def render(results: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", type=pathlib.Path, help="finished RPSR-DQN run directories")
-    ap.add_argument("--out", type=pathlib.Path, default=HERE / "tables" / "probe", help="writes OUT.json and OUT.md")
+    ap.add_argument(
+        "--out",
+        type=pathlib.Path,
+        help="writes OUT.json and OUT.md (default results/<task>_noise_cpu/tables/probe); an existing OUT.json's "
+        "rows at noise levels these runs do not have are kept",
+    )
     args = ap.parse_args(argv)
     results = [probe(r) for r in args.runs]
     if len({r["env"] for r in results}) != 1:
         raise SystemExit("probe: the runs must share one task")
+    if args.out is None:
+        args.out = RESULTS / f"{results[0]['env']}_noise_cpu" / "tables" / "probe"
+    old = args.out.with_suffix(".json")
+    if old.is_file():  # the noise levels this invocation did not probe keep their earlier rows
+        done = {r["obs_noise"] for r in results}
+        results += [r for r in json.loads(old.read_text()) if r["obs_noise"] not in done]
+        results.sort(key=lambda r: r["obs_noise"])
     table = render(results)
     print(table)
     args.out.parent.mkdir(parents=True, exist_ok=True)

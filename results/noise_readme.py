@@ -1,13 +1,13 @@
-"""Writes this folder's tables and README.md from its run files (no figure typed).
+"""Writes results/<task>_noise_cpu's tables and README.md from its run files (no figure typed).
 
-CartPole at the paper's budget, 8 seeds, on this project's 2-core CPU, with
+A task at the paper's budget, 8 seeds, on this project's 2-core CPU, with
 observation noise (``env.obs_noise``) and the Q-input variants, beside the
-noiseless paper-setting runs of results/cartpole_cpu_2026-12-17.
+noiseless paper-setting runs of results/<task>_cpu_2026-12-17.
 
-    bash results/run_noise.sh cartpole                # the runs (skips finished ones)
-    python results/cartpole_noise_cpu/make_readme.py --probe  # tables/, the read-out probe and README.md
+    bash results/run_noise.sh cartpole                     # the runs (skips finished ones)
+    python results/noise_readme.py cartpole --probe        # tables/, the read-out probe and README.md
 
-``--probe`` first runs probe.py over the RPSR-DQN runs whose filters are on disk
+``--probe`` first runs noise_probe.py over the RPSR-DQN runs whose filters are on disk
 (``final_params.npz``, not committed); without it the committed tables/probe.* are used.
 """
 
@@ -20,30 +20,44 @@ import re
 import subprocess
 import sys
 
-HERE = pathlib.Path(__file__).resolve().parent
-ROOT = HERE.parents[1]
-NOISELESS = ROOT / "results" / "cartpole_cpu_2026-12-17" / "runs"
+RESULTS = pathlib.Path(__file__).resolve().parent
+ROOT = RESULTS.parent
+sys.path.insert(0, str(ROOT))
 BASELINES = ("rpsr_dqn", "dqn_1frame", "dqn_kframes", "drqn")
-# What else ran on the machine during a run (its wall time is then not a clean timing).
+TITLES = {"cartpole": "CartPole", "swimmer": "Swimmer", "reacher": "Reacher"}
+# What else ran on the machine during a run (its wall time is then not a clean timing), per task.
 SHARED = {
-    "noise0-dqn_kframes-input_norm": "the Swimmer greedy check (`results/swimmer_cpu_2026-12-17/greedy_check.py`, "
-    "22:22-22:34 UTC) ran beside this run from its 15th second to its end",
-    "noise0-rpsr_dqn-input_norm": "the Swimmer greedy check ran beside this run's first 8 minutes",
-    "noise0.1-dqn_kframes": "`probe.py` (22:44:24-22:45:33 UTC) ran beside this run's last 10 seconds",
-    "noise0.1-rpsr_dqn": "`probe.py` ran beside its first minute, and this folder's README scripts for about a minute twice",
+    "cartpole": {
+        "noise0-dqn_kframes-input_norm": "the Swimmer greedy check (`results/swimmer_cpu_2026-12-17/greedy_check.py`, "
+        "22:22-22:34 UTC) ran beside this run from its 15th second to its end",
+        "noise0-rpsr_dqn-input_norm": "the Swimmer greedy check ran beside this run's first 8 minutes",
+        "noise0.1-dqn_kframes": "`probe.py` (22:44:24-22:45:33 UTC) ran beside this run's last 10 seconds",
+        "noise0.1-rpsr_dqn": "`probe.py` ran beside its first minute, and this folder's README scripts for about a minute twice",
+    }
 }
+# The velocities each task's paper observation hides: {name: index in the full state} (noise_probe.STATE_NAMES).
+VELOCITIES = {"cartpole": {"x_dot": 1, "theta_dot": 3}, "reacher": {"q1_dot": 6, "q2_dot": 7}}
+TASK = "cartpole"  # set by main()
+
+
+def here() -> pathlib.Path:
+    return RESULTS / f"{TASK}_noise_cpu"
+
+
+def noiseless() -> pathlib.Path:
+    return RESULTS / f"{TASK}_cpu_2026-12-17" / "runs"
 
 
 def table_command() -> list[str]:
-    runs = [str((NOISELESS / f"cartpole-{a}").relative_to(ROOT)) for a in BASELINES]
+    runs = [str((noiseless() / f"{TASK}-{a}").relative_to(ROOT)) for a in BASELINES]
     return [
         sys.executable,
         "-m",
         "experiments.table",
         *runs,
-        str((HERE / "runs").relative_to(ROOT)),
+        str((here() / "runs").relative_to(ROOT)),
         "--out",
-        str((HERE / "tables").relative_to(ROOT)),
+        str((here() / "tables").relative_to(ROOT)),
     ]
 
 
@@ -51,10 +65,11 @@ def log_lines() -> list[str]:
     """One row per log; a log that holds several invocations gives the last one's wall time and peak."""
     rows = ["| run | started (UTC), machine, commit | wall | peak RSS |", "|---|---|---|---|"]
     notes = []
-    for log in sorted((HERE / "logs").glob("*.log")):
+    shared = SHARED.get(TASK, {})
+    for log in sorted((here() / "logs").glob("*.log")):
         text = log.read_text(errors="replace")
         head = text.splitlines()[0].removeprefix("# started ") if text.startswith("# started") else "?"
-        done = (HERE / "runs" / log.stem / "summary.json").exists()
+        done = (here() / "runs" / log.stem / "summary.json").exists()
         walls = re.findall(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (\S+)", text)
         rss = re.findall(r"Maximum resident set size \(kbytes\): (\d+)", text)
         starts = text.count("\nrun directory: ")
@@ -62,8 +77,8 @@ def log_lines() -> list[str]:
             f"| `{log.stem}` | {head} | {walls[-1] if walls and done else 'not finished'} | "
             f"{f'{int(rss[-1]) / 2**20:.2f} GiB' if rss and done else '—'} |"
         )
-        if log.stem in SHARED:
-            notes.append(f"`{log.stem}`: {SHARED[log.stem]}.")
+        if log.stem in shared:
+            notes.append(f"`{log.stem}`: {shared[log.stem]}.")
         if starts > 1:
             notes.append(
                 f"`logs/{log.stem}.log` holds {starts} invocations of the same command, the later one started by "
@@ -82,37 +97,45 @@ def probe_command() -> list[str]:
     """
     chosen: dict[float, pathlib.Path] = {}
     for suffix in ("rpsr_dqn", "rpsr_dqn-q_obs", "rpsr_dqn-input_norm"):
-        for d in sorted((HERE / "runs").glob(f"noise*-{suffix}")):
+        for d in sorted((here() / "runs").glob(f"noise*-{suffix}")):
             sigma = float(d.name.removeprefix("noise").split("-")[0])
             if (d / "final_params.npz").is_file():
                 chosen.setdefault(sigma, d)
     runs = [str(chosen[s].relative_to(ROOT)) for s in sorted(chosen)]
-    return [sys.executable, str((HERE / "probe.py").relative_to(ROOT)), *runs]
+    if not runs:
+        raise SystemExit(f"--probe: no RPSR-DQN run under {here() / 'runs'} has its filters (final_params.npz)")
+    return [sys.executable, str((RESULTS / "noise_probe.py").relative_to(ROOT)), *runs]
 
 
 def probe_lines() -> list[str]:
-    """The read-out section from tables/probe.md (written by probe.py), if it ran."""
-    md, js = HERE / "tables" / "probe.md", HERE / "tables" / "probe.json"
+    """The read-out section from tables/probe.md (written by noise_probe.py), if it ran."""
+    md, js = here() / "tables" / "probe.md", here() / "tables" / "probe.json"
     if not md.is_file():
-        return ["## What each input tells of the hidden state", "", "Not measured: `probe.py` has not run.", ""]
+        return ["## What each input tells of the hidden state", "", "Not measured: the probe has not run.", ""]
     runs = [r["run"] for r in json.loads(js.read_text())]
     return [
         "## What each input tells of the hidden state",
         "",
         "Held-out R² of a linear read-out (ridge) of each component of the true state from what each "
-        "Q-network sees, on random-policy episodes of the task at that σ (`results/cartpole_noise_cpu/probe.py`'s "
+        "Q-network sees, on random-policy episodes of the task at that σ (`results/noise_probe.py`'s "
         "docstring says how; `tables/probe.json`). `q_t` is the filter of each seed of the RPSR-DQN runs "
         f"{', '.join(f'`{pathlib.Path(r).name}`' for r in runs)} (mean ± standard deviation over seeds); the "
-        "frame inputs are one value. Command: `python " + " ".join(probe_command()[1:]) + "`.",
+        f"frame inputs are one value. Command: `python results/noise_probe.py {' '.join(runs)}`.",
         "",
         md.read_text().strip(),
         "",
     ]
 
 
-def step_limit() -> int:
-    """CartPole's time limit in these runs (``env.max_steps``): the largest return an episode can have."""
-    return int(json.loads((NOISELESS / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"])
+def step_limit() -> int | None:
+    """CartPole's time limit in these runs (``env.max_steps``): the largest return an episode can have.
+
+    None for a task whose return has no such ceiling (a reward of at most 1 per step is CartPole's alone)."""
+    if TASK != "cartpole":
+        return None
+    return int(
+        json.loads((noiseless() / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"]
+    )
 
 
 def goal_lines(comp: dict) -> list[str]:
@@ -166,7 +189,6 @@ def _groups() -> dict:
     import contextlib
     import io
 
-    sys.path.insert(0, str(ROOT))
     from experiments.table import find_run_dirs, load_groups
 
     with contextlib.redirect_stdout(io.StringIO()):
@@ -179,9 +201,9 @@ def reading_lines() -> list[str]:
     from rpsr_jax.report import compare, metrics
 
     groups = _groups()
-    probe_js = HERE / "tables" / "probe.json"
+    probe_js = here() / "tables" / "probe.json"
     probe = {r["obs_noise"]: r for r in json.loads(probe_js.read_text())} if probe_js.is_file() else {}
-    window = metrics.authors_window("cartpole")
+    window = metrics.authors_window(TASK)
     limit = step_limit()
     lines = ["## Reading", ""]
     for noise in sorted({n for n, _, _ in groups}):
@@ -213,8 +235,7 @@ def reading_lines() -> list[str]:
             )
         r = probe.get(noise)
         if r is not None:
-            names = ("x_dot", "theta_dot")
-            idx = {"x_dot": 1, "theta_dot": 3}
+            idx = VELOCITIES[TASK]
             frames = next(k for k in r["r2"] if k.endswith("frames"))
 
             def r2(inp: str, comp: str) -> str:
@@ -222,37 +243,43 @@ def reading_lines() -> list[str]:
                 return f"{sum(v) / len(v):.3f}"
 
             text += (
-                ". Held-out linear read-out R² of the hidden velocities (x_dot, theta_dot): from q_t "
-                + ", ".join(r2("q_t", c) for c in names)
+                f". Held-out linear read-out R² of the hidden velocities ({', '.join(idx)}): from q_t "
+                + ", ".join(r2("q_t", c) for c in idx)
                 + f"; from {frames} "
-                + ", ".join(r2(frames, c) for c in names)
+                + ", ".join(r2(frames, c) for c in idx)
                 + "; from o_t "
-                + ", ".join(r2("o_t", c) for c in names)
+                + ", ".join(r2("o_t", c) for c in idx)
             )
         lines.append(text + ".")
     return [*lines, ""]
 
 
 def main(argv: list[str] | None = None) -> int:
+    global TASK
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--probe", action="store_true", help="run probe.py over the RPSR-DQN runs' filters first")
-    if ap.parse_args(argv).probe:
+    ap.add_argument("task", choices=sorted(TITLES), help="the task: reads and writes results/<task>_noise_cpu")
+    ap.add_argument("--probe", action="store_true", help="run noise_probe.py over the RPSR-DQN runs' filters first")
+    args = ap.parse_args(argv)
+    TASK = args.task
+    if not (here() / "runs").is_dir():
+        raise SystemExit(f"{here() / 'runs'}: no runs (bash results/run_noise.sh {TASK} makes them)")
+    if args.probe:
         subprocess.run(probe_command(), cwd=ROOT, check=True)
     cmd = table_command()
     subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
-    tables = HERE / "tables"
+    tables = here() / "tables"
     shown = " ".join(["python"] + cmd[1:])
     text = [
-        "# CartPole under observation noise (paper budget, 8 seeds, CPU)",
+        f"# {TITLES[TASK]} under observation noise (paper budget, 8 seeds, CPU)",
         "",
-        "<!-- Generated by results/cartpole_noise_cpu/make_readme.py: edit the script, not this page. -->",
+        f"<!-- Generated by `python results/noise_readme.py {TASK}`: edit the script, not this page. -->",
         "",
-        "The runs of `bash results/run_noise.sh cartpole`: RPSR-DQN and the frame baselines on the "
-        "partially observable CartPole at the paper's budget with `env.obs_noise` = σ "
+        f"The runs of `bash results/run_noise.sh {TASK}`: RPSR-DQN and the frame baselines on the "
+        f"partially observable {TITLES[TASK]} at the paper's budget with `env.obs_noise` = σ "
         "([docs/method.md#tasks](../../docs/method.md#tasks)), and the Q-input variants "
         "`algo.dqn.input_norm=explore` and `algo.psr_input=q_obs` "
         "([docs/method.md#q-learning](../../docs/method.md#q-learning)). σ = 0 is the noiseless paper-setting "
-        "runs of [cartpole_cpu_2026-12-17](../cartpole_cpu_2026-12-17). A setting whose run is missing below "
+        f"runs of [{noiseless().parent.name}](../{noiseless().parent.name}). A setting whose run is missing below "
         "was not run.",
         "",
         f"Tables: `{shown}`.",
@@ -271,8 +298,8 @@ def main(argv: list[str] | None = None) -> int:
         *goal_lines(json.loads((tables / "comparison.json").read_text())),
         *reading_lines(),
     ]
-    (HERE / "README.md").write_text("\n".join(text))
-    print(f"wrote {HERE / 'README.md'}")
+    (here() / "README.md").write_text("\n".join(text))
+    print(f"wrote {here() / 'README.md'}")
     return 0
 
 
