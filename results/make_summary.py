@@ -41,7 +41,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # the MuJoCo stack's import-tim
 README = ROOT / "README.md"
 COMPARISON = ROOT / "results" / "cpu_2026-12-17_tables" / "comparison.json"
 # Further comparisons the "which input" lines read where they exist (noise levels, variants).
-EXTRA_COMPARISONS = (ROOT / "results" / "cartpole_noise_cpu" / "tables" / "comparison.json",)
+EXTRA_COMPARISONS = tuple(sorted((ROOT / "results").glob("*_noise_cpu/tables/comparison.json")))
 # The inputs a user can give a partially observed task, simplest first (DQN-full needs the full state).
 SIMPLEST_FIRST = ("dqn_1frame", "dqn_kframes", "drqn", "rpsr_dqn", "rpsp")
 START, END = "<!-- results-summary:start -->", "<!-- results-summary:end -->"
