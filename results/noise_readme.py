@@ -49,13 +49,16 @@ def noiseless() -> pathlib.Path:
 
 
 def table_command() -> list[str]:
-    runs = [str((noiseless() / f"{TASK}-{a}").relative_to(ROOT)) for a in BASELINES]
+    """The table over the noiseless runs and this folder's finished runs (a run still going is left out)."""
+    runs = [noiseless() / f"{TASK}-{a}" for a in BASELINES]
+    mine = sorted(d for d in (here() / "runs").iterdir() if (d / "summary.json").is_file())
+    if all((d / "summary.json").is_file() for d in (here() / "runs").iterdir() if d.is_dir()):
+        mine = [here() / "runs"]
     return [
         sys.executable,
         "-m",
         "experiments.table",
-        *runs,
-        str((here() / "runs").relative_to(ROOT)),
+        *(str(d.relative_to(ROOT)) for d in runs + mine),
         "--out",
         str((here() / "tables").relative_to(ROOT)),
     ]
