@@ -158,7 +158,7 @@ def goal_lines(comp: dict) -> list[str]:
             f"In the last-25 mean alone it is above {sum(w['verdict'] == 'holds' for w in last)} of {len(last)} "
             "(one-sided Welch, p < 0.05)"
         )
-        if failed_best:
+        if failed_best and limit is not None:
             text += (
                 f"; of the {len(failed_best)} best-episode tests that fail, {len(ties)} compare seeds that all "
                 f"reached the {limit}-step limit on both sides (no test can separate a tie at the limit)"
