@@ -33,7 +33,24 @@ SHARED = {
         "noise0-rpsr_dqn-input_norm": "the Swimmer greedy check ran beside this run's first 8 minutes",
         "noise0.1-dqn_kframes": "`probe.py` (22:44:24-22:45:33 UTC) ran beside this run's last 10 seconds",
         "noise0.1-rpsr_dqn": "`probe.py` ran beside its first minute, and this folder's README scripts for about a minute twice",
-    }
+        "noise0.1-rpsr_dqn-input_norm": "the Reacher run `noise0.3-rpsr_dqn` (results/reacher_noise_cpu) ran beside "
+        "this run for its whole length, and small trials of `benchmarks/dqn_peer.py` from 23:38 to 23:54 UTC",
+        "noise0.1-dqn_kframes-input_norm": "the Reacher run `noise0.3-rpsr_dqn` ran beside this run for its whole length",
+        "noise0.1-rpsr_dqn-q_obs": "the Reacher runs `noise0.3-rpsr_dqn` and `noise0.3-dqn_kframes` ran beside this "
+        "run for its whole length, and the Reacher probe from 00:22 to 00:40 UTC",
+        "noise0-rpsr_dqn-q_obs": "the Reacher runs `noise0.3-dqn_kframes` and `noise0.3-rpsr_dqn-q_obs` ran beside this "
+        "run for its whole length, and the Reacher probe until 00:40 UTC; the run was stopped (SIGSTOP) from "
+        "00:50:21 to 00:52:04 UTC while `benchmarks/dqn_peer.py` measured",
+    },
+    "reacher": {
+        "noise0.3-rpsr_dqn": "CartPole runs of results/cartpole_noise_cpu (σ = 0.1 `rpsr_dqn-input_norm`, "
+        "`dqn_kframes-input_norm`, `rpsr_dqn-q_obs`) ran beside this run from 23:36 UTC to its end, and small "
+        "trials of `benchmarks/dqn_peer.py` from 23:38 to 23:54 UTC",
+        "noise0.3-dqn_kframes": "the CartPole runs σ = 0.1 `rpsr_dqn-q_obs` and σ = 0 `rpsr_dqn-q_obs` ran beside "
+        "this run for its whole length, and this folder's probe from 00:22 to 00:40 UTC; the run was stopped "
+        "(SIGSTOP) from 00:50:21 to 00:52:04 UTC while `benchmarks/dqn_peer.py` measured",
+        "noise0.3-rpsr_dqn-q_obs": "the CartPole run σ = 0 `rpsr_dqn-q_obs` ran beside this run until 01:02 UTC",
+    },
 }
 # The velocities each task's paper observation hides: {name: index in the full state} (noise_probe.STATE_NAMES).
 VELOCITIES = {"cartpole": {"x_dot": 1, "theta_dot": 3}, "reacher": {"q1_dot": 6, "q2_dot": 7}}
