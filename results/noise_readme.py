@@ -50,6 +50,9 @@ SHARED = {
         "this run for its whole length, and this folder's probe from 00:22 to 00:40 UTC; the run was stopped "
         "(SIGSTOP) from 00:50:21 to 00:52:04 UTC while `benchmarks/dqn_peer.py` measured",
         "noise0.3-rpsr_dqn-q_obs": "the CartPole run σ = 0 `rpsr_dqn-q_obs` ran beside this run until 01:02 UTC",
+        "noise0.3-dqn_1frame": "the σ = 0 filter fit `filters/noise0-rpsr_dqn` (at nice 10) ran beside this run from "
+        "01:25 UTC to its end",
+        "noise0.3-rpsr_dqn-input_norm": "the σ = 0 filter fit `filters/noise0-rpsr_dqn` (at nice 10) ran beside this run",
     },
 }
 # The velocities each task's paper observation hides: {name: index in the full state} (noise_probe.STATE_NAMES).
