@@ -58,6 +58,13 @@ SHARED = {
 # The velocities each task's paper observation hides: {name: index in the full state} (noise_probe.STATE_NAMES).
 VELOCITIES = {"cartpole": {"x_dot": 1, "theta_dot": 3}, "reacher": {"q1_dot": 6, "q2_dot": 7}}
 TASK = "cartpole"  # set by main()
+# A probe run under filters/: the noiseless run's filters are not on disk, so they were fitted again.
+FILTERS_NOTE = (
+    " A run under `filters/` is a filters-only run (`algo=rpsr_dqn train.episodes=1`, the σ = 0 run's config and "
+    "seed otherwise), made because the σ = 0 run's filters (`final_params.npz`) are not kept: its "
+    "`filter_errors.json` differs from that run's in rounding (another commit and CPU): its filters stand in for "
+    "that run's and are not the same to the bit."
+)
 
 
 def here() -> pathlib.Path:
@@ -143,7 +150,8 @@ def probe_lines() -> list[str]:
         "Q-network sees, on random-policy episodes of the task at that σ (`results/noise_probe.py`'s "
         "docstring says how; `tables/probe.json`). `q_t` is the filter of each seed of the RPSR-DQN runs "
         f"{', '.join(f'`{pathlib.Path(r).name}`' for r in runs)} (mean ± standard deviation over seeds); the "
-        f"frame inputs are one value. Command: `python results/noise_probe.py {' '.join(runs)}`.",
+        f"frame inputs are one value. Command: `python results/noise_probe.py {' '.join(runs)}`."
+        + (FILTERS_NOTE if any("/filters/" in r for r in runs) else ""),
         "",
         md.read_text().strip(),
         "",
