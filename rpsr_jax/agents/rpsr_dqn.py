@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from rpsr_jax import psr
 from rpsr_jax.agents.encoders import psr_encoder
 from rpsr_jax.agents.input_norm import Normalized, feature_stats, standardized
-from rpsr_jax.envs.rollout import random_episodes
+from rpsr_jax.envs.rollout import random_episode_sets
 
 # Rows of window data kept for the fit when the padded batch is much larger
 # than the windows it holds (random CartPole episodes are short: docs/method.md#features).
@@ -136,8 +136,8 @@ def make(
 
     def prepare(key):
         k_explore, k_eval, k_fit = jax.random.split(key, 3)
-        data = random_episodes(explore_env, k_explore, n_explore, max_len)
-        held = random_episodes(explore_env, k_eval, n_eval, max_len)
+        # one rollout for both sets: the env's step is compiled once
+        data, held = random_episode_sets(explore_env, (k_explore, k_eval), (n_explore, n_eval), max_len)
         model = psr.fit(k_fit, data.obs, data.act, data.lengths, fit_cfg)
         report = {
             "explore_episodes": jnp.asarray(n_explore),

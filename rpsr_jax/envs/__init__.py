@@ -3,7 +3,7 @@
 `make(name, ...)` builds a brax-style env (`rpsr_jax.envs.base.POEnv`) whose
 `step` takes an integer action index; `wrappers.VectorEnv` batches it with
 fresh-key auto-reset; `rollout.random_episodes` collects random-policy
-exploration episodes.
+exploration episodes, and `rollout.random_episode_sets` several sets of them in one rollout.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any, Sequence, Union
 from rpsr_jax.envs.base import POEnv, State
 from rpsr_jax.envs.cartpole import CartPole, cartpole_action_values
 from rpsr_jax.envs.reacher import Reacher, reacher_authors_action_values
-from rpsr_jax.envs.rollout import Episodes, random_episodes
+from rpsr_jax.envs.rollout import Episodes, random_episode_sets, random_episodes
 from rpsr_jax.envs.swimmer import Swimmer, grid_action_values, swimmer_authors_action_values
 from rpsr_jax.envs.wrappers import VectorEnv
 
@@ -33,6 +33,7 @@ __all__ = [
     "VectorEnv",
     "Episodes",
     "random_episodes",
+    "random_episode_sets",
 ]
 
 ENV_NAMES = ("cartpole", "swimmer", "reacher")

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from rpsr_jax.envs.base import POEnv
 
-__all__ = ["Episodes", "random_episodes"]
+__all__ = ["Episodes", "random_episodes", "random_episode_sets"]
 
 
 class Episodes(NamedTuple):
@@ -77,17 +77,42 @@ def random_episodes(env: POEnv, key: jax.Array, num_episodes: int, max_len: int)
     Returns:
       Episodes with shapes [N, T, ...]; see `Episodes`.
     """
-    if max_len < 1 or num_episodes < 1:
-        raise ValueError(f"num_episodes and max_len must be >= 1, got {num_episodes}, {max_len}")
-    keys = jax.random.split(key, num_episodes)
+    return random_episode_sets(env, (key,), (num_episodes,), max_len)[0]
+
+
+@functools.partial(jax.jit, static_argnums=(0, 2, 3))
+def random_episode_sets(
+    env: POEnv, keys: tuple[jax.Array, ...], counts: tuple[int, ...], max_len: int
+) -> tuple[Episodes, ...]:
+    """Several sets of random-policy episodes from one rollout: set i holds the episodes of
+    ``random_episodes(env, keys[i], counts[i], max_len)``, and the env's reset and step are
+    traced (and compiled) once for all of them.
+
+    Args:
+      env: the env (static).
+      keys: one PRNG key a set.
+      counts: the sets' episode counts (static, each >= 1).
+      max_len: T, maximum number of observations per episode (static, >= 1).
+
+    Returns:
+      One `Episodes` a set, with shapes [counts[i], T, ...].
+    """
+    if len(keys) != len(counts) or not counts:
+        raise ValueError(f"one key per set is needed, got {len(keys)} keys for {len(counts)} counts")
+    if max_len < 1 or min(counts) < 1:
+        raise ValueError(f"every episode count and max_len must be >= 1, got {counts}, {max_len}")
+    all_keys = jnp.concatenate([jax.random.split(k, n) for k, n in zip(keys, counts)])
     if max_len == 1:
-        s = jax.vmap(env.reset)(keys)
-        n = num_episodes
-        return Episodes(
+        s = jax.vmap(env.reset)(all_keys)
+        n = sum(counts)
+        eps = Episodes(
             s.obs[:, None],
             jnp.zeros((n, 1, env.act_dim), env.dtype),
             -jnp.ones((n, 1), jnp.int32),
             jnp.zeros((n, 1), env.dtype),
             jnp.ones((n,), jnp.int32),
         )
-    return jax.vmap(lambda k: _one_episode(env, k, max_len))(keys)
+    else:
+        eps = jax.vmap(lambda k: _one_episode(env, k, max_len))(all_keys)
+    starts = [sum(counts[:i]) for i in range(len(counts))]
+    return tuple(jax.tree.map(lambda x, a=a, n=n: x[a : a + n], eps) for a, n in zip(starts, counts))

@@ -9,7 +9,7 @@ import pytest
 from brax.envs.wrappers import training as brax_training
 
 from rpsr_jax import envs
-from rpsr_jax.envs import VectorEnv, random_episodes
+from rpsr_jax.envs import VectorEnv, random_episode_sets, random_episodes
 from rpsr_jax.envs.wrappers import auto_reset_init, auto_reset_step
 
 # MJX programs take 15-40 s each to compile on 2 CPU cores: the generic
@@ -331,6 +331,22 @@ def test_random_episodes_vmapped_over_seeds_and_truncation():
         assert (free.act_index[i, n:] == -1).all() and (free.obs[i, n:] == 0).all()
     one = random_episodes(env, jax.random.PRNGKey(0), 5, 1)
     assert one.obs.shape == (5, 1, 2) and (np.asarray(one.lengths) == 1).all()
+
+
+def test_random_episode_sets_hold_each_keys_episodes():
+    env = envs.make("cartpole").without_time_limit()
+    ka, kb = jax.random.split(jax.random.PRNGKey(3))
+    for max_len in (1, 40):
+        sets = random_episode_sets(env, (ka, kb), (6, 3), max_len)
+        for got, (k, n) in zip(sets, [(ka, 6), (kb, 3)]):
+            want = random_episodes(env, k, n, max_len)
+            assert got.obs.shape == (n, max_len, 2)
+            for g, w in zip(got, want):
+                np.testing.assert_array_equal(g, w)
+    with pytest.raises(ValueError, match="one key per set"):
+        random_episode_sets(env, (ka,), (6, 3), 40)
+    with pytest.raises(ValueError, match="must be >= 1"):
+        random_episode_sets(env, (ka, kb), (6, 0), 40)
 
 
 # Swimmer's is opt-in for test time; test_random_episodes_mujoco_without_time_limit runs both.
