@@ -144,11 +144,19 @@ def make(
             "explore_env_steps": jnp.sum(data.lengths - 1),
             "usable_windows": usable_windows(data.lengths, fit_cfg.past_len, fit_cfg.fut_len),
             "usable_episodes": jnp.sum(data.lengths >= fit_cfg.past_len + fit_cfg.fut_len + 1),
-            "before_refine": prediction_errors(model, held.obs, held.act, held.lengths),
         }
-        if ref_cfg is not None:
-            model, hist = psr.refine(model, data.obs, data.act, data.lengths, ref_cfg)
-            report["after_refine"] = prediction_errors(model, held.obs, held.act, held.lengths)
+
+        def errors(m):
+            return prediction_errors(m, held.obs, held.act, held.lengths)
+
+        if ref_cfg is None:
+            report["before_refine"] = errors(model)
+        else:
+            refined, hist = psr.refine(model, data.obs, data.act, data.lengths, ref_cfg)
+            # both models' errors as one computation (lax.map), compiled once
+            both = jax.lax.map(errors, jax.tree.map(lambda *m: jnp.stack(m), model, refined))
+            report["before_refine"], report["after_refine"] = (jax.tree.map(lambda e: e[i], both) for i in (0, 1))
+            model = refined
             report["refine_epochs"] = hist.num_epochs
             report["refine_val_init"] = hist.val_init
             report["refine_val_best"] = hist.best_val
