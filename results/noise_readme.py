@@ -53,6 +53,14 @@ SHARED = {
         "noise0.3-dqn_1frame": "the σ = 0 filter fit `filters/noise0-rpsr_dqn` (at nice 10) ran beside this run from "
         "01:25 UTC to its end",
         "noise0.3-rpsr_dqn-input_norm": "the σ = 0 filter fit `filters/noise0-rpsr_dqn` (at nice 10) ran beside this run",
+        "noise0-rpsr_dqn-input_norm": "compile-time and memory profiling of the preparation (scripts not kept, one "
+        "process at a time) ran beside most of this run; the run was stopped (SIGSTOP) from 02:44:11 to "
+        "02:46:01 UTC while compile times were measured",
+        "noise0-dqn_kframes-input_norm": "the preparation's profiling ran beside this run's first 12 minutes and the "
+        "project's test suite from 03:44 UTC to its end; the run was stopped (SIGSTOP) from 03:39:08 to 03:42:59 UTC "
+        "while compile times were measured",
+        "noise0-rpsr_dqn-q_obs": "nothing ran beside this run; it was stopped (SIGSTOP) from 04:07:18 to 04:29:21 "
+        "and from 04:32:44 to 04:38:51 UTC while `benchmarks/memory.py` measured",
     },
 }
 # The velocities each task's paper observation hides: {name: index in the full state} (noise_probe.STATE_NAMES).
