@@ -164,8 +164,9 @@ def main():
         "Side by side in one process, the training step of 8 seeds ran faster with the Cholesky solve (with 1 seed the "
         'two were close: benchmarks/RESULTS.md, "Filter solve in the training step"), which is why the library uses '
         "it there; these two end-to-end runs, one after the other, do not show that difference. From 08:21 UTC "
-        "refinement's solve rounds differently again, so each seed's schedule (SPEC section 5's checks every 5 epochs) "
-        "can stop at another epoch: compare the epochs per seed with the preparation times. "
+        "refinement's solve rounds differently again, so each seed's schedule (docs/method.md#refinement: a "
+        "validation check every 5 epochs) can stop at another epoch: compare the epochs per seed with the "
+        "preparation times. "
         + (
             "The 08:21 and 08:46 UTC runs ran the same library: their per-episode returns are identical ("
             + (
@@ -236,8 +237,9 @@ def main():
         "",
         "The runs are not bit-for-bit the same run: the solves round differently, so the refined filters (2026-12-17 "
         "against 2026-12-18) and the filter states in training, and with them the learning curves, differ (as two float32 "
-        "implementations of the same maths do). The refinement epochs each seed ran (the schedule of SPEC section 5 "
-        "stops early) are in the table. The runs were on different days of this shared machine; the per-epoch ratios of "
+        "implementations of the same maths do). The refinement epochs each seed ran (the schedule of "
+        "docs/method.md#refinement stops early) are in the table. The runs were on different days of this shared "
+        "machine; the per-epoch ratios of "
         "the library's refinement variants measured side by side in one process are in benchmarks/RESULTS.md, "
         '"Refinement variants".',
         "",

@@ -7,7 +7,8 @@ under `checks/` where present) one episode of 1,000 steps from a fresh
 reset (its own key), with epsilon 0 and 0.1, on the observation the run trained on. Records the return, the largest
 Q-value at the first state against the discounted return (gamma of the run's config) collected from it, the mean of
 max_a Q over the episode, and how far the observations range. Writes `tables/greedy_check.json` and prints a table.
-A diagnostic of the DQN-full result (SPEC section 9 calls it the upper bound); not part of the paper's protocol.
+A diagnostic of the DQN-full result (docs/method.md#baselines calls it the full-observation upper bound); not part
+of the paper's protocol.
 """
 
 from __future__ import annotations
