@@ -58,7 +58,10 @@ VARIANT_OPTIONS = (
     ("psr_input", ("algo", "psr_input"), "q"),
     ("loss", ("algo", "dqn", "loss"), "squared"),
     ("double", ("algo", "dqn", "double"), False),
+    ("scale_inputs", ("algo", "psr", "scale_inputs"), "none"),
 )
+# Older runs' configs hold algo.psr.scale_inputs as a bool: false is "none", true "blocks".
+LEGACY_VALUES = {"scale_inputs": {False: "none", True: "blocks"}}
 NOISE_PATH = ("env", "obs_noise")
 # Config keys a group is defined by: equal within a group (missing read as default), never warned about.
 SETTING_KEYS = {".".join(NOISE_PATH)} | {".".join(path) for _, path, _ in VARIANT_OPTIONS}
@@ -124,6 +127,8 @@ def variant_label(cfg: dict) -> str:
     parts = []
     for name, path, default in VARIANT_OPTIONS:
         v = _get(cfg, path, default)
+        if isinstance(v, bool) and name in LEGACY_VALUES:
+            v = LEGACY_VALUES[name][v]
         if v != default:
             parts.append(f"{name}={_option_text(v)}")
     return ", ".join(parts) or compare.PAPER_VARIANT

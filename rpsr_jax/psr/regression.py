@@ -34,6 +34,8 @@ from rpsr_jax.psr.features import (
 from rpsr_jax.psr.filter import FilterParams
 from rpsr_jax.psr.linalg import spd_solve
 
+INPUT_SCALINGS = ("none", "blocks", "components")  # PSRConfig.scale_inputs
+
 
 @dataclasses.dataclass(frozen=True)
 class PSRConfig:
@@ -60,7 +62,10 @@ class PSRConfig:
       power_iters: power iterations of every randomized SVD.
       oversample: oversampling of every randomized SVD.
       max_bandwidth_rows: at most this many windows enter each bandwidth percentile.
-      scale_inputs: divide each input block by the root of its mean coordinate variance before the features.
+      scale_inputs: the inputs' scaling before the random features (``INPUT_SCALINGS``): ``"none"``;
+        ``"blocks"``: each input block divided by the root of its mean coordinate variance; ``"components"``:
+        each input coordinate divided by its own standard deviation. ``False`` and ``True`` (the older
+        bool form, in models saved with it) mean ``"none"`` and ``"blocks"``.
       max_windows: compact the valid windows into this many rows (static); None keeps every window slot.
       block_rows: rows each stage of the fit holds at once (distances, random features); sets the fit's memory,
         not its results (beyond float32 rounding).
@@ -83,7 +88,7 @@ class PSRConfig:
     power_iters: int = 2
     oversample: int = 20
     max_bandwidth_rows: int = 10000
-    scale_inputs: bool = False
+    scale_inputs: str = "none"
     max_windows: int | None = None
     block_rows: int = BLOCK_ROWS
 
@@ -105,8 +110,10 @@ class PSRConfig:
             raise ValueError(f"PSRConfig.kw must be in [0, 100], got {self.kw!r}")
         if not (float(self.reg) > 0.0):
             raise ValueError(f"PSRConfig.reg must be > 0, got {self.reg!r}")
-        if not isinstance(self.scale_inputs, bool):
-            raise ValueError(f"PSRConfig.scale_inputs must be a bool, got {self.scale_inputs!r}")
+        if isinstance(self.scale_inputs, (bool, np.bool_)):
+            object.__setattr__(self, "scale_inputs", "blocks" if self.scale_inputs else "none")
+        if self.scale_inputs not in INPUT_SCALINGS:
+            raise ValueError(f"PSRConfig.scale_inputs must be one of {INPUT_SCALINGS}, got {self.scale_inputs!r}")
         d2 = 2 * self.num_rff
         for name in ("K_h", "K_o", "K_a", "K_fo", "K_fa"):
             if self.size(name) > d2:
@@ -295,7 +302,8 @@ def fit_2sr(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array, 
     )
 
     def fmap(kk, x, size, blocks):
-        return fit_feature_map(kk, x, mask, size, block_sizes=blocks if cfg.scale_inputs else None, **common)
+        sizes = {"none": None, "blocks": blocks, "components": [1] * sum(blocks)}[cfg.scale_inputs]
+        return fit_feature_map(kk, x, mask, size, block_sizes=sizes, **common)
 
     past_map = fmap(keys[0], rows.past, cfg.size("K_h"), [L * d_o, L * d_a])
     obs_map = fmap(keys[1], rows.obs, cfg.size("K_o"), [d_o])

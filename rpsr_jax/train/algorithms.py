@@ -60,7 +60,7 @@ def psr_config(cfg: ExperimentConfig) -> psr.PSRConfig:
         num_rff=int(pc.num_rff),
         kw=float(pc.kw),
         reg=float(pc.reg),
-        scale_inputs=bool(pc.scale_inputs),
+        scale_inputs=str(pc.scale_inputs),
         block_rows=int(pc.block_rows),
         max_windows=rpsr_dqn.max_windows(
             int(pc.explore_episodes), int(pc.explore_max_len), int(pc.past_len), int(pc.fut_len)

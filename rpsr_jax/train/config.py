@@ -39,6 +39,7 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from rpsr_jax.envs import ACTION_PRESETS, ENV_NAMES
+from rpsr_jax.psr.regression import INPUT_SCALINGS
 from rpsr_jax.train import algorithms as _builders
 
 ENV_NAMES: tuple[str, ...] = tuple(ENV_NAMES)
@@ -369,7 +370,12 @@ class PSRConfigSpec(_Checked):
     reg: float = _f(
         0.01, help="ridge regularisation of every regression and of the filter update", lo=0.0, lo_open=True
     )
-    scale_inputs: bool = _f(False, help="scale each input block before the random features")
+    scale_inputs: str = _f(
+        "none",
+        help="the inputs' scale before the random features: as they are (none), each input block divided by the "
+        "root of its mean coordinate variance (blocks), or each coordinate by its standard deviation (components)",
+        choices=lambda: INPUT_SCALINGS,
+    )
     explore_episodes: Optional[int] = _f(None, help="random-policy episodes explored for the fit", lo=1)
     explore_max_len: Optional[int] = _f(
         None,

@@ -454,6 +454,10 @@ def test_missing_setting_keys_read_as_defaults(tmp_path):
     assert table.run_setting({"env": {"name": "cartpole"}, "algo": {"name": "dqn_kframes"}}) == (0.0, "paper")
     cfg = {"env": {"obs_noise": None}, "algo": {"dqn": {"double": True}, "psr_input": "q_obs"}}
     assert table.run_setting(cfg) == (0.0, "psr_input=q_obs, double=true")
+    # algo.psr.scale_inputs: the older bool form reads as its string value
+    for old, label in ((False, "paper"), (True, "scale_inputs=blocks")):
+        assert table.run_setting({"algo": {"psr": {"scale_inputs": old}}}) == (0.0, label)
+    assert table.run_setting({"algo": {"psr": {"scale_inputs": "components"}}}) == (0.0, "scale_inputs=components")
 
 
 def test_variants_do_not_warn_against_each_other_but_a_group_still_does(tmp_path):

@@ -177,3 +177,29 @@ def test_fit_feature_map_temporaries_are_set_by_the_block_not_the_data():
     all_feats = 20_000 * 2000 * 4
     assert temp(20_000) > all_feats  # materialised: every row's features (and 10^8 distances)
     assert temp(512) < all_feats / 4  # the data-sized [M, k + oversample] products remain
+
+
+def test_block_scales_of_unit_blocks_are_each_coordinates_inverse_std():
+    """scale_inputs="components": block sizes of 1, each coordinate its own scale (a constant one: 1)."""
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(200, 4)) * np.array([0.1, 1.0, 5.0, 0.0]) + 2.0
+    mask = np.arange(200) < 150
+    got = np.asarray(F.block_scales(jnp.asarray(x, jnp.float32), jnp.asarray(mask), [1, 1, 1, 1]))
+    sd = x[mask].std(0)
+    want = np.where(sd > 0, 1.0 / np.where(sd > 0, sd, 1.0), 1.0)
+    np.testing.assert_allclose(got, want, rtol=1e-4)
+
+
+def test_feature_map_with_components_scaled_is_the_map_of_standardised_inputs():
+    """Scaling by components inside the map gives the features of inputs standardised beforehand."""
+    rng = np.random.default_rng(4)
+    x = jnp.asarray(rng.normal(size=(400, 3)) * np.array([0.05, 1.0, 3.0]), jnp.float32)
+    mask = jnp.ones(400, bool)
+    std = x.std(0)
+    kw = dict(num_rff=200, kw=50.0, max_rows=400, power_iters=2, oversample=10)
+    inside = F.fit_feature_map(jax.random.PRNGKey(0), x, mask, 8, block_sizes=[1, 1, 1], **kw)
+    before = F.fit_feature_map(jax.random.PRNGKey(0), x / std, mask, 8, **kw)
+    plain = F.fit_feature_map(jax.random.PRNGKey(0), x, mask, 8, **kw)
+    a, b, c = (np.asarray(F.apply_features(m, v)) for m, v in ((inside, x), (before, x / std), (plain, x)))
+    np.testing.assert_allclose(a, b, atol=2e-4)
+    assert np.abs(a - c).max() > 1e-2  # the scaling changes the map

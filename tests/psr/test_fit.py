@@ -21,6 +21,8 @@ def test_config_errors_name_the_field():
         psr.PSRConfig(kw=120)
     with pytest.raises(ValueError, match="PSRConfig.K_efo"):
         psr.PSRConfig(p=2, K_o=2, K_fo=2, K_efo=5)
+    with pytest.raises(ValueError, match=r"PSRConfig.scale_inputs must be one of \('none', 'blocks', 'components'\)"):
+        psr.PSRConfig(scale_inputs="coordinates")
     with pytest.raises(ValueError, match="RefineConfig.max_epochs"):
         psr.RefineConfig(max_epochs=0)
 
@@ -302,3 +304,10 @@ def test_refine_config_rejects_bad_chunk():
     for bad in (-1, 2.5, True):
         with pytest.raises(ValueError, match="RefineConfig.chunk"):
             psr.RefineConfig(chunk=bad)
+
+
+def test_scale_inputs_bool_form_reads_as_none_and_blocks():
+    """Models saved with the older bool field load with the same meaning."""
+    assert psr.PSRConfig(scale_inputs=False) == psr.PSRConfig()
+    assert psr.PSRConfig(scale_inputs=True) == psr.PSRConfig(scale_inputs="blocks")
+    assert psr.PSRConfig(scale_inputs=np.bool_(True)).scale_inputs == "blocks"

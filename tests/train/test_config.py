@@ -55,7 +55,10 @@ BAD = [
     ({"algo": {"psr": {"num_rff": 0}}}, "algo.psr.num_rff must be an int >= 1"),
     ({"algo": {"psr": {"reg": 0.0}}}, "algo.psr.reg must be a finite float > 0"),
     ({"algo": {"psr": {"reg": float("nan")}}}, "algo.psr.reg must be"),
-    ({"algo": {"psr": {"scale_inputs": "maybe"}}}, "algo.psr.scale_inputs must be a bool"),
+    (
+        {"algo": {"psr": {"scale_inputs": "maybe"}}},
+        "algo.psr.scale_inputs must be one of ['none', 'blocks', 'components']",
+    ),
     ({"algo": {"psr": {"explore_episodes": 0}}}, "algo.psr.explore_episodes must be an int >= 1"),
     # docs/method.md#features: shorter than L + k + 1 gives no window.
     ({"algo": {"psr": {"explore_max_len": 20}}}, "algo.psr.explore_max_len must be an int >= 21"),
@@ -287,11 +290,11 @@ def test_config_hash_fixed_value():
     # The hash covers the resolved config's every key and value (algo: only the selected
     # algorithm's own groups) except _HASH_EXCLUDED: where a run writes and runs, whether it
     # resumes, only compiles or checks memory, and progress bars.
-    assert config_hash(ExperimentConfig()) == "342a965d4c6a05bb"
-    assert config_hash(from_dict({"seeds": 3})) == "81e54919c6ba3c46"
+    assert config_hash(ExperimentConfig()) == "3ff5c7ea830907c6"
+    assert config_hash(from_dict({"seeds": 3})) == "1bb351893224021f"
     assert (
         config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True, "memory_check": False}}))
-        == "81e54919c6ba3c46"
+        == "1bb351893224021f"
     )
 
 
