@@ -41,6 +41,11 @@ SHARED = {
         "noise0-rpsr_dqn-q_obs": "the Reacher runs `noise0.3-dqn_kframes` and `noise0.3-rpsr_dqn-q_obs` ran beside this "
         "run for its whole length, and the Reacher probe until 00:40 UTC; the run was stopped (SIGSTOP) from "
         "00:50:21 to 00:52:04 UTC while `benchmarks/dqn_peer.py` measured",
+        "noise0.1-drqn": "beside this run: compile-time experiments on the preparation (scripts not kept) from 08:50 "
+        "to 09:08 UTC, the older results folders' tables regenerated (nice 19) until about 09:04, "
+        "`results/fit_probe.py` from 09:08 to 09:17 and again from 09:35 UTC to this run's end, tests of the "
+        "library (nice 5) from 09:19 to 09:33, and the Reacher run `noise0-rpsr_dqn-scale_components` "
+        "(results/reacher_noise_cpu) from 09:34 UTC to this run's end",
     },
     "reacher": {
         "noise0.3-rpsr_dqn": "CartPole runs of results/cartpole_noise_cpu (σ = 0.1 `rpsr_dqn-input_norm`, "
@@ -160,6 +165,25 @@ def probe_lines() -> list[str]:
         f"{', '.join(f'`{pathlib.Path(r).name}`' for r in runs)} (mean ± standard deviation over seeds); the "
         f"frame inputs are one value. Command: `python results/noise_probe.py {' '.join(runs)}`."
         + (FILTERS_NOTE if any("/filters/" in r for r in runs) else ""),
+        "",
+        md.read_text().strip(),
+        "",
+    ]
+
+
+def fit_probe_lines() -> list[str]:
+    """The fit-settings section from tables/fit_probe.md (written by fit_probe.py), where it ran."""
+    md, js = here() / "tables" / "fit_probe.md", here() / "tables" / "fit_probe.json"
+    if not md.is_file():
+        return []
+    res = json.loads(js.read_text())
+    return [
+        "## What the fit keeps, per fit setting",
+        "",
+        "The same read-out from the state of filters fitted by two-stage regression alone (no refinement) "
+        "under other fit settings, on the run's exploration budget and the probe's episodes "
+        "(`results/fit_probe.py`'s docstring says how; `tables/fit_probe.json`). Command: "
+        f"`python results/fit_probe.py --task {res['task']} --noise {res['obs_noise']:g} --seeds {res['seeds']}`.",
         "",
         md.read_text().strip(),
         "",
@@ -334,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         (tables / "claims.md").read_text().strip(),
         "",
         *probe_lines(),
+        *fit_probe_lines(),
         *goal_lines(json.loads((tables / "comparison.json").read_text())),
         *reading_lines(),
     ]
