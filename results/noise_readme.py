@@ -64,6 +64,10 @@ SHARED = {
         "noise0-dqn_kframes-input_norm": "the preparation's profiling ran beside this run's first 12 minutes and the "
         "project's test suite from 03:44 UTC to its end; the run was stopped (SIGSTOP) from 03:39:08 to 03:42:59 UTC "
         "while compile times were measured",
+        "noise0-rpsr_dqn-scale_components": "the CartPole run σ = 0.1 `drqn` (results/cartpole_noise_cpu) ran beside "
+        "this run from its start to 10:17 UTC, `results/fit_probe.py` from 09:35 UTC to its end, and the Reacher "
+        "run `noise0.3-drqn` for its last minute; the run was started by hand with the command that "
+        "`results/run_noise.sh` (which gained the setting after it) gives it",
         "noise0-rpsr_dqn-q_obs": "nothing ran beside this run; it was stopped (SIGSTOP) from 04:07:18 to 04:29:21 "
         "and from 04:32:44 to 04:38:51 UTC while `benchmarks/memory.py` measured",
     },
@@ -341,7 +345,8 @@ def main(argv: list[str] | None = None) -> int:
         f"partially observable {TITLES[TASK]} at the paper's budget with `env.obs_noise` = σ "
         "([docs/method.md#tasks](../../docs/method.md#tasks)), and the Q-input variants "
         "`algo.dqn.input_norm=explore` and `algo.psr_input=q_obs` "
-        "([docs/method.md#q-learning](../../docs/method.md#q-learning)). σ = 0 is the noiseless paper-setting "
+        "([docs/method.md#q-learning](../../docs/method.md#q-learning)), and the fit option "
+        "`algo.psr.scale_inputs=components` ([docs/method.md#features](../../docs/method.md#features)). σ = 0 is the noiseless paper-setting "
         f"runs of [{noiseless().parent.name}](../{noiseless().parent.name}). A setting whose run is missing below "
         "was not run.",
         "",

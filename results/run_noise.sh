@@ -16,6 +16,7 @@ SETTINGS=(
   "dqn_kframes-input_norm|algo=dqn_kframes algo.dqn.input_norm=explore"
   "drqn|algo=drqn"
   "rpsr_dqn-q_obs|algo=rpsr_dqn algo.psr_input=q_obs"
+  "rpsr_dqn-scale_components|algo=rpsr_dqn algo.psr.scale_inputs=components"
 )
 SIGMAS=("$@")
 [ ${#SIGMAS[@]} -eq 0 ] && SIGMAS=(0.3 0.1 0)
