@@ -68,6 +68,9 @@ SHARED = {
         "this run from its start to 10:17 UTC, `results/fit_probe.py` from 09:35 UTC to its end, and the Reacher "
         "run `noise0.3-drqn` for its last minute; the run was started by hand with the command that "
         "`results/run_noise.sh` (which gained the setting after it) gives it",
+        "noise0.3-drqn": "beside this run: the run `noise0-rpsr_dqn-scale_components` for its first minute, "
+        "`results/fit_probe.py` until 10:27 UTC, this folder's probe of that run's filters from 10:28 to 10:34 UTC, "
+        "and the project's CI (`.ci/run` in a fresh clone: install and test suite) from 10:34 UTC",
         "noise0-rpsr_dqn-q_obs": "nothing ran beside this run; it was stopped (SIGSTOP) from 04:07:18 to 04:29:21 "
         "and from 04:32:44 to 04:38:51 UTC while `benchmarks/memory.py` measured",
     },
@@ -191,7 +194,24 @@ def fit_probe_lines() -> list[str]:
         "",
         md.read_text().strip(),
         "",
+        *extra_probe_lines(),
     ]
+
+
+def extra_probe_lines() -> list[str]:
+    """tables/probe_<name>.md: noise_probe.py over a run whose fit setting differs (its --out)."""
+    lines = []
+    for md in sorted((here() / "tables").glob("probe_*.md")):
+        runs = [r["run"] for r in json.loads(md.with_suffix(".json").read_text())]
+        lines += [
+            f"The refined filters of {', '.join(f'`{pathlib.Path(r).name}`' for r in runs)} under the read-out "
+            f"above (`{md.name}`). Command: `python results/noise_probe.py {' '.join(runs)} --out "
+            f"{md.with_suffix('').relative_to(ROOT)}`.",
+            "",
+            md.read_text().strip(),
+            "",
+        ]
+    return lines
 
 
 def step_limit() -> int | None:
