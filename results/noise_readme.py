@@ -70,7 +70,8 @@ SHARED = {
         "`results/run_noise.sh` (which gained the setting after it) gives it",
         "noise0.3-drqn": "beside this run: the run `noise0-rpsr_dqn-scale_components` for its first minute, "
         "`results/fit_probe.py` until 10:27 UTC, this folder's probe of that run's filters from 10:28 to 10:34 UTC, "
-        "and the project's CI (`.ci/run` in a fresh clone: install and test suite) from 10:34 UTC",
+        "and the project's CI (`.ci/run` in a fresh clone: install and test suite) from 10:34 to 10:56 UTC and "
+        "again from 10:59 UTC",
         "noise0-rpsr_dqn-q_obs": "nothing ran beside this run; it was stopped (SIGSTOP) from 04:07:18 to 04:29:21 "
         "and from 04:32:44 to 04:38:51 UTC while `benchmarks/memory.py` measured",
     },
