@@ -9,7 +9,7 @@ RPSR-DQN's preparation makes it (the task's paper-budget config at ``--noise``:
 and scores each filter's state with ``noise_probe``'s read-out on ``noise_probe``'s
 held-out episodes. No refinement: the settings compare the 2SR fit itself.
 
-Settings (``SETTINGS``):
+Settings (``run``'s ``settings``):
 
 * ``paper``: the run's ``PSRConfig`` on the observations as they come;
 * ``p x2``: the same with twice the state dimension;
@@ -42,7 +42,6 @@ from rpsr_jax.train import algorithms, loop  # noqa: E402
 from rpsr_jax.train.config import from_dict, resolve  # noqa: E402
 
 EXPLORE_SEED = 2024
-SETTINGS = ("paper", "p x2", "scale_inputs=components")
 
 
 def exploration(cfg, env):
@@ -62,9 +61,9 @@ def run(task: str, noise: float, seeds: int) -> dict:
     valid = np.arange(truth.shape[1])[None, :] < np.asarray(probe.lengths)[:, None]
     out: dict = {"task": task, "obs_noise": noise, "seeds": seeds, "psr_config": dataclasses.asdict(base)}
     out["r2"], out["fit_seconds"] = {}, {}
-    for name in SETTINGS:
-        change = {"paper": {}, "p x2": {"p": 2 * base.p}, "scale_inputs=components": {"scale_inputs": "components"}}
-        fit_cfg = dataclasses.replace(base, **change[name])
+    settings = {"paper": {}, "p x2": {"p": 2 * base.p}, "scale_inputs=components": {"scale_inputs": "components"}}
+    for name, change in settings.items():
+        fit_cfg = dataclasses.replace(base, **change)
         rows, t0 = [], time.time()
         for i in range(seeds):
             model = psr.fit(jax.random.key(i), data.obs, data.act, data.lengths, fit_cfg)
