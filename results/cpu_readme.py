@@ -19,8 +19,11 @@ ORDER = ["rpsr_dqn", "dqn_1frame", "dqn_kframes", "dqn_full", "drqn", "rpsp"]
 
 
 def time_v(log: str) -> dict:
-    """Peak RSS and the command from GNU time -v's lines at the end of a run log."""
+    """Peak RSS, wall time (h:mm:ss) and the command from GNU time -v's lines at the end of a run log."""
     out = {}
+    m = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (\S+)", log)
+    if m:
+        out["wall"] = m[1]
     m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", log)
     if m:
         out["rss_gib"] = int(m[1]) / 2**20

@@ -3,7 +3,7 @@
     python results/swimmer_cpu_2026-12-17/greedy_check.py
 
 For each seed's final Q-network (`runs/swimmer-<algo>/final_params.npz`, and those of the short DQN-full check runs
-under `checks/` where present) one episode of 1,000 steps from a fresh
+under `checks/` and the TD-option runs under `td_options/` where present) one episode of 1,000 steps from a fresh
 reset (its own key), with epsilon 0 and 0.1, on the observation the run trained on. Records the return, the largest
 Q-value at the first state against the discounted return (gamma of the run's config) collected from it, the mean of
 max_a Q over the episode, and how far the observations range. Writes `tables/greedy_check.json` and prints a table.
@@ -32,6 +32,8 @@ RUNS = (
     "checks/swimmer-dqn_full-lr1e-5",
     "checks/swimmer-dqn_full-150ep-huber",
     "checks/swimmer-dqn_full-150ep-double",
+    "td_options/swimmer-dqn_full-huber",
+    "td_options/swimmer-dqn_full-double",
 )
 EPSILONS = (0.0, 0.1)
 KEY = 123  # rollout keys: split(PRNGKey(KEY), seeds); the same for every run

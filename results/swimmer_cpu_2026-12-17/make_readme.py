@@ -153,8 +153,54 @@ def loss_note(g: dict, base: str, med, q, mean_return) -> str:
         )
     if missing:
         parts.append(f" Not run: {' and '.join(missing)}.")
+    parts.append(full_loss_note(g, q))
     parts.append(" Input scaling (`algo.dqn.input_norm=explore`) was not tried on Swimmer.")
     return "".join(parts)
+
+
+def full_loss_note(g: dict, q) -> str:
+    """The TD options at the paper's budget (`run_loss_checks.sh full` -> `td_options/`) against the squared loss's
+    paper-budget run: last-25 mean and best with 95 % CIs, two-sided Welch tests, and the greedy check."""
+    import json
+
+    from rpsr_jax.report.compare import welch
+
+    base = "runs/swimmer-dqn_full"
+    runs = {k: f"td_options/swimmer-dqn_full-{k}" for k in LOSS_CHECKS}
+    done = {k: r for k, r in runs.items() if (HERE / r / "summary.json").is_file()}
+    missing = [LOSS_CHECKS[k] for k in LOSS_CHECKS if k not in done]
+    if not done:
+        return f" At the paper's budget neither TD option was run ({' and '.join(missing)})."
+
+    def summary(run: str) -> dict:
+        return json.loads((HERE / run / "summary.json").read_text())
+
+    def against(run: str, metric: str) -> str:
+        s, b = summary(run), summary(base)
+        a = s["across_seeds"][metric]
+        w = welch(*([v[metric] for v in x["per_seed"].values()] for x in (s, b)))
+        return f"{a['mean']:.4g} ± {a['half_width']:.3g} (p = {w['p']:.2g})"
+
+    each = []
+    for k, r in done.items():
+        t = cpu_readme.time_v((HERE / "logs" / f"run-swimmer-dqn_full-{k}.log").read_text())
+        greedy = f"; median max Q at the first state {q(r)}" if r in g else "; not in the greedy check"
+        each.append(
+            f"{LOSS_CHECKS[k]} (`{r}`, {t.get('wall', '?')} wall): last-25 mean {against(r, 'last25_mean')}, "
+            f"best {against(r, 'best')}{greedy}"
+        )
+    b = summary(base)["across_seeds"]
+    text = (
+        "\n\nAt the paper's budget (1,000 episodes, the same 8 seeds and config; "
+        "`bash results/swimmer_cpu_2026-12-17/run_loss_checks.sh full`, `logs/run-swimmer-dqn_full-*.log`): "
+        + "; ".join(each)
+        + ". p: two-sided Welch test against the squared loss's paper-budget run, whose last-25 mean is "
+        f"{b['last25_mean']['mean']:.4g} ± {b['last25_mean']['half_width']:.3g}, "
+        f"best {b['best']['mean']:.4g} ± {b['best']['half_width']:.3g}, median max Q at the first state {q(base)}."
+    )
+    if missing:
+        text += f" Not run at the paper's budget: {' and '.join(missing)}."
+    return text
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Swimmer DQN-full, 8 seeds, the paper's learning rate: the Huber TD loss and double Q-learning.
 #   bash results/swimmer_cpu_2026-12-17/run_loss_checks.sh          150 episodes, checks/ (beside checks/swimmer-dqn_full-150ep)
-#   bash results/swimmer_cpu_2026-12-17/run_loss_checks.sh full     the paper's budget, runs/ (beside runs/swimmer-dqn_full)
+#   bash results/swimmer_cpu_2026-12-17/run_loss_checks.sh full     the paper's budget, td_options/ (beside runs/swimmer-dqn_full)
 # Finished runs are skipped; GNU time -v logs.
 set -u
 cd "$(dirname "$0")/../.."
@@ -10,7 +10,7 @@ MODE="${1:-checks}"
 case "$MODE" in
   checks) PREFIX="$HERE/checks/swimmer-dqn_full-150ep"; LOGPREFIX="$HERE/logs/check-swimmer-dqn_full-150ep"
           EXTRA="train.episodes=150" ;;
-  full)   PREFIX="$HERE/runs/swimmer-dqn_full"; LOGPREFIX="$HERE/logs/run-swimmer-dqn_full"; EXTRA="" ;;
+  full)   PREFIX="$HERE/td_options/swimmer-dqn_full"; LOGPREFIX="$HERE/logs/run-swimmer-dqn_full"; EXTRA="" ;;
   *) echo "usage: $0 [checks|full]" >&2; exit 2 ;;
 esac
 CHECKS=(
