@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 
 RESULTS_MD = "benchmarks/RESULTS.md"
 
@@ -19,3 +20,14 @@ def write_section(section: str, lines: list[str], md_path: str = RESULTS_MD) -> 
         text = text.rstrip("\n") + "\n\n" + block
     with open(md_path, "w") as f:
         f.write(text)
+
+
+def code_version() -> str:
+    """The short commit, plus ``+changes`` where the library, experiments or pyproject.toml differ from it."""
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no", "--", "rpsr_jax", "experiments", "pyproject.toml"],
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    return commit + ("+changes" if dirty else "")

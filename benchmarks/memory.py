@@ -34,6 +34,7 @@ import sys
 import threading
 import time
 
+from benchmarks._results import code_version
 from rpsr_jax.train import memory
 
 SECTION = "## Memory"
@@ -189,13 +190,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     argv = sys.argv[1:] if argv is None else argv
     cases = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(
-        ["git", "status", "--porcelain", "--untracked-files=no", "--", "rpsr_jax", "experiments", "pyproject.toml"],
-        capture_output=True,
-        text=True,
-    ).stdout.strip()
-    commit += "+changes" if dirty else ""  # the code run differed from the commit's
+    commit = code_version()  # "+changes": the code run differed from the commit's
     parts = set(args.parts.split(","))
     for name in [c for c in args.cases.split(",") if c]:
         if name not in CASES:

@@ -17,6 +17,9 @@ separate held-out random-policy episodes and reported.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
@@ -102,6 +105,52 @@ def prediction_errors(model: psr.RPSRModel, obs, act, lengths) -> dict:
     }
 
 
+class Stages(NamedTuple):
+    """RPSR-DQN's preparation for one seed, stage by stage (``make``'s ``prepare`` runs them in turn).
+
+    Attributes:
+      explore: ``key -> (data, held, k_fit)``: the exploration episodes, the held-out episodes
+        the prediction errors are measured on (``envs.rollout.Episodes``) and the fit's key.
+      fit: ``(k_fit, data) -> model``: ``psr.fit``.
+      refine: ``(model, data) -> (model, psr.RefineHistory)``: ``psr.refine``; None without refinement.
+      errors: ``(model, held) -> dict``: :func:`prediction_errors`.
+    """
+
+    explore: Callable
+    fit: Callable
+    refine: Callable | None
+    errors: Callable
+
+
+def stages(
+    env, fit: psr.PSRConfig, refine: psr.RefineConfig | None, *, explore_episodes: int, explore_max_len: int
+) -> Stages:
+    """The stages of ``make``'s ``prepare`` (arguments as there), each a pure function of one seed."""
+    n_explore, max_len = int(explore_episodes), int(explore_max_len)
+    n_eval = num_eval_episodes(n_explore)
+    # Exploration episodes last up to explore_max_len observations whatever the
+    # training time limit (docs/method.md#hyperparameters: Reacher explored 50 x 500, its
+    # limit of 50 lifted); they still end at termination (docs/method.md#features).
+    explore_env = env.without_time_limit()
+
+    def explore(key):
+        k_explore, k_eval, k_fit = jax.random.split(key, 3)
+        # one rollout for both sets: the env's step is compiled once
+        data, held = random_episode_sets(explore_env, (k_explore, k_eval), (n_explore, n_eval), max_len)
+        return data, held, k_fit
+
+    def fit_stage(k_fit, data):
+        return psr.fit(k_fit, data.obs, data.act, data.lengths, fit)
+
+    def refine_stage(model, data):
+        return psr.refine(model, data.obs, data.act, data.lengths, refine)
+
+    def errors(model, held):
+        return prediction_errors(model, held.obs, held.act, held.lengths)
+
+    return Stages(explore, fit_stage, None if refine is None else refine_stage, errors)
+
+
 def make(
     env,
     fit: psr.PSRConfig,
@@ -123,38 +172,28 @@ def make(
         (``input_norm.feature_stats``); the parameters are then
         ``input_norm.Normalized(model, norm)``.
 
-    ``prepare(key) -> (params, report)`` for one seed; ``report`` holds the
-    exploration counts and the prediction errors before/after refinement.
+    ``prepare(key) -> (params, report)`` for one seed runs :func:`stages` in turn; ``report``
+    holds the exploration counts and the prediction errors before/after refinement.
     """
-    fit_cfg, ref_cfg = fit, refine
-    n_explore, max_len = int(explore_episodes), int(explore_max_len)
-    n_eval = num_eval_episodes(n_explore)
-    # Exploration episodes last up to explore_max_len observations whatever the
-    # training time limit (docs/method.md#hyperparameters: Reacher explored 50 x 500, its
-    # limit of 50 lifted); they still end at termination (docs/method.md#features).
-    explore_env = env.without_time_limit()
+    fit_cfg = fit
+    st = stages(env, fit, refine, explore_episodes=explore_episodes, explore_max_len=explore_max_len)
+    n_explore = int(explore_episodes)
 
     def prepare(key):
-        k_explore, k_eval, k_fit = jax.random.split(key, 3)
-        # one rollout for both sets: the env's step is compiled once
-        data, held = random_episode_sets(explore_env, (k_explore, k_eval), (n_explore, n_eval), max_len)
-        model = psr.fit(k_fit, data.obs, data.act, data.lengths, fit_cfg)
+        data, held, k_fit = st.explore(key)
+        model = st.fit(k_fit, data)
         report = {
             "explore_episodes": jnp.asarray(n_explore),
             "explore_env_steps": jnp.sum(data.lengths - 1),
             "usable_windows": usable_windows(data.lengths, fit_cfg.past_len, fit_cfg.fut_len),
             "usable_episodes": jnp.sum(data.lengths >= fit_cfg.past_len + fit_cfg.fut_len + 1),
         }
-
-        def errors(m):
-            return prediction_errors(m, held.obs, held.act, held.lengths)
-
-        if ref_cfg is None:
-            report["before_refine"] = errors(model)
+        if st.refine is None:
+            report["before_refine"] = st.errors(model, held)
         else:
-            refined, hist = psr.refine(model, data.obs, data.act, data.lengths, ref_cfg)
+            refined, hist = st.refine(model, data)
             # both models' errors as one computation (lax.map), compiled once
-            both = jax.lax.map(errors, jax.tree.map(lambda *m: jnp.stack(m), model, refined))
+            both = jax.lax.map(lambda m: st.errors(m, held), jax.tree.map(lambda *m: jnp.stack(m), model, refined))
             report["before_refine"], report["after_refine"] = (jax.tree.map(lambda e: e[i], both) for i in (0, 1))
             model = refined
             report["refine_epochs"] = hist.num_epochs

@@ -62,9 +62,13 @@ def seed_keys(seed: int, num_seeds: int, indices=None) -> tuple[jax.Array, jax.A
     """Per-seed keys ``[S, 2]`` for preparation and for the agent.
 
     Seed ``i``'s keys depend on ``(seed, i)`` only, not on how many seeds run
-    or where, so a seed gives the same results alone or among others, on one
-    device or many. ``indices``: the global seed indices wanted (default
-    ``0 .. num_seeds - 1``), e.g. one process's block.
+    or where. On one device a seed then gives the same results alone or among
+    others. Split over several CPU devices, RPSR-DQN's preparation of a
+    device's seeds after its first differs from the one-device result in
+    rounding (tests/train/test_distributed.py,
+    ``test_feature_fit_over_2_cpu_devices_equals_one_device_seed_by_seed``).
+    ``indices``: the global seed indices wanted (default ``0 .. num_seeds - 1``),
+    e.g. one process's block.
     """
     base = jax.random.PRNGKey(seed)
     idx = jnp.arange(num_seeds) if indices is None else jnp.asarray(indices)

@@ -327,3 +327,40 @@ def test_two_processes_write_their_seeds_and_process_0_the_summary(tmp_path):
     assert top["processes"] == 2 and top["process_dirs"] == ["process_0", "process_1"]
     assert len(json.loads((multi / "process_1" / "summary.json").read_text())["devices"]) == 2
     assert "last-25 mean" in outs[0] and "last-25 mean" not in outs[1]
+
+
+_FIT_OVER_DEVICES_SCRIPT = textwrap.dedent("""
+    import jax, jax.numpy as jnp, numpy as np
+    from rpsr_jax.psr import features
+    from rpsr_jax.train import distributed, loop
+    assert jax.device_count() == 2, jax.devices()
+    n, m = 8, 20000
+    x = jax.random.normal(jax.random.PRNGKey(0), (n, m, 2)) * (1 + jnp.arange(n))[:, None, None]
+    mask = jnp.arange(m)[None, :] < (10000 + 1000 * jnp.arange(n))[:, None]
+    keys = jax.random.split(jax.random.PRNGKey(1), n)
+    fit = lambda k, xx, mm: features.fit_feature_map(
+        k, xx, mm, 20, num_rff=1000, kw=90.0, max_rows=10000, power_iters=2, oversample=20).U
+    one = np.asarray(jax.jit(loop.over_seeds(fit))(keys, x, mask))
+    mesh = distributed.seed_mesh(n, 2)
+    two = np.asarray(jax.jit(loop._spread(loop.over_seeds(fit), mesh))(*distributed.put((keys, x, mask), mesh)))
+    print([int(np.array_equal(two[i], one[i])) for i in range(n)])
+""")
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="known: on 2 CPU devices a device's seeds after its first get a map that differs from the one-device "
+    "fit in rounding (subspace cosines 0.994-0.997), and the pattern can change from call to call",
+)
+def test_feature_fit_over_2_cpu_devices_equals_one_device_seed_by_seed():
+    """A seed's feature map (RFF + randomized-SVD PCA), 8 seeds as over_seeds scans them, split over 2 CPU
+    devices against all on one device: the same bits for every seed (loop.seed_keys' promise)."""
+    p = subprocess.run(
+        [sys.executable, "-c", _FIT_OVER_DEVICES_SCRIPT], env=_env(2), capture_output=True, text=True, timeout=600
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    equal = json.loads(p.stdout.strip().splitlines()[-1])
+    assert equal == [1] * 8, (
+        f"seeds whose map differs from the one-device fit: {[i for i, e in enumerate(equal) if not e]}"
+    )
