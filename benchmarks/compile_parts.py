@@ -18,6 +18,7 @@ import argparse
 import datetime
 import json
 import os
+import shlex
 import sys
 import time
 
@@ -162,8 +163,8 @@ def record(path: str) -> None:
             "One process, compile cache off. Each stage of one seed's preparation "
             "(`rpsr_jax.agents.rpsr_dqn.stages`) lowered and compiled alone, then one seed's whole preparation, "
             "then the run's three programs as `train.loop.compile_programs` makes them, and one call of the "
-            "run's preparation; a stage compiled alone also compiles what XLA would share or fuse with its "
-            "neighbours, so the stages add up to more than the whole.",
+            "run's preparation. Compiled together, the stages are optimised across their boundaries, so their "
+            "sum and the whole differ.",
             m.get("note", ""),
             "",
             *table(res),
@@ -189,7 +190,7 @@ def main(argv=None) -> None:
     jax.config.update("jax_enable_compilation_cache", False)
     res = measure(args.overrides)
     res["meta"] = {
-        "command": "python -m benchmarks.compile_parts " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": shlex.join(["python", "-m", "benchmarks.compile_parts", *(sys.argv[1:] if argv is None else argv)]),
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "machine": _machine(),
         "jax": jax.__version__,
