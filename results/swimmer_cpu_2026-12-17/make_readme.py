@@ -125,6 +125,12 @@ def greedy_note() -> str:
     )
 
 
+# What else ran on the machine during a TD-option run at the paper's budget (its wall time is then not a clean timing).
+TD_SHARED = {
+    "huber": "2026-12-22, 11:35-13:18 UTC; it was stopped (SIGSTOP) for about 4 minutes for clean compile "
+    "measurements, and compile, training-step and test measurements of the library ran beside it on the same 2 cores",
+}
+
 LOSS_CHECKS = {
     "huber": "the Huber TD loss (`algo.dqn.loss=huber`)",
     "double": "double Q-learning (`algo.dqn.double=true`)",
@@ -162,6 +168,7 @@ def full_loss_note(g: dict, q) -> str:
     """The TD options at the paper's budget (`run_loss_checks.sh full` -> `td_options/`) against the squared loss's
     paper-budget run: last-25 mean and best with 95 % CIs, two-sided Welch tests, and the greedy check."""
     import json
+    import re
 
     from rpsr_jax.report.compare import welch
 
@@ -185,8 +192,16 @@ def full_loss_note(g: dict, q) -> str:
     for k, r in done.items():
         t = cpu_readme.time_v((HERE / "logs" / f"run-swimmer-dqn_full-{k}.log").read_text())
         greedy = f"; median max Q at the first state {q(r)}" if r in g else "; not in the greedy check"
+        ran_in = re.search(r"run_dir=(\S+)", t.get("command", ""))
+        moved = (
+            f", run with `run_dir={ran_in[1]}` and moved here"
+            if ran_in and ran_in[1] != (HERE / r).relative_to(HERE.parent.parent).as_posix()
+            else ""
+        )
         each.append(
-            f"{LOSS_CHECKS[k]} (`{r}`, {t.get('wall', '?')} wall): last-25 mean {against(r, 'last25_mean')}, "
+            f"{LOSS_CHECKS[k]} (`{r}`{moved}, {t.get('wall', '?')} wall"
+            + (f": {TD_SHARED[k]}" if k in TD_SHARED else "")
+            + f"): last-25 mean {against(r, 'last25_mean')}, "
             f"best {against(r, 'best')}{greedy}"
         )
     b = summary(base)["across_seeds"]
