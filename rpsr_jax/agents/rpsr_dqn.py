@@ -175,7 +175,6 @@ def make(
     ``prepare(key) -> (params, report)`` for one seed runs :func:`stages` in turn; ``report``
     holds the exploration counts and the prediction errors before/after refinement.
     """
-    fit_cfg = fit
     st = stages(env, fit, refine, explore_episodes=explore_episodes, explore_max_len=explore_max_len)
     n_explore = int(explore_episodes)
 
@@ -185,8 +184,8 @@ def make(
         report = {
             "explore_episodes": jnp.asarray(n_explore),
             "explore_env_steps": jnp.sum(data.lengths - 1),
-            "usable_windows": usable_windows(data.lengths, fit_cfg.past_len, fit_cfg.fut_len),
-            "usable_episodes": jnp.sum(data.lengths >= fit_cfg.past_len + fit_cfg.fut_len + 1),
+            "usable_windows": usable_windows(data.lengths, fit.past_len, fit.fut_len),
+            "usable_episodes": jnp.sum(data.lengths >= fit.past_len + fit.fut_len + 1),
         }
         if st.refine is None:
             report["before_refine"] = st.errors(model, held)
