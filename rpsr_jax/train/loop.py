@@ -63,9 +63,9 @@ def seed_keys(seed: int, num_seeds: int, indices=None) -> tuple[jax.Array, jax.A
 
     Seed ``i``'s keys depend on ``(seed, i)`` only, not on how many seeds run
     or where. On one device a seed then gives the same results alone or among
-    others. Split over several CPU devices, RPSR-DQN's preparation of a
-    device's seeds after its first differs from the one-device result in
-    rounding (tests/train/test_distributed.py,
+    others. Split over several CPU devices, RPSR-DQN's preparation differs
+    from the one-device result in rounding (in the feature maps' bases, for a
+    device's seeds after its first: tests/train/test_distributed.py,
     ``test_feature_fit_over_2_cpu_devices_equals_one_device_seed_by_seed``).
     ``indices``: the global seed indices wanted (default ``0 .. num_seeds - 1``),
     e.g. one process's block.
