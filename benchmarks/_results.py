@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import platform
 import subprocess
 
 RESULTS_MD = "benchmarks/RESULTS.md"
@@ -31,3 +32,14 @@ def code_version() -> str:
         text=True,
     ).stdout.strip()
     return commit + ("+changes" if dirty else "")
+
+
+def machine() -> str:
+    """The CPU's model name and core count, e.g. ``AMD EPYC, 2 cores``."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{model}, {os.cpu_count()} cores"

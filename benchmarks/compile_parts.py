@@ -22,8 +22,7 @@ import shlex
 import sys
 import time
 
-from benchmarks._results import code_version
-from benchmarks.memory import _machine
+from benchmarks._results import code_version, machine
 
 SECTION = "## Compile parts"
 OUT = "benchmarks/results/compile_parts_cpu.json"
@@ -126,7 +125,7 @@ def measure(overrides: list[str]) -> dict:
     return {
         "overrides": overrides,
         "seeds": len(k_prep),
-        "devices": int(mesh.size) if mesh is not None else 1,
+        "devices": int(mesh.size),
         "rows": rows,
         "prepare_run_s": run_s,
     }
@@ -192,7 +191,7 @@ def main(argv=None) -> None:
     res["meta"] = {
         "command": shlex.join(["python", "-m", "benchmarks.compile_parts", *(sys.argv[1:] if argv is None else argv)]),
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "machine": _machine(),
+        "machine": machine(),
         "jax": jax.__version__,
         "commit": code_version(),
         "note": args.note,

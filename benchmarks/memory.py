@@ -28,13 +28,12 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import subprocess
 import sys
 import threading
 import time
 
-from benchmarks._results import code_version
+from benchmarks._results import code_version, machine
 from rpsr_jax.train import memory
 
 SECTION = "## Memory"
@@ -54,16 +53,6 @@ CASES = {
 
 # A line of experiments.run's output -> the stage that starts with it.
 STAGES = (("compiling the run's programs", "compile"), ("preparing ", "preparation"), ("prepared in ", "training"))
-
-
-def _machine() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{model}, {os.cpu_count()} cores"
 
 
 def analysis(overrides: list[str]) -> dict:
@@ -201,7 +190,7 @@ def main(argv=None):
         entry = {
             "overrides": ov,
             "command": "python -m benchmarks.memory " + " ".join(argv),
-            "machine": _machine(),
+            "machine": machine(),
             "date": datetime.date.today().isoformat(),
             "commit": commit,
             "train_episodes": args.train_episodes,

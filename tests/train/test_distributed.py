@@ -350,16 +350,19 @@ _FIT_OVER_DEVICES_SCRIPT = textwrap.dedent("""
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="known: on 2 CPU devices a device's seeds after its first get a map that differs from the one-device "
-    "fit in rounding (subspace cosines 0.994-0.997), and the pattern can change from call to call",
+    raises=AssertionError,
+    reason="known limitation, not yet fixed (loop.seed_keys' docstring): over 2 CPU devices a device's seeds after "
+    "its first get a feature map that differs from the one-device fit in rounding",
 )
 def test_feature_fit_over_2_cpu_devices_equals_one_device_seed_by_seed():
     """A seed's feature map (RFF + randomized-SVD PCA), 8 seeds as over_seeds scans them, split over 2 CPU
-    devices against all on one device: the same bits for every seed (loop.seed_keys' promise)."""
+    devices against all on one device: the same bits for every seed. A crash of the child fails the test
+    (pytest.fail, not the expected AssertionError); it passes, and so turns strict-xfail red, once fixed."""
     p = subprocess.run(
         [sys.executable, "-c", _FIT_OVER_DEVICES_SCRIPT], env=_env(2), capture_output=True, text=True, timeout=600
     )
-    assert p.returncode == 0, p.stderr[-3000:]
+    if p.returncode != 0:
+        pytest.fail(p.stderr[-3000:])
     equal = json.loads(p.stdout.strip().splitlines()[-1])
     assert equal == [1] * 8, (
         f"seeds whose map differs from the one-device fit: {[i for i, e in enumerate(equal) if not e]}"
