@@ -380,25 +380,95 @@ def fit_feature_map(
       FeatureMap with V [d, num_rff], U [2*num_rff, k].
     """
     chex.assert_rank(x, 2)
-    chex.assert_shape(mask, (x.shape[0],))
-    k_bw, k_v, k_svd = jax.random.split(key, 3)
-    x = x.astype(jnp.float32)
-    d = x.shape[1]
-    scale = block_scales(x, mask, block_sizes) if block_sizes is not None else jnp.ones((d,), jnp.float32)
-    xs = x * scale
-    s = percentile_bandwidth(k_bw, xs, mask, kw, max_rows, block_rows)
-    V = jax.random.normal(k_v, (d, num_rff), jnp.float32) / s * scale[:, None]
-    U = randomized_basis(
-        k_svd,
-        (x, mask),
+    (fmap,) = fit_feature_maps(
+        [key],
+        [x],
+        mask,
         k,
-        power_iters,
-        oversample,
-        rows_fn=lambda xm: rff(V, xm[0]) * xm[1][:, None].astype(jnp.float32),
+        num_rff=num_rff,
+        kw=kw,
+        max_rows=max_rows,
+        power_iters=power_iters,
+        oversample=oversample,
+        block_sizes=[block_sizes],
         block_rows=block_rows,
-        num_rows=rows_in_use(mask),
     )
-    return FeatureMap(V=V, U=U, bandwidth=s)
+    return fmap
+
+
+def fit_feature_maps(
+    keys: Sequence[jax.Array],
+    xs: Sequence[jax.Array],
+    mask: jax.Array,
+    k: int,
+    *,
+    num_rff: int,
+    kw: float,
+    max_rows: int,
+    power_iters: int,
+    oversample: int,
+    block_sizes: Sequence[Sequence[int] | None] | None = None,
+    block_rows: int = BLOCK_ROWS,
+) -> list[FeatureMap]:
+    """`fit_feature_map` of each input in ``xs`` (the same rows and mask, the same k), compiled once.
+
+    The inputs are zero-padded to the widest and the fits run one after the
+    other under ``lax.map``, so the program holds one copy of the fit, not
+    one per map. Each map's random draws are those `fit_feature_map` makes
+    for it alone and zero columns change no distance or product, so each
+    map equals its own `fit_feature_map` within float32 rounding.
+
+    Args:
+      keys: one PRNG key per input.
+      xs: [M, d_i] raw inputs.
+      mask: [M] bool valid rows.
+      k: output dimension K of every map.
+      block_sizes: per input, None or the block sizes it is scaled by (`fit_feature_map`).
+    Returns:
+      One FeatureMap per input, V [d_i, num_rff], U [2*num_rff, k].
+    """
+    if len(keys) != len(xs) or not xs:
+        raise ValueError(f"fit_feature_maps: {len(keys)} keys for {len(xs)} inputs")
+    block_sizes = [None] * len(xs) if block_sizes is None else list(block_sizes)
+    widths = [x.shape[1] for x in xs]
+    width = max(widths)
+
+    def pad(a, axis):  # zeros up to the widest input
+        return jnp.pad(a, [(0, width - a.shape[axis]) if i == axis else (0, 0) for i in range(a.ndim)])
+
+    per_map = []
+    for key, x, sizes in zip(keys, xs, block_sizes):
+        chex.assert_rank(x, 2)
+        chex.assert_shape(mask, (x.shape[0],))
+        k_bw, k_v, k_svd = jax.random.split(key, 3)
+        x = x.astype(jnp.float32)
+        d = x.shape[1]
+        scale = block_scales(x, mask, sizes) if sizes is not None else jnp.ones((d,), jnp.float32)
+        v = jax.random.normal(k_v, (d, num_rff), jnp.float32)
+        per_map.append((k_bw, k_svd, pad(x, 1), pad(scale, 0), pad(v, 0)))
+    stacked = jax.tree.map(lambda *a: jnp.stack(a), *per_map)
+
+    def fit_one(args):
+        k_bw, k_svd, x, scale, v = args
+        s = percentile_bandwidth(k_bw, x * scale, mask, kw, max_rows, block_rows)
+        V = v / s * scale[:, None]
+        U = randomized_basis(
+            k_svd,
+            (x, mask),
+            k,
+            power_iters,
+            oversample,
+            rows_fn=lambda xm: rff(V, xm[0]) * xm[1][:, None].astype(jnp.float32),
+            block_rows=block_rows,
+            num_rows=rows_in_use(mask),
+        )
+        return FeatureMap(V=V, U=U, bandwidth=s)
+
+    if len(xs) == 1:
+        fits = jax.tree.map(lambda a: a[None], fit_one(jax.tree.map(lambda a: a[0], stacked)))
+    else:
+        fits = jax.lax.map(fit_one, stacked)
+    return [FeatureMap(V=fits.V[i, :d], U=fits.U[i], bandwidth=fits.bandwidth[i]) for i, d in enumerate(widths)]
 
 
 # ----------------------------------------------------------------------------

@@ -23,7 +23,7 @@ from rpsr_jax.psr.features import (
     FeatureMap,
     apply_features,
     extract_windows,
-    fit_feature_map,
+    fit_feature_maps,
     kron_rows,
     lowertri_index,
     map_row_blocks,
@@ -301,15 +301,32 @@ def fit_2sr(key: jax.Array, obs: jax.Array, act: jax.Array, lengths: jax.Array, 
         block_rows=cfg.block_rows,
     )
 
-    def fmap(kk, x, size, blocks):
-        sizes = {"none": None, "blocks": blocks, "components": [1] * sum(blocks)}[cfg.scale_inputs]
-        return fit_feature_map(kk, x, mask, size, block_sizes=sizes, **common)
+    # The five maps, those of one output size fitted by one compiled body (`fit_feature_maps`).
+    inputs = [
+        ("K_h", rows.past, [L * d_o, L * d_a]),
+        ("K_o", rows.obs, [d_o]),
+        ("K_a", rows.act, [d_a]),
+        ("K_fo", rows.fut_obs, [k * d_o]),
+        ("K_fa", rows.fut_act, [k * d_a]),
+    ]
 
-    past_map = fmap(keys[0], rows.past, cfg.size("K_h"), [L * d_o, L * d_a])
-    obs_map = fmap(keys[1], rows.obs, cfg.size("K_o"), [d_o])
-    act_map = fmap(keys[2], rows.act, cfg.size("K_a"), [d_a])
-    fo_map = fmap(keys[3], rows.fut_obs, cfg.size("K_fo"), [k * d_o])
-    fa_map = fmap(keys[4], rows.fut_act, cfg.size("K_fa"), [k * d_a])
+    def scaling(blocks):  # cfg.scale_inputs as fit_feature_maps' block sizes of one input
+        return {"none": None, "blocks": blocks, "components": [1] * sum(blocks)}[cfg.scale_inputs]
+
+    maps = [None] * len(inputs)
+    for size in sorted({cfg.size(name) for name, _, _ in inputs}):
+        group = [i for i, (name, _, _) in enumerate(inputs) if cfg.size(name) == size]
+        fitted = fit_feature_maps(
+            [keys[i] for i in group],
+            [inputs[i][1] for i in group],
+            mask,
+            size,
+            block_sizes=[scaling(inputs[i][2]) for i in group],
+            **common,
+        )
+        for i, fm in zip(group, fitted):
+            maps[i] = fm
+    past_map, obs_map, act_map, fo_map, fa_map = maps
 
     def feats(fm, x):  # [M, K], the [M, 2D] random features never all at once
         return map_row_blocks(lambda xb: apply_features(fm, xb), x, cfg.block_rows, n_rows) * m
