@@ -57,13 +57,15 @@ def _per_task(dotted: str) -> str:
     """The defaults ``resolve`` fills in for ``dotted`` (left null), per task and budget."""
     parts = []
     for task, table in C.TASK_DEFAULTS.items():
-        if dotted not in table:
-            continue
-        text = f"{task}: {_value(table[dotted])}"
-        for budget, overlays in C.BUDGET_DEFAULTS.items():
-            if dotted in overlays.get(task, {}):
-                text += f" ({budget} budget: {_value(overlays[task][dotted])})"
-        parts.append(text)
+        budgets = [
+            f"{budget} budget: {_value(overlays[task][dotted])}"
+            for budget, overlays in C.BUDGET_DEFAULTS.items()
+            if dotted in overlays.get(task, {})
+        ]
+        if dotted in table:
+            parts.append(f"{task}: {_value(table[dotted])}" + "".join(f" ({b})" for b in budgets))
+        elif budgets:  # otherwise null
+            parts.append(f"{task}: " + ", ".join(budgets))
     return "; ".join(parts)
 
 

@@ -72,7 +72,7 @@ def refine_config(cfg: ExperimentConfig) -> psr.RefineConfig:
     """The refinement settings (``algo.psr``); the skip of padding by where the preparation runs.
 
     Seeds are ``lax.map``-ped on the CPU (``train.loop.over_seeds``), where
-    skipping padding is real (RefineConfig's default chunk and growth), and
+    skipping padding is real (RefineConfig's default chunk, ``algo.psr.refine_growth``), and
     ``vmap``-ped on an accelerator, where any skip becomes a select that runs
     every branch: there one scan over all steps (``chunk=0``: no skip, no
     per-chunk overhead; ``psr.RefineConfig``).
@@ -83,9 +83,11 @@ def refine_config(cfg: ExperimentConfig) -> psr.RefineConfig:
 
     pc = cfg.algo.psr
     on_cpu = cfg.train.prepare_on == "cpu" or jax.default_backend() == "cpu"
-    skip = {} if on_cpu else dict(chunk=0)
+    schedule = {} if on_cpu else dict(chunk=0)
+    if pc.refine_growth is not None:
+        schedule["growth"] = float(pc.refine_growth)
     return psr.RefineConfig(
-        lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs), block_rows=int(pc.block_rows), **skip
+        lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs), block_rows=int(pc.block_rows), **schedule
     )
 
 

@@ -121,6 +121,8 @@ BUDGET_DEFAULTS: Mapping[str, Mapping[str, Mapping[str, Any]]] = types.MappingPr
                         "algo.psr.explore_episodes": 300,
                         "algo.psr.explore_max_len": 100,
                         "algo.psr.refine_epochs": 10,
+                        # half as many unroll lengths as 1.25 gives: less to compile where refinement is short
+                        "algo.psr.refine_growth": 2.0,
                         "algo.dqn.eps_decay_updates": 20_000,
                         "train.episodes": 600,
                     }
@@ -387,6 +389,14 @@ class PSRConfigSpec(_Checked):
     # fewer epochs than that would silently change nothing.
     refine_epochs: Optional[int] = _f(None, help="BPTT epochs of refinement at most", lo=5)
     refine_lr: float = _f(1e-4, help="Adam step of refinement", lo=0.0, lo_open=True)
+    # The loss and gradient are those of the full unroll whatever the growth (within float32 rounding).
+    refine_growth: Optional[float] = _f(
+        None,
+        help="each unroll length of refinement's training steps about this many times the last "
+        "(psr.RefineConfig.growth; None: its default): fewer lengths compile faster, more skip more padding",
+        lo=1.0,
+        lo_open=True,
+    )
     # Sets the preparation's memory, not its results (beyond float32 rounding).
     block_rows: int = _f(
         1024,

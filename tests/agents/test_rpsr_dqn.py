@@ -70,8 +70,10 @@ def test_refine_config_skips_padding_only_where_seeds_are_mapped(monkeypatch):
     cfg = resolve(from_dict({"algo": {"psr": {"refine_epochs": 7, "refine_lr": 3e-4}}}))
     rc = algorithms.refine_config(cfg)
     default = psr.RefineConfig()
-    assert (rc.chunk, rc.growth) == (default.chunk, default.growth) == (5, 1.25)
+    assert (rc.chunk, rc.growth) == (default.chunk, 2.0)  # budget=cpu's growth
     assert (rc.max_epochs, rc.lr) == (7, 3e-4)
+    paper = algorithms.refine_config(resolve(from_dict({"budget": "paper"})))
+    assert (paper.chunk, paper.growth) == (default.chunk, default.growth) == (5, 1.25)
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     rc = algorithms.refine_config(cfg)
     assert (rc.chunk, rc.max_epochs) == (0, 7)

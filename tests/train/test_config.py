@@ -290,11 +290,11 @@ def test_config_hash_fixed_value():
     # The hash covers the resolved config's every key and value (algo: only the selected
     # algorithm's own groups) except _HASH_EXCLUDED: where a run writes and runs, whether it
     # resumes, only compiles or checks memory, and progress bars.
-    assert config_hash(ExperimentConfig()) == "3ff5c7ea830907c6"
-    assert config_hash(from_dict({"seeds": 3})) == "1bb351893224021f"
+    assert config_hash(ExperimentConfig()) == "718c099ee47ea846"
+    assert config_hash(from_dict({"seeds": 3})) == "f62f170b203f092b"
     assert (
         config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True, "memory_check": False}}))
-        == "1bb351893224021f"
+        == "f62f170b203f092b"
     )
 
 
