@@ -78,7 +78,6 @@ SHARED = {
 }
 # The velocities each task's paper observation hides: {name: index in the full state} (noise_probe.STATE_NAMES).
 VELOCITIES = {"cartpole": {"x_dot": 1, "theta_dot": 3}, "reacher": {"q1_dot": 6, "q2_dot": 7}}
-TASK = "cartpole"  # set by main()
 # A probe run under filters/: the noiseless run's filters are not on disk, so they were fitted again.
 FILTERS_NOTE = (
     " A run under `filters/` is a filters-only run (`algo=rpsr_dqn train.episodes=1`, the σ = 0 run's config and "
@@ -88,39 +87,39 @@ FILTERS_NOTE = (
 )
 
 
-def here() -> pathlib.Path:
-    return RESULTS / f"{TASK}_noise_cpu"
+def here(task: str) -> pathlib.Path:
+    return RESULTS / f"{task}_noise_cpu"
 
 
-def noiseless() -> pathlib.Path:
-    return RESULTS / f"{TASK}_cpu_2026-12-17" / "runs"
+def noiseless(task: str) -> pathlib.Path:
+    return RESULTS / f"{task}_cpu_2026-12-17" / "runs"
 
 
-def table_command() -> list[str]:
+def table_command(task: str) -> list[str]:
     """The table over the noiseless runs and this folder's finished runs (a run still going is left out)."""
-    runs = [noiseless() / f"{TASK}-{a}" for a in BASELINES]
-    mine = sorted(d for d in (here() / "runs").iterdir() if (d / "summary.json").is_file())
-    if all((d / "summary.json").is_file() for d in (here() / "runs").iterdir() if d.is_dir()):
-        mine = [here() / "runs"]
+    runs = [noiseless(task) / f"{task}-{a}" for a in BASELINES]
+    mine = sorted(d for d in (here(task) / "runs").iterdir() if (d / "summary.json").is_file())
+    if all((d / "summary.json").is_file() for d in (here(task) / "runs").iterdir() if d.is_dir()):
+        mine = [here(task) / "runs"]
     return [
         sys.executable,
         "-m",
         "experiments.table",
         *(str(d.relative_to(ROOT)) for d in runs + mine),
         "--out",
-        str((here() / "tables").relative_to(ROOT)),
+        str((here(task) / "tables").relative_to(ROOT)),
     ]
 
 
-def log_lines() -> list[str]:
+def log_lines(task: str) -> list[str]:
     """One row per log; a log that holds several invocations gives the last one's wall time and peak."""
     rows = ["| run | started (UTC), machine, commit | wall | peak RSS |", "|---|---|---|---|"]
     notes = []
-    shared = SHARED.get(TASK, {})
-    for log in sorted((here() / "logs").glob("*.log")):
+    shared = SHARED.get(task, {})
+    for log in sorted((here(task) / "logs").glob("*.log")):
         text = log.read_text(errors="replace")
         head = text.splitlines()[0].removeprefix("# started ") if text.startswith("# started") else "?"
-        done = (here() / "runs" / log.stem / "summary.json").exists()
+        done = (here(task) / "runs" / log.stem / "summary.json").exists()
         walls = re.findall(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (\S+)", text)
         rss = re.findall(r"Maximum resident set size \(kbytes\): (\d+)", text)
         starts = text.count("\nrun directory: ")
@@ -140,7 +139,7 @@ def log_lines() -> list[str]:
     return rows + ([""] + notes if notes else [])
 
 
-def probe_command() -> list[str]:
+def probe_command(task: str) -> list[str]:
     """The probe over one RPSR-DQN run per noise level whose filters are here (``final_params.npz``).
 
     Every RPSR-DQN setting at one σ fits the same filters (the same preparation keys and fit; the
@@ -148,19 +147,19 @@ def probe_command() -> list[str]:
     """
     chosen: dict[float, pathlib.Path] = {}
     for suffix in ("rpsr_dqn", "rpsr_dqn-q_obs", "rpsr_dqn-input_norm"):
-        for d in sorted((here() / "runs").glob(f"noise*-{suffix}")):
+        for d in sorted((here(task) / "runs").glob(f"noise*-{suffix}")):
             sigma = float(d.name.removeprefix("noise").split("-")[0])
             if (d / "final_params.npz").is_file():
                 chosen.setdefault(sigma, d)
     runs = [str(chosen[s].relative_to(ROOT)) for s in sorted(chosen)]
     if not runs:
-        raise SystemExit(f"--probe: no RPSR-DQN run under {here() / 'runs'} has its filters (final_params.npz)")
+        raise SystemExit(f"--probe: no RPSR-DQN run under {here(task) / 'runs'} has its filters (final_params.npz)")
     return [sys.executable, str((RESULTS / "noise_probe.py").relative_to(ROOT)), *runs]
 
 
-def probe_lines() -> list[str]:
+def probe_lines(task: str) -> list[str]:
     """The read-out section from tables/probe.md (written by noise_probe.py), if it ran."""
-    md, js = here() / "tables" / "probe.md", here() / "tables" / "probe.json"
+    md, js = here(task) / "tables" / "probe.md", here(task) / "tables" / "probe.json"
     if not md.is_file():
         return ["## What each input tells of the hidden state", "", "Not measured: the probe has not run.", ""]
     runs = [r["run"] for r in json.loads(js.read_text())]
@@ -179,9 +178,9 @@ def probe_lines() -> list[str]:
     ]
 
 
-def fit_probe_lines() -> list[str]:
+def fit_probe_lines(task: str) -> list[str]:
     """The fit-settings section from tables/fit_probe.md (written by fit_probe.py), where it ran."""
-    md, js = here() / "tables" / "fit_probe.md", here() / "tables" / "fit_probe.json"
+    md, js = here(task) / "tables" / "fit_probe.md", here(task) / "tables" / "fit_probe.json"
     if not md.is_file():
         return []
     res = json.loads(js.read_text())
@@ -195,14 +194,14 @@ def fit_probe_lines() -> list[str]:
         "",
         md.read_text().strip(),
         "",
-        *extra_probe_lines(),
+        *extra_probe_lines(task),
     ]
 
 
-def extra_probe_lines() -> list[str]:
+def extra_probe_lines(task: str) -> list[str]:
     """tables/probe_<name>.md: noise_probe.py over a run whose fit setting differs (its --out)."""
     lines = []
-    for md in sorted((here() / "tables").glob("probe_*.md")):
+    for md in sorted((here(task) / "tables").glob("probe_*.md")):
         runs = [r["run"] for r in json.loads(md.with_suffix(".json").read_text())]
         lines += [
             f"The refined filters of {', '.join(f'`{pathlib.Path(r).name}`' for r in runs)} under the read-out "
@@ -215,22 +214,22 @@ def extra_probe_lines() -> list[str]:
     return lines
 
 
-def step_limit() -> int | None:
+def step_limit(task: str) -> int | None:
     """CartPole's time limit in these runs (``env.max_steps``): the largest return an episode can have.
 
     None for a task whose return has no such ceiling (a reward of at most 1 per step is CartPole's alone)."""
-    if TASK != "cartpole":
+    if task != "cartpole":
         return None
     return int(
-        json.loads((noiseless() / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"]
+        json.loads((noiseless(task) / "cartpole-rpsr_dqn" / "config.json").read_text())["config"]["env"]["max_steps"]
     )
 
 
-def goal_lines(comp: dict) -> list[str]:
+def goal_lines(task: str, comp: dict) -> list[str]:
     """Whether some RPSR-DQN setting is significantly above every frame-based baseline, per noise level."""
     recs = [b for b in comp.get("best_groups", []) if b["algo"] == "rpsr_dqn"]
     found = [b for b in recs if b["verdict"] == "holds"]
-    limit = step_limit()
+    limit = step_limit(task)
     lines = ["## Where the predictive state pays", ""]
     separable = []
     for b in recs:
@@ -272,7 +271,7 @@ def goal_lines(comp: dict) -> list[str]:
     return lines
 
 
-def _groups() -> dict:
+def _groups(task: str) -> dict:
     """{(noise, algo, variant): Group} of the table's runs."""
     import contextlib
     import io
@@ -280,19 +279,19 @@ def _groups() -> dict:
     from experiments.table import find_run_dirs, load_groups
 
     with contextlib.redirect_stdout(io.StringIO()):
-        groups, _ = load_groups(find_run_dirs([str(ROOT / r) for r in table_command()[3:-2]]))
+        groups, _ = load_groups(find_run_dirs([str(ROOT / r) for r in table_command(task)[3:-2]]))
     return {(g.noise, g.algo, g.variant): g for g in groups.values()}
 
 
-def reading_lines() -> list[str]:
+def reading_lines(task: str) -> list[str]:
     """RPSR-DQN against DQN-kframes (paper variants) per noise level, beside the probe's velocity R²."""
     from rpsr_jax.report import compare, metrics
 
-    groups = _groups()
-    probe_js = here() / "tables" / "probe.json"
+    groups = _groups(task)
+    probe_js = here(task) / "tables" / "probe.json"
     probe = {r["obs_noise"]: r for r in json.loads(probe_js.read_text())} if probe_js.is_file() else {}
-    window = metrics.authors_window(TASK)
-    limit = step_limit()
+    window = metrics.authors_window(task)
+    limit = step_limit(task)
     lines = ["## Reading", ""]
     for noise in sorted({n for n, _, _ in groups}):
         a, b = groups.get((noise, "rpsr_dqn", "paper")), groups.get((noise, "dqn_kframes", "paper"))
@@ -323,7 +322,7 @@ def reading_lines() -> list[str]:
             )
         r = probe.get(noise)
         if r is not None:
-            idx = VELOCITIES[TASK]
+            idx = VELOCITIES[task]
             frames = next(k for k in r["r2"] if k.endswith("frames"))
 
             def r2(inp: str, comp: str) -> str:
@@ -343,39 +342,44 @@ def reading_lines() -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    global TASK
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("task", choices=sorted(TITLES), help="the task: reads and writes results/<task>_noise_cpu")
     ap.add_argument("--probe", action="store_true", help="run noise_probe.py over the RPSR-DQN runs' filters first")
     args = ap.parse_args(argv)
-    TASK = args.task
-    if not (here() / "runs").is_dir():
-        raise SystemExit(f"{here() / 'runs'}: no runs (bash results/run_noise.sh {TASK} makes them)")
+    task = args.task
+    if not (here(task) / "runs").is_dir():
+        raise SystemExit(f"{here(task) / 'runs'}: no runs (bash results/run_noise.sh {task} makes them)")
     if args.probe:
-        subprocess.run(probe_command(), cwd=ROOT, check=True)
-    cmd = table_command()
+        subprocess.run(probe_command(task), cwd=ROOT, check=True)
+    cmd = table_command(task)
     subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
-    tables = here() / "tables"
+    tables = here(task) / "tables"
     shown = " ".join(["python"] + cmd[1:])
     text = [
-        f"# {TITLES[TASK]} under observation noise (paper budget, 8 seeds, CPU)",
+        f"# {TITLES[task]} under observation noise (paper budget, 8 seeds, CPU)",
         "",
-        f"<!-- Generated by `python results/noise_readme.py {TASK}`: edit the script, not this page. -->",
+        f"<!-- Generated by `python results/noise_readme.py {task}`: edit the script, not this page. -->",
         "",
-        f"The runs of `bash results/run_noise.sh {TASK}`: RPSR-DQN and the frame baselines on the "
-        f"partially observable {TITLES[TASK]} at the paper's budget with `env.obs_noise` = σ "
+        f"The runs of `bash results/run_noise.sh {task}`: RPSR-DQN and the frame baselines on the "
+        f"partially observable {TITLES[task]} at the paper's budget with `env.obs_noise` = σ "
         "([docs/method.md#tasks](../../docs/method.md#tasks)), and the Q-input variants "
         "`algo.dqn.input_norm=explore` and `algo.psr_input=q_obs` "
-        "([docs/method.md#q-learning](../../docs/method.md#q-learning)), and the fit option "
-        "`algo.psr.scale_inputs=components` ([docs/method.md#features](../../docs/method.md#features)). σ = 0 is the noiseless paper-setting "
-        f"runs of [{noiseless().parent.name}](../{noiseless().parent.name}). A setting whose run is missing below "
+        "([docs/method.md#q-learning](../../docs/method.md#q-learning))"
+        + (
+            ", and the fit option `algo.psr.scale_inputs=components` "
+            "([docs/method.md#features](../../docs/method.md#features))"
+            if any((here(task) / "runs").glob("*-scale_components"))
+            else ""
+        )
+        + ". σ = 0 is the noiseless paper-setting "
+        f"runs of [{noiseless(task).parent.name}](../{noiseless(task).parent.name}). A setting whose run is missing below "
         "was not run.",
         "",
         f"Tables: `{shown}`.",
         "",
         "## Runs",
         "",
-        *log_lines(),
+        *log_lines(task),
         "",
         (tables / "table2.md").read_text().strip(),
         "",
@@ -383,13 +387,13 @@ def main(argv: list[str] | None = None) -> int:
         "",
         (tables / "claims.md").read_text().strip(),
         "",
-        *probe_lines(),
-        *fit_probe_lines(),
-        *goal_lines(json.loads((tables / "comparison.json").read_text())),
-        *reading_lines(),
+        *probe_lines(task),
+        *fit_probe_lines(task),
+        *goal_lines(task, json.loads((tables / "comparison.json").read_text())),
+        *reading_lines(task),
     ]
-    (here() / "README.md").write_text("\n".join(text))
-    print(f"wrote {here() / 'README.md'}")
+    (here(task) / "README.md").write_text("\n".join(text))
+    print(f"wrote {here(task) / 'README.md'}")
     return 0
 
 
