@@ -592,7 +592,12 @@ class RPSPConfig(AlgoConfig):
 
 @dataclasses.dataclass(unsafe_hash=True)
 class TrainConfig(_Checked):
-    """The training loop's budget, bookkeeping and where it runs."""
+    """The training loop's budget, bookkeeping and where it runs.
+
+    Compiling is most of the default run's preparation (benchmarks/RESULTS.md, "Memory"). With
+    ``JAX_COMPILATION_CACHE_DIR=<dir>`` in the environment, JAX keeps the compiled programs in that
+    directory, and a later run of the same config on the same devices loads them instead.
+    """
 
     _PATH = "train"
 
