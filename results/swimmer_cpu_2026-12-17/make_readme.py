@@ -129,6 +129,9 @@ def greedy_note() -> str:
 TD_SHARED = {
     "huber": "2026-12-22, 11:35-13:18 UTC; it was stopped (SIGSTOP) for about 4 minutes for clean compile "
     "measurements, and compile, training-step and test measurements of the library ran beside it on the same 2 cores",
+    "double": "2026-12-22, 14:14-15:58 UTC; it was stopped (SIGSTOP) eight times, about 21 minutes in all, for clean "
+    "compile and time-to-first-step measurements, and the library's tests, compile measurements and three default "
+    "CartPole runs ran beside it on the same 2 cores",
 }
 
 LOSS_CHECKS = {
