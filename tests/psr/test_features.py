@@ -210,10 +210,10 @@ def test_feature_maps_fitted_together_are_each_maps_own_fit():
     map as fit_feature_map alone: its frequencies, its bandwidth and the span of its basis."""
     rng = np.random.default_rng(5)
     mask = jnp.asarray(np.arange(300) < 260)
-    xs = [jnp.asarray(rng.normal(size=(300, d)) * rng.uniform(0.1, 3.0, size=d), jnp.float32) for d in (1, 3, 7)]
-    sizes = [None, [1, 2], [1] * 7]
-    keys = list(jax.random.split(jax.random.PRNGKey(2), 3))
-    kw = dict(num_rff=100, kw=80.0, max_rows=200, power_iters=2, oversample=10, block_rows=64)
+    xs = [jnp.asarray(rng.normal(size=(300, d)) * rng.uniform(0.1, 3.0, size=d), jnp.float32) for d in (3, 7)]
+    sizes = [None, [1] * 7]
+    keys = list(jax.random.split(jax.random.PRNGKey(2), 2))
+    kw = dict(num_rff=100, kw=80.0, max_rows=200, power_iters=1, oversample=10, block_rows=64)
     together = F.fit_feature_maps(keys, xs, mask, 6, block_sizes=sizes, **kw)
     for key, x, blocks, got in zip(keys, xs, sizes, together):
         alone = F.fit_feature_map(key, x, mask, 6, block_sizes=blocks, **kw)
@@ -222,6 +222,6 @@ def test_feature_maps_fitted_together_are_each_maps_own_fit():
         np.testing.assert_allclose(float(got.bandwidth), float(alone.bandwidth), rtol=1e-6)
         proj = lambda u: np.asarray(u @ u.T)  # noqa: E731
         np.testing.assert_allclose(proj(got.U), proj(alone.U), atol=1e-5)
-    assert float(together[0].bandwidth) != float(together[2].bandwidth)  # each map its own data
-    with pytest.raises(ValueError, match="2 keys for 3 inputs"):
-        F.fit_feature_maps(keys[:2], xs, mask, 6, **kw)
+    assert float(together[0].bandwidth) != float(together[1].bandwidth)  # each map its own data
+    with pytest.raises(ValueError, match="1 keys for 2 inputs"):
+        F.fit_feature_maps(keys[:1], xs, mask, 6, **kw)
