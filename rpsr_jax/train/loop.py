@@ -114,14 +114,18 @@ def make_init(setup: Setup, mesh=None):
 def make_chunk(setup: Setup, chunk_steps: int, mesh=None):
     """``chunk(state) -> (state, metrics)``: ``chunk_steps`` steps of every seed.
 
-    ``metrics`` leaves are ``[S, chunk_steps, ...]``.
+    ``metrics`` leaves are ``[S, chunk_steps, ...]``. ``state`` is donated: the
+    new state is written into its buffers (no second copy of the replay
+    buffers), so the ``state`` passed in must not be used after the call. A
+    leaf that NumPy still views (``np.asarray``, as a checkpoint save makes)
+    is copied instead, so a saved state stays valid.
     """
 
     def run(state: AgentState):
         return jax.lax.scan(lambda s, _: setup.agent.step(s), state, None, length=chunk_steps)
 
     # The named axis lets an agent skip work no seed needs (agents.dqn_agent.any_over_seeds).
-    return jax.jit(_spread(jax.vmap(run, axis_name=SEED_AXIS_NAME), mesh))
+    return jax.jit(_spread(jax.vmap(run, axis_name=SEED_AXIS_NAME), mesh), donate_argnums=0)
 
 
 class PrepareOnCPU:

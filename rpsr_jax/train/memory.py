@@ -34,6 +34,7 @@ class ProgramMemory:
     argument: int
     output: int
     code: int
+    alias: int = 0  # output bytes written into donated arguments' buffers
 
     @classmethod
     def of(cls, compiled) -> "ProgramMemory":
@@ -45,6 +46,7 @@ class ProgramMemory:
             int(ma.argument_size_in_bytes),
             int(ma.output_size_in_bytes),
             int(ma.generated_code_size_in_bytes),
+            int(ma.alias_size_in_bytes),
         )
 
 
@@ -68,7 +70,9 @@ class Estimate:
 
     @property
     def train_peak(self) -> int:
-        on_host = self.train_devices * self.chunk.temp + (self.state if self.train_devices else 0)
+        # the chunk writes the new state into the donated one's buffers: only its metrics are new
+        per_device = self.chunk.temp + self.chunk.output - self.chunk.alias
+        on_host = self.train_devices * per_device + (self.state if self.train_devices else 0)
         return self.rss_compiled + on_host
 
     @property

@@ -11,12 +11,16 @@ GiB = 2**30
 def test_default_preparation_temporaries_are_bounded():
     """The default run's compiled preparation holds at most 0.5 GB of temporaries per device
     (XLA's memory_analysis: deterministic). Materialising the bandwidth's 10^8 pairwise
-    distances and the windows' random features, as the fit once did, takes 3.9 GB."""
+    distances and the windows' random features, as the fit once did, takes 3.9 GB. The training
+    chunk reuses the state's buffers for the new state."""
     out = loop.dry_run(resolve(from_dict({})))
     prep = out["memory"]["prepare"]
     assert 0 < prep["temp"] < 0.5e9, prep
     assert out["memory"]["chunk"]["temp"] < 0.1e9
     assert out["memory"]["state"] > 0  # the replay buffers
+    # the training chunk writes the new state into the donated state's buffers, every one of them
+    chunk = out["memory"]["chunk"]
+    assert chunk["alias"] == chunk["argument"] > 0, chunk
     assert out["memory_estimate_bytes"] >= out["memory"]["rss_compiled"]
     assert out["compile_seconds"] > 0
 
