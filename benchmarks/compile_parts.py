@@ -6,10 +6,11 @@
 
 Positional arguments are experiments.run's overrides (RPSR-DQN only). In one process, compile
 cache off: each stage of one seed's preparation (``agents.rpsr_dqn.stages``: exploration, the
-2SR fit, refinement, the prediction errors) lowered and compiled alone, then one seed's whole
-preparation, then the run's three programs as ``train.loop.compile_programs`` makes them
-(preparation over all seeds and devices, agent init, training chunk), and one call of the
-run's preparation. Prints a table, writes JSON (``--out``).
+2SR fit, refinement, the prediction errors) lowered and compiled alone and then called once
+on one seed's data (the call's seconds: run time alone on one device, the other idle), then
+one seed's whole preparation, then the run's three programs as ``train.loop.compile_programs``
+makes them (preparation over all seeds and devices, agent init, training chunk), and one call
+of the run's preparation. Prints a table, writes JSON (``--out``).
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ def _instructions(compiled) -> int:
 
 def measure(overrides: list[str]) -> dict:
     import jax
+    import jax.numpy as jnp
 
     from rpsr_jax.agents import rpsr_dqn
     from rpsr_jax.train import algorithms, loop
@@ -70,35 +72,38 @@ def measure(overrides: list[str]) -> dict:
     setup = loop.build(cfg)
     args = {k: v for k, v in algorithms._prepare_args(cfg).items() if k not in ("psr_input", "input_norm")}
     st = rpsr_dqn.stages(setup.env, **args)
-    shape = jax.eval_shape
     key = jax.random.PRNGKey(0)
     rows = []
 
-    def add(part, fn, *a):
+    def add(part, fn, *a, call=False):
         r, comp = _timed(fn, *a)
+        out = None
+        if call:  # one call on the stage's real inputs
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(comp(*a))
+            r["run_s"] = time.perf_counter() - t0
         rows.append({"part": part, **r})
         print(
             f"{part:44s} lower {r['lower_s']:6.1f} s  compile {r['compile_s']:6.1f} s  "
-            f"{r['hlo_instructions']:7d} HLO instructions",
+            f"{r['hlo_instructions']:7d} HLO instructions" + (f"  run {r['run_s']:6.2f} s" if call else ""),
             flush=True,
         )
-        return comp
+        return comp, out
 
-    add("stage: exploration (one seed)", st.explore, key)
-    data, held, k_fit = shape(st.explore, key)
-    add("stage: 2SR fit (one seed)", st.fit, k_fit, data)
-    model = shape(st.fit, k_fit, data)
+    _, (data, held, k_fit) = add("stage: exploration (one seed)", st.explore, key, call=True)
+    _, model = add("stage: 2SR fit (one seed)", st.fit, k_fit, data, call=True)
     if st.refine is not None:
-        add("stage: refinement (one seed)", st.refine, model, data)
-        both = jax.tree.map(lambda m: jax.ShapeDtypeStruct((2, *m.shape), m.dtype), model)
+        _, (refined, _) = add("stage: refinement (one seed)", st.refine, model, data, call=True)
+        both = jax.tree.map(lambda *m: jnp.stack(m), model, refined)
         add(
             "stage: prediction errors, 2 models (one seed)",
             lambda m, h: jax.lax.map(lambda x: st.errors(x, h), m),
             both,
             held,
+            call=True,
         )
     else:
-        add("stage: prediction errors (one seed)", st.errors, model, held)
+        add("stage: prediction errors (one seed)", st.errors, model, held, call=True)
     add("one seed's whole preparation", setup.spec.prepare, key)
 
     seeds, mesh = loop._seeds_and_mesh(cfg)
@@ -116,7 +121,7 @@ def measure(overrides: list[str]) -> dict:
             "hlo_instructions": _instructions(prep),
         }
     )
-    init = add("run: agent init", loop.make_init(setup, mesh), k_agent, lp.out_info[0])
+    init, _ = add("run: agent init", loop.make_init(setup, mesh), k_agent, lp.out_info[0])
     add("run: training chunk", loop.make_chunk(setup, cfg.train.chunk_steps, mesh), init.out_info)
     t0 = time.perf_counter()
     jax.block_until_ready(prep(k_prep))
@@ -135,15 +140,16 @@ def table(res: dict) -> list[str]:
     run_rows = [r for r in res["rows"] if r["part"].startswith("run:")]
     total = sum(r["lower_s"] + r["compile_s"] for r in run_rows)
     lines = [
-        "| part | lower s | compile s | optimized HLO instructions |",
-        "|---|---|---|---|",
+        "| part | lower s | compile s | optimized HLO instructions | one call s |",
+        "|---|---|---|---|---|",
     ]
     for r in res["rows"]:
-        lines.append(f"| {r['part']} | {r['lower_s']:.1f} | {r['compile_s']:.1f} | {r['hlo_instructions']} |")
-    lines.append(f"| run: preparation, one call (no compile) | | {res['prepare_run_s']:.1f} (run) | |")
+        run = f"{r['run_s']:.2f}" if "run_s" in r else ""
+        lines.append(f"| {r['part']} | {r['lower_s']:.1f} | {r['compile_s']:.1f} | {r['hlo_instructions']} | {run} |")
+    lines.append(f"| run: preparation, one call (no compile) | | | | {res['prepare_run_s']:.1f} |")
     lines.append(
-        f"| the run's programs, lowered and compiled, plus one preparation call | | "
-        f"{total + res['prepare_run_s']:.1f} (all) | |"
+        f"| the run's programs, lowered and compiled, plus one preparation call | | | | "
+        f"{total + res['prepare_run_s']:.1f} (all) |"
     )
     return lines
 
@@ -160,7 +166,8 @@ def record(path: str) -> None:
             f"Generated from `{path}`. Overrides: `{' '.join(res['overrides']) or '(none)'}`; "
             f"{res['seeds']} seeds on {res['devices']} device(s).",
             "One process, compile cache off. Each stage of one seed's preparation "
-            "(`rpsr_jax.agents.rpsr_dqn.stages`) lowered and compiled alone, then one seed's whole preparation, "
+            "(`rpsr_jax.agents.rpsr_dqn.stages`) lowered and compiled alone, then called once on that seed's data "
+            "(one call s: on one device, the other idle), then one seed's whole preparation, "
             "then the run's three programs as `train.loop.compile_programs` makes them, and one call of the "
             "run's preparation. Compiled together, the stages are optimised across their boundaries, so their "
             "sum and the whole differ.",
