@@ -69,6 +69,9 @@ def test_estimate_counts_every_host_device():
     assert est.peak == 5 * GiB
     assert _estimate(prepare_devices=0, train_devices=0).peak == int(1.5 * GiB)  # an accelerator's buffers
     assert _estimate(prepare=None).peak == est.train_peak  # a resumed run does not prepare
+    # outputs written into the donated state's buffers are not new memory; the rest (metrics) is
+    chunk = memory.ProgramMemory(temp=GiB // 10, argument=GiB // 4, output=GiB // 4 + 1000, code=0, alias=GiB // 4)
+    assert _estimate(chunk=chunk).train_peak == GiB + 2 * (GiB // 10 + 1000) + GiB // 2
 
 
 def test_check_names_the_need_the_supply_and_the_remedies():
