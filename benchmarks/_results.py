@@ -23,11 +23,13 @@ def write_section(section: str, lines: list[str], md_path: str = RESULTS_MD) -> 
         f.write(text)
 
 
-def code_version() -> str:
-    """The short commit, plus ``+changes`` where the library, experiments or pyproject.toml differ from it."""
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+def code_version(checkout: str = ".") -> str:
+    """The short commit of ``checkout``, plus ``+changes`` where its library, experiments or pyproject.toml differ
+    from it."""
+    git = ["git", "-C", checkout]
+    commit = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     dirty = subprocess.run(
-        ["git", "status", "--porcelain", "--untracked-files=no", "--", "rpsr_jax", "experiments", "pyproject.toml"],
+        [*git, "status", "--porcelain", "--untracked-files=no", "--", "rpsr_jax", "experiments", "pyproject.toml"],
         capture_output=True,
         text=True,
     ).stdout.strip()

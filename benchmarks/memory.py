@@ -18,8 +18,16 @@ machine and date), so cases can be measured in separate invocations; with
 ``--record`` the "## Memory" section of benchmarks/RESULTS.md is rewritten from
 every case in that file.
 
+With ``--checkout DIR`` the runs use the project as checked out in DIR (say a
+``git worktree`` of an older commit) instead of this one: a before/after pair
+measured on the same machine on the same day. Such a case is kept as
+``<case>@<commit>``; only its ``run`` part is measured (older code may have no
+dry run), and stages the older code does not announce count in the one before.
+
     python -m benchmarks.memory --cases default,default_kframes [--record]
     python -m benchmarks.memory --cases cartpole_paper --train-episodes 100 --record
+    git worktree add /tmp/before 9da0e97
+    python -m benchmarks.memory --cases default --parts run --checkout /tmp/before --record
 """
 
 from __future__ import annotations
@@ -77,8 +85,11 @@ def analysis(overrides: list[str]) -> dict:
     return json.loads(lines[-1][len("RESULT ") :])
 
 
-def run(overrides: list[str], run_dir: str, interval: float = 0.2) -> dict:
-    """A real run in a child process, its resident memory sampled with the stage of each sample."""
+def run(overrides: list[str], run_dir: str, interval: float = 0.2, checkout: str | None = None) -> dict:
+    """A real run in a child process, its resident memory sampled with the stage of each sample.
+
+    ``checkout``: the project directory whose ``experiments.run`` and ``rpsr_jax`` run (default: this one's).
+    """
     cmd = [
         sys.executable,
         "-m",
@@ -88,8 +99,13 @@ def run(overrides: list[str], run_dir: str, interval: float = 0.2) -> dict:
         "overwrite=true",
         "train.progress=false",
     ]
+    env = None
+    if checkout is not None:
+        env = {**os.environ, "PYTHONPATH": os.path.abspath(checkout)}
     t0 = time.time()
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+    p = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1, cwd=checkout, env=env
+    )
     stage, log = ["start"], []
 
     def read():
@@ -115,7 +131,7 @@ def run(overrides: list[str], run_dir: str, interval: float = 0.2) -> dict:
     reader.join(timeout=5)
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{''.join(log[-40:])}")
-    summary = json.load(open(os.path.join(run_dir, "summary.json")))
+    summary = json.load(open(os.path.join(checkout or ".", run_dir, "summary.json")))
     return {
         "peak_rss_bytes": max(peaks.values()),
         "peak_rss_by_stage": peaks,
@@ -131,6 +147,21 @@ def _gb(b) -> str:
     return "-" if b is None else f"{b / 1e9:.2f}"
 
 
+def _s(seconds) -> str:
+    return "-" if seconds is None else f"{seconds:.0f}"
+
+
+def _ordered(cases: dict) -> list[tuple[str, dict]]:
+    """The cases in CASES' order, each older checkout's ``<case>@<commit>`` just before its case."""
+    order = list(CASES)
+
+    def key(item):
+        base, older, _ = item[0].partition("@")
+        return (order.index(base) if base in order else len(order), 0 if older else 1)
+
+    return sorted(cases.items(), key=key)
+
+
 def table(cases: dict) -> list[str]:
     rows = [
         "| case | overrides | preparation temp / args / outputs per device (GB) | chunk temp (GB) | "
@@ -138,7 +169,7 @@ def table(cases: dict) -> list[str]:
         "wall s (preparation s, of it compiling s) | training episodes | date, commit |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, c in cases.items():
+    for name, c in _ordered(cases):
         a, r = c.get("analysis"), c.get("run")
         prep = a["memory"]["prepare"] if a else None
         prep_s = "-" if prep is None else f"{_gb(prep['temp'])} / {_gb(prep['argument'])} / {_gb(prep['output'])}"
@@ -149,7 +180,7 @@ def table(cases: dict) -> list[str]:
             by = " / ".join(_gb(st.get(k)) for k in ("compile", "preparation", "training"))
             peak = _gb(r["peak_rss_bytes"])
             wall = (
-                f"{r['summary_wall_seconds']:.0f} ({r['prepare_seconds']:.0f}, {r['compile_seconds']:.0f})"
+                f"{r['summary_wall_seconds']:.0f} ({r['prepare_seconds']:.0f}, {_s(r['compile_seconds'])})"
                 if r.get("summary_wall_seconds") is not None
                 else "-"
             )
@@ -176,11 +207,22 @@ def main(argv=None):
     ap.add_argument("--run-root", default="/tmp/rpsr_memory_runs")
     ap.add_argument("--out", default=OUT)
     ap.add_argument("--record", action="store_true", help="rewrite RESULTS.md's section from --out")
+    ap.add_argument(
+        "--checkout",
+        default=None,
+        help="run the cases with the project checked out in this directory (e.g. a git worktree of an older "
+        "commit); kept as <case>@<commit>, run part only",
+    )
     args = ap.parse_args(argv)
     argv = sys.argv[1:] if argv is None else argv
     cases = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    commit = code_version()  # "+changes": the code run differed from the commit's
     parts = set(args.parts.split(","))
+    if args.checkout is not None:
+        if not os.path.isfile(os.path.join(args.checkout, "experiments", "run.py")):
+            ap.error(f"--checkout {args.checkout}: no experiments/run.py there (a checkout of this project?)")
+        if parts != {"run"}:
+            ap.error("--checkout measures the run part only: add --parts run")
+    commit = code_version(args.checkout or ".")  # "+changes": the code run differed from the commit's
     for name in [c for c in args.cases.split(",") if c]:
         if name not in CASES:
             ap.error(f"unknown case {name!r}; choose from {', '.join(CASES)}")
@@ -198,10 +240,11 @@ def main(argv=None):
         if "analysis" in parts:
             print(f"[{name}] dry run", flush=True)
             entry["analysis"] = analysis(ov)
+        key = name if args.checkout is None else f"{name}@{commit}"
         if "run" in parts:
-            print(f"[{name}] run", flush=True)
-            entry["run"] = run(ov, os.path.join(args.run_root, name))
-        cases[name] = {**cases.get(name, {}), **entry}
+            print(f"[{key}] run", flush=True)
+            entry["run"] = run(ov, os.path.join(args.run_root, key), checkout=args.checkout)
+        cases[key] = {**cases.get(key, {}), **entry}
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
         with open(args.out, "w") as f:  # after every case: nothing measured is lost
             json.dump(cases, f, indent=2)
@@ -223,7 +266,9 @@ def main(argv=None):
                 "Peak RSS: the run's child process sampled every 0.2 s, by the stage its output was in; wall, "
                 "preparation (compile included) and compile seconds from its summary.json. "
                 "'training episodes': the training cut to that many episodes a seed (the replay buffers are "
-                "allocated whole at its start), or the budget's.",
+                "allocated whole at its start), or the budget's. A case named `<case>@<commit>` is that case run "
+                "with `--checkout` on a git worktree of that commit (the project as it was then), on the date "
+                "given: its before/after pair with the case below it.",
                 "",
                 *rows,
             ],
