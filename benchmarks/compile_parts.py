@@ -10,7 +10,8 @@ cache off: each stage of one seed's preparation (``agents.rpsr_dqn.stages``: exp
 on one seed's data (the call's seconds: run time alone on one device, the other idle), then
 one seed's whole preparation, then the run's three programs as ``train.loop.compile_programs``
 makes them (preparation over all seeds and devices, agent init, training chunk), and one call
-of the run's preparation. Prints a table, writes JSON (``--out``).
+of the run's preparation. Every part is lowered in ``train.loop.cpu_threefry_unrolled``, as
+the run's programs are. Prints a table, writes JSON (``--out``).
 """
 
 from __future__ import annotations
@@ -193,8 +194,11 @@ def main(argv=None) -> None:
     distributed.set_cpu_devices(None)  # as experiments.run: one CPU device per core
     import jax
 
+    from rpsr_jax.train import loop
+
     jax.config.update("jax_enable_compilation_cache", False)
-    res = measure(args.overrides)
+    with loop.cpu_threefry_unrolled():  # every part lowered as loop.compile_programs lowers the run's programs
+        res = measure(args.overrides)
     res["meta"] = {
         "command": shlex.join(["python", "-m", "benchmarks.compile_parts", *(sys.argv[1:] if argv is None else argv)]),
         "date": datetime.datetime.now().isoformat(timespec="seconds"),

@@ -18,7 +18,9 @@ for programs doing the same work per env step:
   algo=dqn_1frame`` runs it (``rpsr_jax.train.loop``: ``build``, then the
   jitted preparation, agent init and ``cfg.train.chunk_steps``-step chunks in
   a Python loop), timed as ``benchmarks/train_throughput.py``'s ``measure``
-  does (nothing copied to the host between chunks).
+  does (nothing copied to the host between chunks), and lowered as the run
+  lowers them (``loop.cpu_threefry_unrolled``: JAX's unrolled threefry on the
+  CPU; the peers keep JAX's CPU default, a rolled loop).
 
 The same work: both read one resolved config, ``resolve(from_dict({"env":
 {"name": task}, "algo": {"name": "dqn_1frame"}, "seeds": S, "budget":
@@ -502,11 +504,12 @@ def build_ours(cfg, vector_steps: int, chunk_steps: int, devices: int) -> Callab
     chunk = loop.make_chunk(setup, chunk_steps, mesh)
 
     def run() -> Run:
-        enc, _ = prepare(k_prep)
-        state = init(k_agent, enc)
-        for _ in range(vector_steps // chunk_steps):
-            state, m = chunk(state)
-        jax.block_until_ready((state, m))
+        with loop.cpu_threefry_unrolled():  # as loop.compile_programs lowers the run's programs
+            enc, _ = prepare(k_prep)
+            state = init(k_agent, enc)
+            for _ in range(vector_steps // chunk_steps):
+                state, m = chunk(state)
+            jax.block_until_ready((state, m))
         return Run(state.episodes, m.done, m.episode_return)
 
     return run
@@ -646,7 +649,8 @@ def record(json_path: str, md_path: str = RESULTS_MD, note: str = "") -> None:
         "`benchmarks/dqn_peer.py`'s docstring lists every difference); `per-seed write index`: the same training "
         "with the replay's write index a per-seed array, which spares XLA:CPU two copies of the done and action "
         "rings a step (the docstring says why). Ours: `rpsr_jax.train.loop`'s "
-        f"prepare, init and {m['window']}-step chunks. Compile cache off; peers and ours interleaved in one process: "
+        f"prepare, init and {m['window']}-step chunks, lowered as the run lowers them (with JAX's unrolled "
+        "threefry, `loop.cpu_threefry_unrolled`; the peers with JAX's default). Compile cache off; peers and ours interleaved in one process: "
         "first calls (compile included) from fresh jits, then steady rounds.",
     ]
     if note:

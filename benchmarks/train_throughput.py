@@ -52,15 +52,16 @@ def measure(task: str, seeds: int, algo: str, chunk_steps: int, chunks: int, ove
         k_prep, k_agent = distributed.put((k_prep, k_agent), mesh)
     t0 = time.perf_counter()
     prepare = loop.PrepareOnCPU(setup, seeds, mesh) if cfg.train.prepare_on == "cpu" else loop.make_prepare(setup, mesh)
-    enc, _ = prepare(k_prep)
-    state = loop.make_init(setup, mesh)(k_agent, enc)
-    jax.block_until_ready(state)
-    prep = time.perf_counter() - t0
-    chunk = loop.make_chunk(setup, chunk_steps, mesh)
-    t0 = time.perf_counter()
-    state, m = chunk(state)
-    jax.block_until_ready(state)
-    first = time.perf_counter() - t0
+    with loop.cpu_threefry_unrolled():  # lowered as loop.compile_programs lowers the run's programs
+        enc, _ = prepare(k_prep)
+        state = loop.make_init(setup, mesh)(k_agent, enc)
+        jax.block_until_ready(state)
+        prep = time.perf_counter() - t0
+        chunk = loop.make_chunk(setup, chunk_steps, mesh)
+        t0 = time.perf_counter()
+        state, m = chunk(state)
+        jax.block_until_ready(state)
+        first = time.perf_counter() - t0
     t0 = time.perf_counter()
     for _ in range(chunks):
         state, m = chunk(state)

@@ -14,6 +14,7 @@ stops, so resuming from a checkpoint reproduces the uninterrupted run exactly.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import pathlib
 import time
@@ -128,6 +129,37 @@ def make_chunk(setup: Setup, chunk_steps: int, mesh=None):
     return jax.jit(_spread(jax.vmap(run, axis_name=SEED_AXIS_NAME), mesh), donate_argnums=0)
 
 
+@contextlib.contextmanager
+def cpu_threefry_unrolled():
+    """Programs lowered in this context draw their random bits with JAX's unrolled threefry on the CPU.
+
+    On the CPU, JAX lowers the threefry hash behind every ``jax.random`` call as
+    a loop of five iterations (a smaller program); elsewhere it unrolls the
+    rounds. Unrolled, the hash is straight-line element-wise code for XLA to
+    fuse, and a training step draws several (epsilon-greedy, the replay sample,
+    the env's resets): the chunk runs faster, and the default run's programs
+    compile no slower (benchmarks/RESULTS.md, "Threefry lowering"). The hash is
+    integer arithmetic, so the bits, and every result, are the same.
+    `compile_programs` lowers the run's programs in this context; a program
+    lowered outside it (a first call of a jitted function outside it included)
+    keeps JAX's default. Where this jax has no such rule to swap in, the context
+    changes nothing.
+    """
+    try:  # JAX offers no public switch for this lowering
+        from jax._src.random import threefry2x32 as tf
+        from jax.interpreters import mlir
+
+        prim, unrolled, rolled = tf.threefry2x32_p, tf._threefry2x32_lowering_rule, tf._threefry2x32_cpu_lowering_rule
+    except (ImportError, AttributeError):
+        yield
+        return
+    mlir.register_lowering(prim, unrolled, platform="cpu")
+    try:
+        yield
+    finally:
+        mlir.register_lowering(prim, rolled, platform="cpu")
+
+
 class PrepareOnCPU:
     """``prepare`` run on the host's CPU devices (seeds split over them), results put on ``mesh``
     (``None``: the default device).
@@ -173,24 +205,26 @@ class Programs(NamedTuple):
 
 def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = True) -> Programs:
     """Compiles ``prepare`` (unless ``with_prepare`` is false), ``init`` and the training chunk
-    for these keys' shapes and placement, then estimates the run's peak memory from them
-    (``train.memory``). Memory the compiler freed is handed back to the system first."""
+    for these keys' shapes and placement (lowered in `cpu_threefry_unrolled`), then estimates
+    the run's peak memory from them (``train.memory``). Memory the compiler freed is handed back
+    to the system first."""
     from rpsr_jax.train import memory
 
     cfg = setup.cfg
     t0 = time.time()
     prepare = make_prepare(setup, mesh)
     prep_c = prep_mem = None
-    if with_prepare and cfg.train.prepare_on == "cpu":
-        prep_c = PrepareOnCPU(setup, len(k_prep), mesh)
-        prep_mem = memory.ProgramMemory.of(prep_c.compile(k_prep))
-    elif with_prepare:
-        prep_c = prepare.lower(k_prep).compile()
-        prep_mem = memory.ProgramMemory.of(prep_c)
-    # the encoder parameters' shapes and placement as init receives them
-    enc_info = (prep_c if isinstance(prep_c, jax.stages.Compiled) else prepare.lower(k_prep)).out_info[0]
-    init_c = make_init(setup, mesh).lower(k_agent, enc_info).compile()
-    chunk_c = make_chunk(setup, cfg.train.chunk_steps, mesh).lower(init_c.out_info).compile()
+    with cpu_threefry_unrolled():
+        if with_prepare and cfg.train.prepare_on == "cpu":
+            prep_c = PrepareOnCPU(setup, len(k_prep), mesh)
+            prep_mem = memory.ProgramMemory.of(prep_c.compile(k_prep))
+        elif with_prepare:
+            prep_c = prepare.lower(k_prep).compile()
+            prep_mem = memory.ProgramMemory.of(prep_c)
+        # the encoder parameters' shapes and placement as init receives them
+        enc_info = (prep_c if isinstance(prep_c, jax.stages.Compiled) else prepare.lower(k_prep)).out_info[0]
+        init_c = make_init(setup, mesh).lower(k_agent, enc_info).compile()
+        chunk_c = make_chunk(setup, cfg.train.chunk_steps, mesh).lower(init_c.out_info).compile()
     seconds = time.time() - t0
     memory.release_freed_memory()
     host = lambda devices: sum(d.platform == "cpu" for d in devices)  # noqa: E731

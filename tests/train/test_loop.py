@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -68,6 +69,32 @@ def test_agent_init_per_seed_differs_in_network_env_and_key():
     assert not np.array_equal(flat[0], flat[1])
     assert not np.array_equal(st.env_state.obs[0], st.env_state.obs[1])
     assert not np.array_equal(st.key[0], st.key[1])
+
+
+def test_run_programs_draw_random_bits_unrolled_with_the_same_results():
+    # compile_programs lowers in loop.cpu_threefry_unrolled: the chunk's threefry hashes are
+    # no longer loops (JAX's CPU default), and its results are the same bits.
+    cfg = _cfg("/unused")
+    setup = loop.build(cfg)
+    seeds, mesh = loop._seeds_and_mesh(cfg)
+    kp, ka = loop._keys(cfg, seeds, mesh)
+    progs = loop.compile_programs(setup, mesh, kp, ka)
+    plain_init = loop.make_init(setup, mesh).lower(ka, progs.prepare.out_info[0]).compile()
+    plain_chunk = loop.make_chunk(setup, cfg.train.chunk_steps, mesh).lower(plain_init.out_info).compile()
+    loops = lambda compiled: compiled.as_text().count(" while(")  # noqa: E731
+    assert loops(progs.chunk) < loops(plain_chunk) - 1, (loops(progs.chunk), loops(plain_chunk))
+    assert loops(progs.init) < loops(plain_init)
+    enc, _ = progs.prepare(kp)
+    fast, plain = progs.init(ka, enc), plain_init(ka, enc)
+    chex.assert_trees_all_equal(fast, plain)
+    for _ in range(3):  # long enough that learning has started (learning_starts_episodes=5)
+        (fast, m_fast), (plain, m_plain) = progs.chunk(fast), plain_chunk(plain)
+        chex.assert_trees_all_equal(m_fast, m_plain)
+    assert int(np.min(np.asarray(fast.dqn.updates))) > 0
+    chex.assert_trees_all_equal(fast, plain)
+    # outside the context, JAX's default lowering is back
+    again = loop.make_chunk(setup, cfg.train.chunk_steps, mesh).lower(plain_init.out_info).compile()
+    assert loops(again) == loops(plain_chunk)
 
 
 def _drqn_init_inputs(seeds):
