@@ -138,7 +138,7 @@ def cpu_threefry_unrolled():
     rounds. Unrolled, the hash is straight-line element-wise code for XLA to
     fuse, and a training step draws several (epsilon-greedy, the replay sample,
     the env's resets): the chunk runs faster, and the default run's programs
-    compile no slower (benchmarks/RESULTS.md, "Threefry lowering"). The hash is
+    compile in about the same time (benchmarks/RESULTS.md, "Threefry lowering"). The hash is
     integer arithmetic, so the bits, and every result, are the same.
     `compile_programs` lowers the run's programs in this context; a program
     lowered outside it (a first call of a jitted function outside it included)
