@@ -23,6 +23,14 @@ def write_section(section: str, lines: list[str], md_path: str = RESULTS_MD) -> 
         f.write(text)
 
 
+def provenance(meta: dict, json_path: str) -> str:
+    """A section's first line: the command, machine, jax, code and date in ``meta``, and the JSON it came from."""
+    return (
+        f"Command: `{meta['command']}`; {meta['machine']}, jax {meta['jax']}; code {meta['commit']}; "
+        f"date {meta['date']}. Generated from `{json_path}`."
+    )
+
+
 def code_version(checkout: str = ".") -> str:
     """The short commit of ``checkout``, plus ``+changes`` where its library, experiments or pyproject.toml differ
     from it."""

@@ -156,15 +156,14 @@ def table(res: dict) -> list[str]:
 
 
 def record(path: str) -> None:
-    from benchmarks._results import write_section
+    from benchmarks._results import provenance, write_section
 
     res = json.load(open(path))
     m = res["meta"]
     write_section(
         SECTION,
         [
-            f"Command: `{m['command']}`; {m['machine']}, jax {m['jax']}; code {m['commit']}; date {m['date']}. "
-            f"Generated from `{path}`. Overrides: `{' '.join(res['overrides']) or '(none)'}`; "
+            provenance(m, path) + f" Overrides: `{' '.join(res['overrides']) or '(none)'}`; "
             f"{res['seeds']} seeds on {res['devices']} device(s).",
             "One process, compile cache off. Each stage of one seed's preparation "
             "(`rpsr_jax.agents.rpsr_dqn.stages`) lowered and compiled alone, then called once on that seed's data "

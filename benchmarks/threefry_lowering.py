@@ -27,7 +27,7 @@ import shlex
 import sys
 import time
 
-from benchmarks._results import code_version, machine, write_section
+from benchmarks._results import code_version, machine, provenance, write_section
 
 SECTION = "## Threefry lowering"
 OUT = "benchmarks/results/threefry_lowering_cpu.json"
@@ -122,8 +122,7 @@ def record(path: str) -> None:
     write_section(
         SECTION,
         [
-            f"Command: `{m['command']}`; {m['machine']}, jax {m['jax']}; code {m['commit']}; date {m['date']}. "
-            f"Generated from `{path}`.",
+            provenance(m, path),
             "`experiments.run`'s CPU default config (CartPole, 4 seeds over the CPU devices, 1000-step chunks) "
             "for each algorithm; one process, compile cache off. `unrolled`: the run's programs as "
             "`train.loop.compile_programs` lowers them (`loop.cpu_threefry_unrolled`: JAX's unrolled threefry on "
