@@ -6,9 +6,8 @@
 For each algorithm (``experiments.run``'s CPU default config otherwise: CartPole,
 4 seeds over one CPU device per core), in one process, compile cache off, both
 variants in turn: ``train.loop.compile_programs`` (preparation, agent init,
-training chunk) with ``loop.cpu_threefry_unrolled`` as the run has it
-(``unrolled``), and with that context replaced by one that changes nothing
-(``rolled``, JAX's CPU default); then one preparation call, the agent's init
+training chunk) as the run has it (``unrolled``: ``loop.cpu_threefry_unrolled``)
+and with ``unrolled_threefry=False`` (``rolled``, JAX's CPU default); then one preparation call, the agent's init
 and two chunks. The two variants' states must then be the same bits (checked;
 the benchmark stops otherwise). Then ``--rounds`` interleaved rounds of
 ``--chunks`` chunks of each: the median seconds per vector step (all seeds).
@@ -19,7 +18,6 @@ section from it.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime
 import json
 import os
@@ -44,13 +42,7 @@ def _programs(cfg, variant: str):
     setup = loop.build(cfg)
     seeds, mesh = loop._seeds_and_mesh(cfg)
     k_prep, k_agent = loop._keys(cfg, seeds, mesh)
-    saved = loop.cpu_threefry_unrolled
-    if variant == "rolled":
-        loop.cpu_threefry_unrolled = contextlib.nullcontext  # read by compile_programs when it runs
-    try:
-        progs = loop.compile_programs(setup, mesh, k_prep, k_agent)
-    finally:
-        loop.cpu_threefry_unrolled = saved
+    progs = loop.compile_programs(setup, mesh, k_prep, k_agent, unrolled_threefry=variant == "unrolled")
     t0 = time.perf_counter()
     enc, _ = jax.block_until_ready(progs.prepare(k_prep))
     prep_s = time.perf_counter() - t0

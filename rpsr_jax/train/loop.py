@@ -203,9 +203,12 @@ class Programs(NamedTuple):
     seconds: float  # compile time, all programs
 
 
-def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = True) -> Programs:
+def compile_programs(
+    setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = True, unrolled_threefry: bool = True
+) -> Programs:
     """Compiles ``prepare`` (unless ``with_prepare`` is false), ``init`` and the training chunk
-    for these keys' shapes and placement (lowered in `cpu_threefry_unrolled`), then estimates
+    for these keys' shapes and placement (lowered in `cpu_threefry_unrolled` unless
+    ``unrolled_threefry`` is false: JAX's default lowering, the same results), then estimates
     the run's peak memory from them (``train.memory``). Memory the compiler freed is handed back
     to the system first."""
     from rpsr_jax.train import memory
@@ -214,7 +217,7 @@ def compile_programs(setup: Setup, mesh, k_prep, k_agent, with_prepare: bool = T
     t0 = time.time()
     prepare = make_prepare(setup, mesh)
     prep_c = prep_mem = None
-    with cpu_threefry_unrolled():
+    with cpu_threefry_unrolled() if unrolled_threefry else contextlib.nullcontext():
         if with_prepare and cfg.train.prepare_on == "cpu":
             prep_c = PrepareOnCPU(setup, len(k_prep), mesh)
             prep_mem = memory.ProgramMemory.of(prep_c.compile(k_prep))

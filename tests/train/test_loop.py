@@ -79,8 +79,8 @@ def test_run_programs_draw_random_bits_unrolled_with_the_same_results():
     seeds, mesh = loop._seeds_and_mesh(cfg)
     kp, ka = loop._keys(cfg, seeds, mesh)
     progs = loop.compile_programs(setup, mesh, kp, ka)
-    plain_init = loop.make_init(setup, mesh).lower(ka, progs.prepare.out_info[0]).compile()
-    plain_chunk = loop.make_chunk(setup, cfg.train.chunk_steps, mesh).lower(plain_init.out_info).compile()
+    jax_default = loop.compile_programs(setup, mesh, kp, ka, unrolled_threefry=False)
+    plain_init, plain_chunk = jax_default.init, jax_default.chunk
     loops = lambda compiled: compiled.as_text().count(" while(")  # noqa: E731
     assert loops(progs.chunk) < loops(plain_chunk) - 1, (loops(progs.chunk), loops(plain_chunk))
     assert loops(progs.init) < loops(plain_init)
