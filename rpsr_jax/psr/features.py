@@ -35,8 +35,57 @@ class FeatureMap(NamedTuple):
     bandwidth: jax.Array
 
 
+# pi / 2 as three float32 parts (Cody and Waite), the first two with 12 significant bits, so that
+# n * part is exact for |n| < 2**12 and the reduced argument z - n * pi / 2 carries no error of its own.
+_PIO2 = (1.5703125, 4.837512969970703e-4, 7.549790126404332e-8)
+# Minimax polynomials on [-pi/4, pi/4] (Cephes' sinf and cosf, Moshier 1989): sin r = r + r^3 S(r^2),
+# cos r = 1 - r^2 / 2 + r^4 C(r^2).
+_SIN = (-1.6666654611e-1, 8.3321608736e-3, -1.9515295891e-4)
+_COS = (4.166664568298827e-2, -1.388731625493765e-3, 2.443315711809948e-5)
+# |z| below which sincos is within 1e-7 of the float64 sine and cosine of the float32 input (tested).
+SINCOS_RANGE = 2.0**18
+
+
+def _poly(r2: jax.Array, coef) -> jax.Array:
+    out = jnp.asarray(coef[-1], r2.dtype)
+    for c in coef[-2::-1]:
+        out = out * r2 + c
+    return out
+
+
+def _reduce(z: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """z = n pi/2 + r with r in [-pi/4, pi/4]: (n as int32, r)."""
+    n = jnp.round(z * (2.0 / np.pi))
+    return n.astype(jnp.int32), z - n * _PIO2[0] - n * _PIO2[1] - n * _PIO2[2]
+
+
+def _sin_quadrant(quadrant: jax.Array, r: jax.Array) -> jax.Array:
+    """sin(quadrant pi/2 + r) for r in [-pi/4, pi/4] by the minimax polynomials."""
+    r2 = r * r
+    s = r + r * r2 * _poly(r2, _SIN)
+    c = 1.0 - 0.5 * r2 + r2 * r2 * _poly(r2, _COS)
+    quadrant = quadrant & 3
+    out = jnp.where((quadrant & 1) == 1, c, s)
+    return jnp.where(quadrant >= 2, -out, out)
+
+
+def sincos(z: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(sin z, cos z), elementwise, in a form XLA fuses into one vectorised loop.
+
+    Range reduction to r = z - n pi/2 in [-pi/4, pi/4] with pi/2 in three parts, then
+    minimax polynomials for sin r and cos r, and the quadrant n mod 4 picks and signs
+    them (cos z = sin(z + pi/2): the quadrant n + 1). Within 1e-7 of float64 NumPy's
+    sine and cosine (about two float32 rounding steps of 1) for |z| < SINCOS_RANGE,
+    tested; beyond it the reduction loses bits. On the CPU, XLA calls a scalar
+    routine for each element of ``jnp.sin`` / ``jnp.cos``; this is a few multiplies
+    and adds that vectorise (benchmarks/RESULTS.md, "Filter roofline").
+    """
+    n, r = _reduce(jnp.asarray(z))
+    return _sin_quadrant(n, r), _sin_quadrant(n + 1, r)
+
+
 def rff(V: jax.Array, x: jax.Array) -> jax.Array:
-    """Random Fourier features [cos(xV), sin(xV)] / sqrt(D).
+    """Random Fourier features [cos(xV), sin(xV)] / sqrt(D), by `sincos`'s maths.
 
     Args:
       V: [d, D] frequencies (bandwidth folded in).
@@ -44,8 +93,33 @@ def rff(V: jax.Array, x: jax.Array) -> jax.Array:
     Returns:
       [..., 2D] features.
     """
-    z = x @ V
-    return jnp.concatenate([jnp.cos(z), jnp.sin(z)], axis=-1) / jnp.sqrt(jnp.asarray(V.shape[1], z.dtype))
+    return _rff_of(x @ V) / jnp.sqrt(jnp.asarray(V.shape[1], V.dtype))
+
+
+def _rff_of(z: jax.Array) -> jax.Array:
+    """[cos z, sin z] along the last axis, as one elementwise computation: [..., D] -> [..., 2D]."""
+    n, r = _reduce(z)
+    shift = jnp.array([1, 0], jnp.int32)[:, None]  # cos first: quadrant n + 1
+    out = _sin_quadrant(n[..., None, :] + shift, r[..., None, :])
+    return out.reshape(*z.shape[:-1], 2 * z.shape[-1])
+
+
+def projection_rows(fmap: FeatureMap) -> jax.Array:
+    """``U^T / sqrt(D)`` [K, 2D]: the map's basis laid out for `apply_features_rows`."""
+    return fmap.U.T / jnp.sqrt(jnp.asarray(fmap.V.shape[1], fmap.U.dtype))
+
+
+def apply_features_rows(V: jax.Array, rows: jax.Array, x: jax.Array) -> jax.Array:
+    """`apply_features` for ONE input x [d] from V and ``rows = projection_rows(fmap)``: -> [K].
+
+    The same maths with the scale folded into the basis, which is stored with the
+    contracted axis minor: under ``vmap`` over models (the seeds) XLA:CPU's batched
+    matrix-vector product is several times faster in that layout than in U's. For a
+    small input (d <= 8) x V is summed elementwise, in the same loop as the sines.
+    """
+    chex.assert_rank(x, 1)
+    z = sum(x[i] * V[i] for i in range(x.shape[0])) if x.shape[0] <= 8 else x @ V
+    return rows @ _rff_of(z)
 
 
 def apply_features(fmap: FeatureMap, x: jax.Array) -> jax.Array:

@@ -225,3 +225,28 @@ def test_feature_maps_fitted_together_are_each_maps_own_fit():
     assert float(together[0].bandwidth) != float(together[1].bandwidth)  # each map its own data
     with pytest.raises(ValueError, match="1 keys for 2 inputs"):
         F.fit_feature_maps(keys[:1], xs, mask, 6, **kw)
+
+
+def test_sincos_is_float64s_sine_and_cosine_over_its_range():
+    """features.sincos against NumPy's float64 sin and cos of the same float32 inputs, over
+    |z| < SINCOS_RANGE (the feature maps' z = x V stay far inside it), and rff against the float64 features."""
+    from rpsr_jax.psr.features import SINCOS_RANGE, rff, sincos
+
+    rng = np.random.default_rng(0)
+    f = jax.jit(sincos)
+    for r in (1.0, 100.0, SINCOS_RANGE):
+        z = rng.uniform(-r, r, 200_000).astype(np.float32)
+        s, c = f(z)
+        z64 = z.astype(np.float64)
+        assert np.max(np.abs(np.asarray(s, np.float64) - np.sin(z64))) < 1e-7
+        assert np.max(np.abs(np.asarray(c, np.float64) - np.cos(z64))) < 1e-7
+    # quadrant boundaries and exact multiples of pi / 2
+    z = (np.arange(-8, 9) * np.pi / 4).astype(np.float32)
+    s, c = f(z)
+    np.testing.assert_allclose(s, np.sin(z.astype(np.float64)), atol=1e-7)
+    np.testing.assert_allclose(c, np.cos(z.astype(np.float64)), atol=1e-7)
+    V = rng.normal(size=(3, 500)).astype(np.float32)
+    x = rng.normal(size=(7, 3)).astype(np.float32)
+    z64 = x.astype(np.float64) @ V.astype(np.float64)
+    want = np.concatenate([np.cos(z64), np.sin(z64)], axis=-1) / np.sqrt(500)
+    np.testing.assert_allclose(rff(jnp.asarray(V), jnp.asarray(x)), want, atol=2e-7)
