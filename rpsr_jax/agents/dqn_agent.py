@@ -27,7 +27,7 @@ class AgentState(NamedTuple):
     Attributes:
         env_state: the batched environment state, leaves ``[E, ...]``.
         enc_state: the encoder state per environment, ``[E, ...]``.
-        enc_params: the encoder's frozen parameters (the fitted PSR model for RPSR-DQN).
+        enc_params: the encoder's frozen parameters, after ``Encoder.freeze`` (RPSR-DQN: the ``psr.Filter``).
         dqn: network parameters, target parameters, optimiser state, update count.
         replay: the replay buffer.
         key: this seed's running PRNG key (raw uint32 ``[2]``).
@@ -117,9 +117,9 @@ def make_agent(
             wrapped env's ``action_values [A, act_dim]``.
         encoder: the agent-state encoder.
         hp: hyperparameters (docs/method.md#q-learning).
-        embed_actions: use the encoder's action embedding (``Encoder.embed_action``)
-            as a table over the discrete actions, computed once outside the training
-            scan; False: the encoder's plain update at every step. The same values.
+        embed_actions: use the encoder's update by action index (``Encoder.update_index``,
+            on the parameters ``Encoder.freeze`` made once at ``init``); False: the
+            encoder's plain update of the control vector at every step. The same values.
         skip_idle_resets: compute the encoder's episode-start states only on steps
             where some environment of some seed reset; False: at every step. The
             same values.
@@ -137,22 +137,19 @@ def make_agent(
     enc_init = jax.vmap(encoder.init, in_axes=(None, 0))
     enc_update = jax.vmap(encoder.update, in_axes=(None, 0, 0, 0))
     enc_feat = jax.vmap(encoder.features, in_axes=(None, 0))
-    if encoder.update_embedded is not None:
-        enc_update_embedded = jax.vmap(encoder.update_embedded, in_axes=(None, 0, 0, 0))
+    indexed = embed_actions and encoder.update_index is not None
+    enc_update_index = jax.vmap(encoder.update_index, in_axes=(None, 0, 0, 0)) if indexed else None
 
     def encode_step(enc_params, enc_state, actions, ctrl, obs):
-        """The encoder's update for every environment; with an action embedding, the
-        embedding of each of the discrete actions once (``lax.map``: each with the
-        shapes of one action, so the same values as ``encoder.update``'s), then
-        looked up. It depends on the frozen encoder parameters only, so XLA
-        computes it once, outside the training scan."""
-        if not (embed_actions and encoder.embed_action is not None and encoder.update_embedded is not None):
-            return enc_update(enc_params, enc_state, ctrl, obs)
-        table = jax.lax.map(lambda a: encoder.embed_action(enc_params, a), action_values.astype(ctrl.dtype))
-        return enc_update_embedded(enc_params, enc_state, jax.tree.map(lambda t: t[actions], table), obs)
+        """The encoder's update for every environment, by action index where it has one."""
+        if indexed:
+            return enc_update_index(enc_params, enc_state, actions, obs)
+        return enc_update(enc_params, enc_state, ctrl, obs)
 
     def init(key: jax.Array, enc_params: Any) -> AgentState:
         k_env, k_net, k_run = jax.random.split(key, 3)
+        if encoder.freeze is not None:
+            enc_params = encoder.freeze(enc_params, action_values)
         env_state = venv.reset(k_env)
         enc_state = enc_init(enc_params, env_state.obs)
         x = enc_feat(enc_params, enc_state)

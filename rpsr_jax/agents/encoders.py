@@ -9,11 +9,13 @@ may be empty) and a per-stream state:
   indexing of docs/method.md#filter);
 * ``features(params, s) -> x``: the Q-network's input ``[d]``.
 
-Optionally, an encoder splits ``update`` in two, ``update(params, s, a, o) ==
-update_embedded(params, s, embed_action(params, a), o)``: ``embed_action``
-is the part that depends on the action alone, which an agent with a discrete
-action set computes once for each action (a table, outside its step loop)
-instead of at every step (RPSR-DQN: the action's random features, ``phi_a``).
+Optionally, an encoder has two more: ``freeze(params, action_values) -> params``,
+which the agent applies once, before training, to the prepared parameters and
+the discrete action set's control vectors ``[A, d_a]`` (every other function then
+receives its result); and ``update_index(params, s, i, o) -> s'``, the update
+given the action's index ``i`` into that set, equal to ``update(params, s,
+action_values[i], o)`` up to rounding. RPSR-DQN freezes the filter into a
+``psr.Filter``, whose update per action is multiplied out in advance.
 
 RPSR-DQN's encoder is the predictive state filter (docs/method.md#q-learning); the
 baselines of docs/method.md#baselines encode the current observation or a window of the
@@ -33,8 +35,8 @@ class Encoder(NamedTuple):
     init: Callable[[Any, jnp.ndarray], Any]
     update: Callable[[Any, Any, jnp.ndarray, jnp.ndarray], Any]
     features: Callable[[Any, Any], jnp.ndarray]
-    embed_action: Callable[[Any, jnp.ndarray], Any] | None = None  # (params, a) -> e; with update_embedded
-    update_embedded: Callable[[Any, Any, Any, jnp.ndarray], Any] | None = None  # (params, s, e, o) -> s'
+    freeze: Callable[[Any, jnp.ndarray], Any] | None = None  # (params, action_values [A, d_a]) -> params
+    update_index: Callable[[Any, Any, jnp.ndarray, jnp.ndarray], Any] | None = None  # (params, s, i, o) -> s'
 
 
 def observation_encoder() -> Encoder:
@@ -69,8 +71,21 @@ def kframes_encoder(k: int, act_dim: int) -> Encoder:
 PSR_INPUTS = ("q", "q_obs")
 
 
+def _freeze(model, action_values):
+    return psr.compile_filter(model, action_values)
+
+
+def _update_ctrl(f: psr.Filter, q, a, o):
+    """The update of an arbitrary control vector a: its `ActionEmbedding` made at this step."""
+    return f.update_embedded(q, f.embed(a), o)
+
+
 def psr_encoder(psr_input: str = "q") -> Encoder:
-    """RPSR-DQN: the predictive state of a fitted, frozen filter (``params`` = RPSRModel).
+    """RPSR-DQN: the predictive state of a fitted, frozen filter.
+
+    ``freeze`` makes the parameters the model's ``psr.Filter`` over the action set;
+    ``update_index`` is its update (``Filter.update``), and ``update`` makes the
+    control vector's embedding at the step (the same operations, so the same values).
 
     Args:
       psr_input: what the Q-network sees: ``q``, the state ``q_t [p]``; ``q_obs``,
@@ -79,18 +94,18 @@ def psr_encoder(psr_input: str = "q") -> Encoder:
     """
     if psr_input == "q":
         return Encoder(
-            init=psr.init,
-            update=psr.update,
-            features=lambda model, q: q,
-            embed_action=psr.embed_action,
-            update_embedded=psr.update_embedded,
+            init=lambda f, o0: f.init(o0),
+            update=_update_ctrl,
+            features=lambda f, q: q,
+            freeze=_freeze,
+            update_index=lambda f, q, i, o: f.update(q, i, o),
         )
     if psr_input == "q_obs":
         return Encoder(
-            init=lambda model, o0: (psr.init(model, o0), o0),
-            update=lambda model, s, a, o: (psr.update(model, s[0], a, o), o),
-            features=lambda model, s: jnp.concatenate([s[0], s[1].astype(s[0].dtype)]),
-            embed_action=psr.embed_action,
-            update_embedded=lambda model, s, e, o: (psr.update_embedded(model, s[0], e, o), o),
+            init=lambda f, o0: (f.init(o0), o0),
+            update=lambda f, s, a, o: (_update_ctrl(f, s[0], a, o), o),
+            features=lambda f, s: jnp.concatenate([s[0], s[1].astype(s[0].dtype)]),
+            freeze=_freeze,
+            update_index=lambda f, s, i, o: (f.update(s[0], i, o), o),
         )
     raise ValueError(f"psr_input must be one of {PSR_INPUTS}, got {psr_input!r}")

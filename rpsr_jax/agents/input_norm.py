@@ -45,16 +45,14 @@ class Normalized(NamedTuple):
 
 def standardized(encoder: Encoder) -> Encoder:
     """``encoder`` with its features standardised; its parameters are :class:`Normalized`."""
-    embed = None if encoder.embed_action is None else (lambda p, a: encoder.embed_action(p.inner, a))
-    update_embedded = (
-        None if encoder.update_embedded is None else (lambda p, s, e, o: encoder.update_embedded(p.inner, s, e, o))
-    )
+    freeze = None if encoder.freeze is None else (lambda p, av: Normalized(encoder.freeze(p.inner, av), p.norm))
+    update_index = None if encoder.update_index is None else (lambda p, s, i, o: encoder.update_index(p.inner, s, i, o))
     return Encoder(
         init=lambda p, o0: encoder.init(p.inner, o0),
         update=lambda p, s, a, o: encoder.update(p.inner, s, a, o),
         features=lambda p, s: p.norm.apply(encoder.features(p.inner, s)),
-        embed_action=embed,
-        update_embedded=update_embedded,
+        freeze=freeze,
+        update_index=update_index,
     )
 
 
@@ -68,25 +66,32 @@ def masked_stats(x: jnp.ndarray, valid: jnp.ndarray) -> InputNorm:
     return InputNorm(mean=mean, std=jnp.where(std > MIN_STD, std, jnp.ones_like(std)))
 
 
-def feature_stats(encoder: Encoder, params: Any, data: Episodes) -> InputNorm:
+def feature_stats(encoder: Encoder, params: Any, data: Episodes, action_values=None) -> InputNorm:
     """The standardisation of ``encoder``'s features over every valid step of ``data``.
 
     Each episode is encoded as the agent encodes it: ``init`` at its first
     observation, then ``update`` with the control vector and the observation it
-    produced.
+    produced; for an encoder with ``freeze`` and ``update_index``, given the
+    action set's control vectors ``action_values`` [A, d_a], the frozen parameters
+    and the actions' indices (``data.act_index``), as the agent's step does.
     """
+    indexed = action_values is not None and encoder.freeze is not None and encoder.update_index is not None
+    if indexed:
+        params = encoder.freeze(params, jnp.asarray(action_values, data.act.dtype))
+    update = encoder.update_index if indexed else encoder.update
 
     def per_episode(obs, act):
         def step(s, xs):
             a, o = xs
-            s = encoder.update(params, s, a, o)
+            s = update(params, s, a, o)
             return s, encoder.features(params, s)
 
         s0 = encoder.init(params, obs[0])
         _, rest = jax.lax.scan(step, s0, (act[1:], obs[1:]))
         return jnp.concatenate([encoder.features(params, s0)[None], rest], axis=0)
 
-    x = jax.vmap(per_episode)(data.obs, data.act)
+    act = jnp.maximum(data.act_index, 0) if indexed else data.act  # -1 marks steps outside an episode
+    x = jax.vmap(per_episode)(data.obs, act)
     valid = jnp.arange(x.shape[1])[None, :] < data.lengths[:, None]
     return masked_stats(x, valid)
 

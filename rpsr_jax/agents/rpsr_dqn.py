@@ -199,7 +199,7 @@ def make(
             report["refine_val_init"] = hist.val_init
             report["refine_val_best"] = hist.best_val
         if input_norm:
-            return Normalized(model, feature_stats(encoder, model, data)), report
+            return Normalized(model, feature_stats(encoder, model, data, env.action_values)), report
         return model, report
 
     encoder = psr_encoder(psr_input)

@@ -6,6 +6,7 @@ Start here (docs/psr.md; the maths: docs/method.md#features to #refinement):
     model, history = psr.refine(model, obs, act, lengths, psr.RefineConfig(max_epochs=20))
     out = psr.filter_episodes(model, obs, act, lengths)   # out.states [N, T, p]
     q = psr.init(model, o0); q = psr.update(model, q, a, o)   # inside an agent's own scan
+    f = psr.compile_filter(model, actions); q = f.update(q, i, o)   # a frozen model, discrete actions
     psr.save(model, "model.npz"); model = psr.load("model.npz")
 
 Functions (the model first):
@@ -17,6 +18,7 @@ Functions (the model first):
   update           one filter step: condition on the action taken, then on the observation it produced.
   embed_action     the action's part of update, to tabulate over a discrete action set.
   update_embedded  update with the action given by embed_action.
+  compile_filter   the filter of a frozen model over a discrete action set, multiplied out: a Filter.
   predict          the next h <= k observations given the next h actions, from a state.
   trainable        the parameters refine trains, for a user's own joint training.
   with_trainable   a model with those parameters replaced.
@@ -34,6 +36,8 @@ Types:
   Trainable        the parameters refine trains.
   FeatureMap       one fitted random-Fourier-feature + PCA map (a field of RPSRModel).
   FilterParams     the filter update's parameters (RPSRModel.filter).
+  Filter           compile_filter's result: init, update and scan by action index.
+  ActionEmbedding  one action's part of a Filter's update.
 
 Conventions: index t of an episode holds (a_t, o_t), a_t the control vector
 whose outcome is o_t, a_0 = 0; ``out.states[:, t]`` has conditioned on
@@ -44,6 +48,7 @@ internal.
 
 from rpsr_jax.psr.api import (
     FilterOutput,
+    compile_filter,
     embed_action,
     filter_episodes,
     fit,
@@ -57,7 +62,7 @@ from rpsr_jax.psr.api import (
 )
 from rpsr_jax.psr.bptt import RefineConfig, RefineHistory, Trainable
 from rpsr_jax.psr.features import FeatureMap
-from rpsr_jax.psr.filter import FilterParams
+from rpsr_jax.psr.filter import ActionEmbedding, Filter, FilterParams
 from rpsr_jax.psr.regression import PSRConfig, RPSRModel
 from rpsr_jax.psr.storage import load, load_config, save
 
@@ -69,6 +74,7 @@ __all__ = [
     "update",
     "embed_action",
     "update_embedded",
+    "compile_filter",
     "predict",
     "trainable",
     "with_trainable",
@@ -83,6 +89,8 @@ __all__ = [
     "Trainable",
     "FeatureMap",
     "FilterParams",
+    "Filter",
+    "ActionEmbedding",
 ]
 
 

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from rpsr_jax.psr import bptt, checks, readout
+from rpsr_jax.psr import filter as filt
 from rpsr_jax.psr._doc import document_fields
 from rpsr_jax.psr.bptt import RefineConfig, RefineHistory, Trainable
 from rpsr_jax.psr.features import apply_features, kron_rows
@@ -262,6 +263,42 @@ def update_embedded(model: RPSRModel, q: jax.Array, a_emb: jax.Array, o: jax.Arr
     _check_vector("update_embedded", "a_emb", a_emb, model.act_map.U.shape[-1], "embed_action(model, a)")
     _check_vector("update_embedded", "o", o, dims["d_o"], "the observation")
     return filter_update(model.filter, q, obs_features(model, o), a_emb)
+
+
+def compile_filter(model: RPSRModel, actions) -> filt.Filter:
+    """The filter of a frozen model over a discrete action set, multiplied out for speed: a `Filter`.
+
+    For long streams filtered with fixed parameters (an agent's training, evaluation):
+    each action's part of the update is built once (``Filter.table``), and a step is
+    then a few small products and one 20 x 20 solve (benchmarks/RESULTS.md, "Filter
+    roofline"). Its states equal `update`'s up to rounding (within 1e-5 relative on
+    every task's default model, tested).
+
+        f = psr.compile_filter(model, actions)   # actions [A, d_a]: the control vector of each action
+        q = f.init(o0); q = f.update(q, i, o)    # i: the action's index into actions
+        states = f.scan(q, idx, obs)             # idx [T], obs [T, d_o] -> [T, p]
+
+    Args:
+      model: an RPSRModel.
+      actions: [A, d_a] float: the control vector of each discrete action, A >= 1.
+    Returns:
+      Filter (a pytree: jit and vmap over it as over the model).
+    """
+    dims = _check_model("compile_filter", model)
+    shape = tuple(jnp.shape(actions))
+    if len(shape) != 2 or shape[0] < 1 or shape[1] != dims["d_a"]:
+        raise ValueError(
+            f"compile_filter: actions must be [A, d_a={dims['d_a']}] (each discrete action's control vector, "
+            f"A >= 1), got shape {shape}"
+        )
+    if not jnp.issubdtype(jnp.result_type(actions), jnp.floating) and not jnp.issubdtype(
+        jnp.result_type(actions), jnp.integer
+    ):
+        raise TypeError(f"compile_filter: actions must be real numbers, got dtype {jnp.result_type(actions)}")
+    return _compile_filter_jit(model, jnp.asarray(actions, model.q0.dtype))
+
+
+_compile_filter_jit = jax.jit(filt.compile_filter)
 
 
 def predict(model: RPSRModel, q: jax.Array, future_actions: jax.Array) -> jax.Array:

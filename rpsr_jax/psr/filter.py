@@ -12,8 +12,9 @@ outside jit at chunk boundaries. For debugging or one-off evaluation use
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import chex
 import jax
@@ -22,7 +23,7 @@ from jax.experimental import checkify
 
 from rpsr_jax.psr import linalg
 from rpsr_jax.psr._doc import document_fields
-from rpsr_jax.psr.features import apply_features, kron_rows
+from rpsr_jax.psr.features import apply_features, apply_features_rows, kron_rows, projection_rows
 
 
 @document_fields
@@ -142,6 +143,63 @@ def _condition_on_obs(
     u_t = jnp.transpose(params.U_efo.reshape(k_fo, k_o, k_efo), (0, 2, 1))  # [K_fo, K_efo, K_o]
     a = u_t @ v  # [K_fo, K_efo]
     return (a @ c_efo_fa).reshape(-1) @ params.U_st
+
+
+@document_fields
+class ActionEmbedding(NamedTuple):
+    """The filter update for one action, its frozen parameters multiplied out (`embed_action_fused`), float32.
+
+    For a fixed action a_t, steps 1-3 and 5-6 of docs/method.md#filter are linear in the
+    state q_t, so the frozen bases fold into one matrix M, one product with the state
+    gives both what the observation step needs, and the update is
+
+        [vec C; vec X] = M q,   v = (C^T C + lam I)^{-1} C^T phi_o,   q' = X v
+
+    with C [K_o, K_o] the observation covariance after the action and X [p, K_o]:
+    the same maths as `filter_update`, other rounding.
+
+    Attributes:
+      M: [K_o*K_o + p*K_o, p]: rows up to K_o*K_o give vec C (U_oo, W_s2oo, phi_a(a)); the rest vec X,
+        row-major [p, K_o] (U_efo, W_s2ex, U_efa, phi_a(a) and U_st).
+    """
+
+    M: jax.Array
+
+
+def embed_action_fused(params: FilterParams, act_feat: jax.Array) -> ActionEmbedding:
+    """The update's matrix for one action, phi_a(a_t) = act_feat [K_a] (`ActionEmbedding`).
+
+    About 2 p K_efo K_fa K_fo K_o multiply-adds (6.4e6 at the default sizes): build it once
+    per action of a discrete set, where the parameters are frozen (`fused_update`).
+    """
+    chex.assert_rank(act_feat, 1)
+    p, k_a = params.W_s2ex.shape[0], act_feat.shape[0]
+    k_o = math.isqrt(params.U_oo.shape[0])
+    _check_params(params, p, k_o, k_a)
+    k_efo, k_efa, k_fo, k_fa, k_oo = _sizes(params, k_o, k_a)
+    b = jnp.einsum("ijr,i->rj", params.U_efa.reshape(k_a, k_fa, k_efa), act_feat)  # [K_efa, K_fa]
+    m = params.W_s2ex.reshape(p, k_efo, k_efa) @ b  # [p, K_efo, K_fa]: q -> c_efo_fa
+    x = jnp.einsum("foe,ieg->ofig", params.U_efo.reshape(k_fo, k_o, k_efo), m)
+    x = jnp.einsum("ofig,fgj->joi", x, params.U_st.reshape(k_fo, k_fa, p)).reshape(p * k_o, p)
+    c = params.U_oo @ (params.W_s2oo.reshape(p, k_oo, k_a) @ act_feat).T  # [K_o*K_o, p]
+    return ActionEmbedding(M=jnp.concatenate([c, x], axis=0))
+
+
+def fused_update(emb: ActionEmbedding, reg, q: jax.Array, obs_feat: jax.Array) -> jax.Array:
+    """`filter_update` for ONE stream from the action's `ActionEmbedding`: q [p], obs_feat [K_o] -> [p].
+
+    Equal to `filter_update` up to rounding (tested within 1e-5 relative on every task's
+    default model and against the float64 reference). ``reg`` is FilterParams.reg. The
+    normal equations come as one product, [C^T C | C^T phi_o], solved by
+    `linalg.spd_solve_augmented`.
+    """
+    chex.assert_rank([q, obs_feat], 1)
+    p, k_o = q.shape[0], obs_feat.shape[0]
+    y = emb.M @ q
+    c_oo = y[: k_o * k_o].reshape(k_o, k_o)
+    aug = c_oo.T @ jnp.concatenate([c_oo, obs_feat[:, None]], axis=1) + reg * jnp.eye(k_o, k_o + 1, dtype=q.dtype)
+    v = linalg.spd_solve_augmented(aug)[:, 0]
+    return y[k_o * k_o :].reshape(p, k_o) @ v
 
 
 def filter_scan(
@@ -273,3 +331,69 @@ def predict_horizon(model, q: jax.Array, a_seq: jax.Array) -> jax.Array:
     chex.assert_rank(a_seq, 2)
     out = kron_rows(q, apply_features(model.fut_act_map, a_seq.reshape(-1))) @ model.W_h
     return out.reshape(a_seq.shape[0], -1)
+
+
+def fused_embedding(model, a: jax.Array) -> ActionEmbedding:
+    """`embed_action_fused` of a raw control vector a [d_a]."""
+    return embed_action_fused(model.filter, act_features(model, a))
+
+
+@document_fields
+class Filter(NamedTuple):
+    """A frozen model's filter over a discrete action set, multiplied out for speed (`rpsr_jax.psr.compile_filter`).
+
+    A pytree of float32 arrays (jit and vmap over it as over the model). Its update is
+    `filter_update`'s maths with the frozen bases folded into one `ActionEmbedding` per
+    action, looked up by the action's index; the states equal the model's (`psr.update`)
+    up to rounding, within 1e-5 relative (tested on every task's default model).
+
+    Attributes:
+      model: the RPSRModel it was compiled from.
+      obs_rows: [K_o, 2D]: phi_o's basis laid out for the update (`features.projection_rows`).
+      table: ActionEmbedding with a leading axis [A + 1]: row i for actions[i], row A for the zero
+        control vector of an episode's first step (`init`).
+    """
+
+    model: Any
+    obs_rows: jax.Array
+    table: ActionEmbedding
+
+    @property
+    def num_actions(self) -> int:
+        return self.table.M.shape[-3] - 1
+
+    def obs_features(self, o: jax.Array) -> jax.Array:
+        """phi_o(o): o [d_o] -> [K_o]."""
+        return apply_features_rows(self.model.obs_map.V, self.obs_rows, o)
+
+    def embed(self, a: jax.Array) -> ActionEmbedding:
+        """The `ActionEmbedding` of any control vector a [d_a] (a row of ``table`` for actions[i])."""
+        return fused_embedding(self.model, a)
+
+    def update_embedded(self, q: jax.Array, emb: ActionEmbedding, o: jax.Array) -> jax.Array:
+        """One step from an action's `ActionEmbedding` (a row of ``table``): q [p], o [d_o] -> q' [p]."""
+        return fused_update(emb, self.model.filter.reg, q, self.obs_features(o))
+
+    def update(self, q: jax.Array, a: jax.Array, o: jax.Array) -> jax.Array:
+        """One step: condition q [p] on action index a (int, []) and then on the observation o [d_o]."""
+        return self.update_embedded(q, jax.tree.map(lambda t: t[a], self.table), o)
+
+    def init(self, o0: jax.Array) -> jax.Array:
+        """The state at an episode's first observation o0 [d_o] (a_0 = 0): -> [p]."""
+        return self.update_embedded(self.model.q0, jax.tree.map(lambda t: t[-1], self.table), o0)
+
+    def scan(self, q: jax.Array, a: jax.Array, o: jax.Array) -> jax.Array:
+        """The states after each step of a stream: q [p], a [T] action indices, o [T, d_o] -> [T, p]."""
+
+        def step(q, x):
+            q1 = self.update(q, *x)
+            return q1, q1
+
+        return jax.lax.scan(step, q, (a, o))[1]
+
+
+def compile_filter(model, actions: jax.Array) -> Filter:
+    """The `Filter` of ``model`` over the control vectors ``actions`` [A, d_a] (no input checks)."""
+    ctrl = jnp.concatenate([actions, jnp.zeros_like(actions[:1])], axis=0)
+    table = jax.lax.map(lambda a: fused_embedding(model, a), ctrl)
+    return Filter(model=model, obs_rows=projection_rows(model.obs_map), table=table)

@@ -73,6 +73,27 @@ def spd_solve_lapack(g: jax.Array, rhs: jax.Array, unroll: bool | int = False, b
     return _solve_with(lambda g, b, un: _spd_solve_lapack(g, b, un, batched), g, rhs, unroll)
 
 
+def spd_solve_augmented(a: jax.Array, block: int = 4) -> jax.Array:
+    """x with g x = rhs for SPD g, from the augmented matrix a = [g | rhs] [n, n + m]: -> [n, m].
+
+    Gauss-Jordan elimination without pivoting (the pivots of an SPD matrix are
+    positive, as in Cholesky's), ``block`` rows at a time, every step unrolled: each
+    block is eliminated within its rows, then from the others by one elementwise
+    update. No dot and no loop, for the filter's small solves inside a training scan,
+    where the count of operations, not their arithmetic, sets the time
+    (benchmarks/RESULTS.md, "Filter roofline"). Differentiable by JAX's rules.
+    """
+    n = a.shape[0]
+    for j in range(0, n, block):
+        rows = a[j : j + block]
+        for i in range(rows.shape[0]):
+            piv = rows[i] / rows[i, j + i]
+            rows = (rows - rows[:, j + i : j + i + 1] * piv[None, :]).at[i].set(piv)
+        update = sum(a[:, j + i : j + i + 1] * rows[i][None, :] for i in range(rows.shape[0]))
+        a = (a - update).at[j : j + block].set(rows)
+    return a[:, n:]
+
+
 def _solve_with(solve, g, rhs, unroll):
     n = g.shape[0]
     un = n if unroll is True else 1 if unroll is False else max(1, min(int(unroll), n))

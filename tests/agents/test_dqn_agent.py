@@ -1,11 +1,12 @@
-"""The DQN agent's step: its two shortcuts (the encoder's action embedding as a table over the
-discrete actions, episode starts computed only on steps with a reset) give the plain step's values."""
+"""The DQN agent's step: its two shortcuts (the encoder's update by action index, from a table over the
+discrete actions, and episode starts computed only on steps with a reset) give the plain step's values."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rpsr_jax import psr
 from rpsr_jax.agents import dqn_agent
 from rpsr_jax.train import loop
 from rpsr_jax.train.config import from_dict, resolve
@@ -29,16 +30,23 @@ def prepared():
     return cfg, setup, k_agent, enc
 
 
-def test_psr_encoder_embedded_update_is_its_update(prepared):
+def test_psr_encoder_update_by_index_is_its_update(prepared):
     _, setup, _, enc = prepared
     e = setup.spec.encoder
     model = jax.tree.map(lambda x: x[0], enc)
-    q = e.init(model, jnp.array([0.01, -0.02]))
-    for a in (jnp.array([10.0]), jnp.array([-10.0])):
+    av = setup.env.action_values
+    f = e.freeze(model, av)
+    o0 = jnp.array([0.01, -0.02])
+    q = e.init(f, o0)
+    np.testing.assert_allclose(q, psr.init(model, o0), rtol=1e-5, atol=1e-5 * float(jnp.max(jnp.abs(q))))
+    for i in range(av.shape[0]):
         o = jnp.array([0.03, 0.05])
-        want = jax.jit(e.update)(model, q, a, o)
-        got = jax.jit(lambda m, q, a, o: e.update_embedded(m, q, e.embed_action(m, a), o))(model, q, a, o)
+        want = jax.jit(e.update)(f, q, jnp.asarray(av[i]), o)
+        got = jax.jit(e.update_index)(f, q, jnp.int32(i), o)
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+        # the frozen filter's update is the model's, up to rounding
+        ref = psr.update(model, q, jnp.asarray(av[i]), o)
+        assert float(jnp.max(jnp.abs(got - ref)) / jnp.max(jnp.abs(ref))) < 1e-5
 
 
 def _chunks(setup, cfg, k_agent, enc, n, embed, skip):
@@ -57,7 +65,7 @@ def _chunks(setup, cfg, k_agent, enc, n, embed, skip):
     return state, np.concatenate(dones, axis=1)
 
 
-# opt-in for test time; the default suite's peer: test_psr_encoder_embedded_update_is_its_update.
+# opt-in for test time; the default suite's peer: test_psr_encoder_update_by_index_is_its_update.
 @pytest.mark.slow
 def test_step_shortcuts_give_the_plain_steps_values(prepared):
     cfg, setup, k_agent, enc = prepared

@@ -78,23 +78,27 @@ def test_rpsr_dqn_standardises_its_q_obs_input_on_its_exploration_states():
     env = setup.env.without_time_limit()
     data = random_episodes(env, jax.random.split(kp[0], 3)[0], 60, 40)
     assert int(report["explore_env_steps"]) == int(jnp.sum(data.lengths - 1))
-    want = input_norm.feature_stats(psr_encoder("q_obs"), model, data)
+    av = setup.env.action_values
+    want = input_norm.feature_stats(psr_encoder("q_obs"), model, data, av)
     np.testing.assert_allclose(norm.mean, want.mean, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(norm.std, want.std, rtol=1e-5)
     valid = np.arange(40)[None, :] < np.asarray(data.lengths)[:, None]
     np.testing.assert_allclose(norm.mean[p:], np.asarray(data.obs)[valid].mean(axis=0), rtol=1e-4, atol=1e-6)
-    # q_obs: the state and the raw observation; the embedded update is the plain one.
+    # q_obs: the state and the raw observation; the update by action index is the plain one.
     qo_enc, q_enc = psr_encoder("q_obs"), psr_encoder("q")
-    o0, o1, a = data.obs[0, 0], data.obs[0, 1], data.act[0, 1]
-    s = qo_enc.update(model, qo_enc.init(model, o0), a, o1)
-    q = q_enc.update(model, q_enc.init(model, o0), a, o1)
-    np.testing.assert_array_equal(qo_enc.features(model, s), jnp.concatenate([q, o1]))
-    s_e = qo_enc.update_embedded(model, qo_enc.init(model, o0), qo_enc.embed_action(model, a), o1)
-    np.testing.assert_allclose(qo_enc.features(model, s_e), qo_enc.features(model, s), rtol=1e-6, atol=1e-7)
+    f = qo_enc.freeze(model, av)
+    o0, o1, i = data.obs[0, 0], data.obs[0, 1], data.act_index[0, 1]
+    a = data.act[0, 1]
+    np.testing.assert_array_equal(a, av[i])
+    s = qo_enc.update(f, qo_enc.init(f, o0), a, o1)
+    q = q_enc.update(f, q_enc.init(f, o0), a, o1)
+    np.testing.assert_array_equal(qo_enc.features(f, s), jnp.concatenate([q, o1]))
+    s_i = qo_enc.update_index(f, qo_enc.init(f, o0), i, o1)
+    np.testing.assert_allclose(qo_enc.features(f, s_i), qo_enc.features(f, s), rtol=1e-6, atol=1e-7)
     # The agent's Q input is the standardised q_obs feature.
     std_enc = setup.spec.encoder
     np.testing.assert_allclose(
-        std_enc.features(params, s), (jnp.concatenate([q, o1]) - norm.mean) / norm.std, rtol=1e-6
+        std_enc.features(std_enc.freeze(params, av), s), (jnp.concatenate([q, o1]) - norm.mean) / norm.std, rtol=1e-6
     )
     with pytest.raises(ValueError, match="psr_input must be one of"):
         psr_encoder("obs")

@@ -1,0 +1,90 @@
+"""psr.compile_filter: the frozen filter over a discrete action set, multiplied out, against the model's update.
+
+On each task's default model (its default PSRConfig, fitted on a cut-down random-policy
+exploration, no refinement: CartPole in the default suite, the MuJoCo tasks opt-in), every
+step of a held-out episode fed the same state: the compiled update within 1e-5 relative
+(to the state's largest entry) of `psr.update` and of the float64 NumPy reference; the
+whole stream's states against `psr.filter_episodes`; and the refusals of bad input.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rpsr_jax import psr
+from rpsr_jax.envs.rollout import random_episodes
+from rpsr_jax.psr import filter as psr_filter
+from rpsr_jax.psr import reference as ref
+from rpsr_jax.train import loop
+from rpsr_jax.train.config import from_dict, resolve
+
+SMALL = {"explore_episodes": 40, "explore_max_len": 60, "refine": False}
+
+
+def _model_and_episodes(task: str):
+    cfg = resolve(from_dict({"env": {"name": task}, "seeds": 1, "algo": {"psr": SMALL}}))
+    setup = loop.build(cfg)
+    k_prep, _ = loop.seed_keys(cfg.seed, 1)
+    model, _ = jax.jit(setup.spec.prepare)(k_prep[0])
+    held = random_episodes(setup.env.without_time_limit(), jax.random.key(7), 4, 60)
+    return model, setup.env.action_values, held
+
+
+def _rel(a, b):
+    return float(np.max(np.abs(np.asarray(a, np.float64) - b)) / np.max(np.abs(b)))
+
+
+def _check(model, action_values, held):
+    f = psr.compile_filter(model, action_values)
+    assert f.num_actions == action_values.shape[0]
+    out = psr.filter_episodes(model, held.obs, held.act, held.lengths)
+    P = ref._np(model.filter)
+    upd = jax.jit(lambda q, i, o: f.update(q, i, o))
+    worst_model, worst_ref = _rel(f.init(held.obs[0, 0]), np.asarray(out.states[0, 0])), 0.0
+    for n in range(held.obs.shape[0]):
+        for t in range(1, int(held.lengths[n])):
+            q = out.states[n, t - 1]
+            i, o = held.act_index[n, t], held.obs[n, t]
+            got = upd(q, i, o)
+            worst_model = max(worst_model, _rel(got, np.asarray(psr.update(model, q, held.act[n, t], o), np.float64)))
+            po = np.asarray(psr_filter.obs_features(model, o))
+            pa = np.asarray(psr_filter.act_features(model, held.act[n, t]))
+            worst_ref = max(worst_ref, _rel(got, ref.filter_update_ref(P, np.asarray(q), po, pa)))
+        # the whole stream from the compiled filter's own states
+        t_n = int(held.lengths[n])
+        states = f.scan(f.init(held.obs[n, 0]), held.act_index[n, 1:t_n], held.obs[n, 1:t_n])
+        assert _rel(states, np.asarray(out.states[n, 1:t_n], np.float64)) < 1e-4
+    print(f"compiled filter, worst one-step error: against psr.update {worst_model:.1e}, float64 {worst_ref:.1e}")
+    assert worst_model < 1e-5
+    assert worst_ref < 1e-5
+
+
+def test_compiled_filter_is_the_models_update_cartpole():
+    _check(*_model_and_episodes("cartpole"))
+
+
+@pytest.mark.slow  # MuJoCo exploration compiles for minutes; the default suite's peer: the CartPole test above
+@pytest.mark.parametrize("task", ["swimmer", "reacher"])
+def test_compiled_filter_is_the_models_update_mujoco(task):
+    _check(*_model_and_episodes(task))
+
+
+def test_compiled_filter_under_jit_and_vmap_over_models():
+    model, av, held = _model_and_episodes("cartpole")
+    models = jax.tree.map(lambda x: jnp.stack([x, x]), model)
+    fs = jax.vmap(lambda m: psr_filter.compile_filter(m, av))(models)
+    q = jax.jit(jax.vmap(lambda f, o: f.init(o)))(fs, jnp.stack([held.obs[0, 0], held.obs[1, 0]]))
+    np.testing.assert_array_equal(q[0], psr.compile_filter(model, av).init(held.obs[0, 0]))
+
+
+def test_compile_filter_refuses_bad_input():
+    model, av, _ = _model_and_episodes("cartpole")
+    with pytest.raises(ValueError, match=r"compile_filter: actions must be \[A, d_a=1\]"):
+        psr.compile_filter(model, av[:, 0])
+    with pytest.raises(ValueError, match=r"compile_filter: actions must be \[A, d_a=1\].*got shape \(0, 1\)"):
+        psr.compile_filter(model, av[:0])
+    with pytest.raises(TypeError, match="compile_filter: model must be an RPSRModel"):
+        psr.compile_filter(model.filter, av)
+    with pytest.raises(TypeError, match="compile_filter: actions must be real numbers"):
+        psr.compile_filter(model, jnp.asarray(av, jnp.complex64))
