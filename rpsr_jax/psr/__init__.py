@@ -23,6 +23,7 @@ Functions (the model first):
   save             write a model (and its config) to a versioned .npz.
   load             read a model written by save.
   load_config      the PSRConfig saved with a model, or None.
+  collect          padded episodes (obs, act, lengths) from a gymnasium Env or VectorEnv, ready for fit.
 
 Types:
 
@@ -35,6 +36,11 @@ Types:
   FeatureMap       one fitted random-Fourier-feature + PCA map (a field of RPSRModel).
   FilterParams     the filter update's parameters (RPSRModel.filter).
 
+Submodule:
+
+  gymnasium        PSRObservation and PSRVectorObservation: gymnasium wrappers observing the filter state
+                   (psr.gymnasium.PSRObservation(env, model); docs/psr.md#with-gymnasium).
+
 Conventions: index t of an episode holds (a_t, o_t), a_t the control vector
 whose outcome is o_t, a_0 = 0; ``out.states[:, t]`` has conditioned on
 (a_0, o_0), ..., (a_t, o_t) (docs/psr.md#conventions). Everything else (the
@@ -42,6 +48,7 @@ scan variants, the windows, the NumPy reference) lives in the modules and is
 internal.
 """
 
+from rpsr_jax.psr import gymnasium as gymnasium  # the submodule psr.gymnasium, not in __all__
 from rpsr_jax.psr.api import (
     FilterOutput,
     embed_action,
@@ -58,6 +65,7 @@ from rpsr_jax.psr.api import (
 from rpsr_jax.psr.bptt import RefineConfig, RefineHistory, Trainable
 from rpsr_jax.psr.features import FeatureMap
 from rpsr_jax.psr.filter import FilterParams
+from rpsr_jax.psr.gym_collect import collect
 from rpsr_jax.psr.regression import PSRConfig, RPSRModel
 from rpsr_jax.psr.storage import load, load_config, save
 
@@ -75,6 +83,7 @@ __all__ = [
     "save",
     "load",
     "load_config",
+    "collect",
     "PSRConfig",
     "RefineConfig",
     "RPSRModel",
