@@ -175,7 +175,7 @@ class PSRVectorObservation(VectorWrapper):
         start, _, step_or_start = _filter_fns(model, self.include_obs)
         self._start, self._step = jax.jit(jax.vmap(start)), jax.jit(jax.vmap(step_or_start))
         self._restart = np.zeros(n, bool)  # sub-envs that this step autoresets
-        self.q = None
+        self.q, self._obs = None, None  # the filter states and the last observations returned
 
     def reset(self, *, seed=None, options: dict[str, Any] | None = None):
         mask = None if options is None else options.get("reset_mask")
@@ -187,9 +187,12 @@ class PSRVectorObservation(VectorWrapper):
         else:  # only the masked sub-envs restart; the others keep their states
             mask = np.asarray(mask, bool)
             a = np.zeros((self.num_envs, self._enc_a.size), np.float32)
-            self.q, obs = self._step(self.q, a, o, mask)
+            q, obs = self._step(self.q, a, o, mask)
+            self.q = jnp.where(mask[:, None], q, self.q)
+            obs = np.where(mask[:, None], np.asarray(obs), self._obs)
             self._restart = self._restart & ~mask
-        return np.asarray(obs), info
+        self._obs = np.asarray(obs)
+        return self._obs, info
 
     def step(self, actions):
         if self.q is None:
@@ -199,4 +202,5 @@ class PSRVectorObservation(VectorWrapper):
         self.q, obs = self._step(self.q, a, self._enc_o.encode(o), self._restart)
         if self._mode == AutoresetMode.NEXT_STEP:
             self._restart = np.logical_or(terminated, truncated)
-        return np.asarray(obs), reward, terminated, truncated, info
+        self._obs = np.asarray(obs)
+        return self._obs, reward, terminated, truncated, info
