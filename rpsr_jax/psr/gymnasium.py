@@ -39,9 +39,12 @@ from rpsr_jax.psr.regression import RPSRModel
 __all__ = ["PSRObservation", "PSRVectorObservation"]
 
 
-def _filter_fns(model: RPSRModel, include_obs: bool) -> tuple[Callable, Callable, Callable]:
-    """The filter of one stream, to jit: ``start(o)``, ``step(q, a, o)`` and ``step_or_start(q, a, o, restart)``.
+def _filter_fns(model: RPSRModel, include_obs: bool, embedded: bool) -> tuple[Callable, Callable, Callable]:
+    """The filter of one stream, to jit: ``start(o)``, ``step(q, x, o)`` and ``step_or_start(q, x, o, restart)``.
 
+    ``x`` is the action's control vector a, or with ``embedded`` its
+    ``embed_action(model, a)`` (tabulated by `_action_input` for a Discrete
+    action space: the same values, without the action's features a step).
     Each returns ``(q, obs)``, ``obs`` the wrapper's observation (``q`` or
     ``[q, o]``): ``start`` is ``init(model, o)``, ``step`` is
     ``update(model, q, a, o)`` and ``step_or_start`` is ``start`` where the
@@ -50,6 +53,9 @@ def _filter_fns(model: RPSRModel, include_obs: bool) -> tuple[Callable, Callable
     is one update of selected inputs rather than both computed and one kept.
     The model is closed over, so a call passes only the stream's arrays.
     """
+    update = api.update_embedded if embedded else api.update
+    d_a = model.act_map.V.shape[-2]
+    zero = api.embed_action(model, jnp.zeros(d_a)) if embedded else jnp.zeros(d_a)
 
     def out(q, o):
         return q, (jnp.concatenate([q, o]) if include_obs else q)
@@ -57,14 +63,35 @@ def _filter_fns(model: RPSRModel, include_obs: bool) -> tuple[Callable, Callable
     def start(o):
         return out(api.init(model, o), o)
 
-    def step(q, a, o):
-        return out(api.update(model, q, a, o), o)
+    def step(q, x, o):
+        return out(update(model, q, x, o), o)
 
-    def step_or_start(q, a, o, restart):
-        q = jnp.where(restart, model.q0, q)
-        return out(api.update(model, q, jnp.where(restart, jnp.zeros_like(a), a), o), o)
+    def step_or_start(q, x, o, restart):
+        return out(update(model, jnp.where(restart, model.q0, q), jnp.where(restart, zero, x), o), o)
 
     return start, step, step_or_start
+
+
+def _action_input(fn: str, model: RPSRModel, act_space, action_table) -> tuple[Callable, int, bool]:
+    """``(encode, size, embedded)``: ``encode(actions [B, ...]) -> [B, size]`` float32, the filter's action input.
+
+    A Discrete space's actions enter as their rows of the table
+    ``embed_action(model, control vector)``, computed once here; other spaces'
+    as their control vectors (`space_encoder`).
+    """
+    enc = space_encoder(fn, "action_space", act_space, action_table)
+    if not isinstance(act_space, spaces.Discrete):
+        return enc.encode, enc.size, False
+    start, n = int(act_space.start), int(act_space.n)
+    table = np.asarray(jax.jit(jax.vmap(lambda a: api.embed_action(model, a)))(enc.encode(np.arange(start, start + n))))
+
+    def encode(x):
+        idx = np.asarray(x).reshape(-1) - start
+        if idx.dtype.kind not in "iu" or np.any((idx < 0) | (idx >= n)):
+            raise ValueError(f"{fn}: action {np.asarray(x).tolist()} is not in {act_space}")
+        return table[idx]
+
+    return encode, table.shape[1], True
 
 
 def _check_model(fn: str, model, d_o: int, d_a: int) -> int:
@@ -119,11 +146,11 @@ class PSRObservation(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         gymnasium.Wrapper.__init__(self, env)
         obs_space, act_space, _ = single_spaces(fn, env)
         self._enc_o = space_encoder(fn, "observation_space", obs_space)
-        self._enc_a = space_encoder(fn, "action_space", act_space, action_table)
-        p = _check_model(fn, model, self._enc_o.size, self._enc_a.size)
+        p = _check_model(fn, model, self._enc_o.size, space_encoder(fn, "action_space", act_space, action_table).size)
+        self._enc_a, _, embedded = _action_input(fn, model, act_space, action_table)
         self.model, self.include_obs = model, bool(include_obs)
         self.observation_space = _observation_space(p, self.include_obs, obs_space)
-        start, step, _ = _filter_fns(model, self.include_obs)
+        start, step, _ = _filter_fns(model, self.include_obs, embedded)
         self._start, self._step = jax.jit(start), jax.jit(step)
         self.q = None
 
@@ -139,7 +166,7 @@ class PSRObservation(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         if self.q is None:
             raise RuntimeError("PSRObservation: call reset before step")
         o, reward, terminated, truncated, info = self.env.step(action)
-        a = self._enc_a.encode(np.asarray(action)[None])[0]
+        a = self._enc_a(np.asarray(action)[None])[0]
         self.q, obs = self._step(self.q, a, self._o(o))
         return np.asarray(obs), reward, terminated, truncated, info
 
@@ -167,12 +194,12 @@ class PSRVectorObservation(VectorWrapper):
         self._mode = autoreset_mode(fn, env, (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED))
         obs_space, act_space, n = single_spaces(fn, env)
         self._enc_o = space_encoder(fn, "observation_space", obs_space)
-        self._enc_a = space_encoder(fn, "action_space", act_space, action_table)
-        p = _check_model(fn, model, self._enc_o.size, self._enc_a.size)
+        p = _check_model(fn, model, self._enc_o.size, space_encoder(fn, "action_space", act_space, action_table).size)
+        self._enc_a, self._a_size, embedded = _action_input(fn, model, act_space, action_table)
         self.model, self.include_obs = model, bool(include_obs)
         self.single_observation_space = _observation_space(p, self.include_obs, obs_space)
         self.observation_space = batch_space(self.single_observation_space, n)
-        start, _, step_or_start = _filter_fns(model, self.include_obs)
+        start, _, step_or_start = _filter_fns(model, self.include_obs, embedded)
         self._start, self._step = jax.jit(jax.vmap(start)), jax.jit(jax.vmap(step_or_start))
         self._restart = np.zeros(n, bool)  # sub-envs that this step autoresets
         self.q, self._obs = None, None  # the filter states and the last observations returned
@@ -186,7 +213,7 @@ class PSRVectorObservation(VectorWrapper):
             self._restart = np.zeros(self.num_envs, bool)
         else:  # only the masked sub-envs restart; the others keep their states
             mask = np.asarray(mask, bool)
-            a = np.zeros((self.num_envs, self._enc_a.size), np.float32)
+            a = np.zeros((self.num_envs, self._a_size), np.float32)
             q, obs = self._step(self.q, a, o, mask)
             self.q = jnp.where(mask[:, None], q, self.q)
             obs = np.where(mask[:, None], np.asarray(obs), self._obs)
@@ -198,7 +225,7 @@ class PSRVectorObservation(VectorWrapper):
         if self.q is None:
             raise RuntimeError("PSRVectorObservation: call reset before step")
         o, reward, terminated, truncated, info = self.env.step(actions)
-        a = self._enc_a.encode(actions)
+        a = self._enc_a(actions)
         self.q, obs = self._step(self.q, a, self._enc_o.encode(o), self._restart)
         if self._mode == AutoresetMode.NEXT_STEP:
             self._restart = np.logical_or(terminated, truncated)
