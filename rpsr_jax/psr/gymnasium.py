@@ -111,9 +111,9 @@ def _observation_space(p: int, include_obs: bool, obs_space) -> spaces.Box:
     if include_obs:
         if isinstance(obs_space, spaces.Box):
             o_low, o_high = obs_space.low.reshape(-1), obs_space.high.reshape(-1)
-        else:  # one-hot or bits
-            size = space_encoder("", "", obs_space).size
-            o_low, o_high = np.zeros(size), np.ones(size) * np.inf
+        else:  # one-hot or bits, in [0, 1]
+            size = space_encoder("PSRObservation", "observation_space", obs_space).size
+            o_low, o_high = np.zeros(size), np.ones(size)
         low = np.concatenate([low, o_low]).astype(np.float32)
         high = np.concatenate([high, o_high]).astype(np.float32)
     return spaces.Box(low, high, dtype=np.float32)
