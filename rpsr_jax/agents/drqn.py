@@ -65,6 +65,52 @@ class DRQNNetwork(nn.Module):
         return carry, nn.Dense(self.n_actions, kernel_init=init)(y)
 
 
+_GATES = ("i", "f", "g", "o")
+
+
+def fuse_params(variables) -> dict:
+    """``DRQNNetwork``'s variables with the LSTM's four gate kernels and biases joined, for `fused_apply`.
+
+    Args:
+        variables: ``DRQNNetwork.init``'s output.
+    Returns:
+        ``{"lstm": {"kernel_i": [d, 4H], "kernel_h": [H, 4H], "bias": [4H]}, "dense": [{"kernel", "bias"}, ...]}``,
+        the gates in the cell's order (i, f, g, o), the Dense layers in call order.
+    """
+    p = variables["params"]
+    lstm = p["lstm"]
+    join = lambda name, leaf: jnp.concatenate([lstm[name + g][leaf] for g in _GATES], axis=-1)  # noqa: E731
+    dense = [p[f"Dense_{i}"] for i in range(len(p) - 1)]
+    return {
+        "lstm": {"kernel_i": join("i", "kernel"), "kernel_h": join("h", "kernel"), "bias": join("h", "bias")},
+        "dense": dense,
+    }
+
+
+def fused_apply(params: dict, carry: Carry, x: jnp.ndarray) -> tuple[Carry, jnp.ndarray]:
+    """``DRQNNetwork.apply`` on `fuse_params`' parameters: the same operations, so the same values.
+
+    flax's ``OptimizedLSTMCell`` joins its per-gate parameters inside every call;
+    joined once, the gradient is one ``[H, 4H]`` array rather than four, which
+    saves the training step's unrolled LSTM its per-gate slices and sums.
+    """
+    c, h = carry
+    lstm = params["lstm"]
+    dense_h = jnp.dot(h, lstm["kernel_h"])
+    dense_h += jnp.reshape(lstm["bias"], (1,) * (dense_h.ndim - 1) + (-1,))
+    dense_i = jnp.dot(x, lstm["kernel_i"])
+    zh, zi = jnp.split(dense_h, 4, axis=-1), jnp.split(dense_i, 4, axis=-1)
+    i, f, o = (nn.sigmoid(zh[k] + zi[k]) for k in (0, 1, 3))
+    g = nn.tanh(zh[2] + zi[2])
+    new_c = f * c + i * g
+    y = new_h = o * nn.tanh(new_c)
+    for k, layer in enumerate(params["dense"]):
+        y = jnp.dot(y, layer["kernel"]) + layer["bias"]
+        if k < len(params["dense"]) - 1:
+            y = nn.relu(y)
+    return (new_c, new_h), y
+
+
 def zero_carry(size: int, dtype=jnp.float32) -> Carry:
     return (jnp.zeros((size,), dtype), jnp.zeros((size,), dtype))
 
@@ -178,7 +224,7 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
     optimiser = optax.adam(hp.lr, b1=0.9, b2=0.999)
     total_len = dh.burn_in + dh.seq_len
     rb = srb.make_sequence_replay(hp.buffer_capacity, hp.batch_size, total_len)
-    batched = jax.vmap(net.apply, in_axes=(None, 0, 0))
+    batched = jax.vmap(fused_apply, in_axes=(None, 0, 0))
 
     def inputs(enc_params, obs, ctrl):
         x = jnp.concatenate([obs, ctrl.astype(obs.dtype)], axis=-1) if dh.prev_action else obs
@@ -188,7 +234,7 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
     def loss_fn(params, target_params, batch: SeqStep):
         per = jax.vmap(
             lambda s: sequence_loss(
-                net.apply, params, target_params, s, gamma=hp.gamma, burn_in=dh.burn_in, hidden=size, loss=hp.loss
+                fused_apply, params, target_params, s, gamma=hp.gamma, burn_in=dh.burn_in, hidden=size, loss=hp.loss
             )
         )(batch)
         return jnp.mean(per)
@@ -208,7 +254,7 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
         obs = env_state.obs
         prev_ctrl = jnp.zeros((num_envs, act_dim), obs.dtype)
         x = inputs(enc_params, obs, prev_ctrl)
-        params = net.init(k_net, zero_carry(size, obs.dtype), x[0])
+        params = fuse_params(net.init(k_net, zero_carry(size, obs.dtype), x[0]))
         dqn_state = DQNState(params, params, optimiser.init(params), jnp.zeros((), jnp.int32))
         fz = jnp.zeros((num_envs,), obs.dtype)
         example = SeqStep(x, jnp.zeros((num_envs,), jnp.int32), fz, x, fz, fz)
@@ -288,7 +334,7 @@ def make_agent(venv, hp: AgentHyper, dh: DRQNHyper = DRQNHyper()) -> Agent:
 
     def q_values(params, xs):
         starts = jnp.zeros((xs.shape[0],), xs.dtype).at[0].set(1.0)
-        return unroll(net.apply, params, zero_carry(size, xs.dtype), xs, starts)[2]
+        return unroll(fused_apply, params, zero_carry(size, xs.dtype), xs, starts)[2]
 
     return Agent(init=init, step=step, q_values=q_values)
 
