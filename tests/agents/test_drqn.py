@@ -205,3 +205,33 @@ def test_drqn_learns_partially_observed_cartpole(tmp_path):
     assert 15 < rand < 35, rand
     print(f"DRQN last-25 mean {last:.1f} vs random {rand:.1f}")
     assert last >= 3.0 * rand, (last, rand)
+
+
+def test_fused_apply_gives_the_flax_network_values_bit_for_bit():
+    # hidden (16, 8): the LSTM and a ReLU layer before the head, batched as the agent batches it.
+    net, variables = _net_and_params(d=5, n_actions=3)
+    leaves, tree = jax.tree.flatten(variables)  # non-zero biases too: every sum's order shows
+    noise = jax.random.split(jax.random.PRNGKey(8), len(leaves))
+    variables = tree.unflatten([v + 0.1 * jax.random.normal(n, v.shape) for v, n in zip(leaves, noise)])
+    params = drqn.fuse_params(variables)
+    chex.assert_shape([params["lstm"]["kernel_i"], params["lstm"]["kernel_h"]], [(5, 64), (16, 64)])
+    k = jax.random.split(jax.random.PRNGKey(7), 3)
+    carry = (jax.random.normal(k[0], (32, 16)), jax.random.normal(k[1], (32, 16)))
+    x = jax.random.normal(k[2], (32, 5))
+    want = jax.jit(jax.vmap(net.apply, in_axes=(None, 0, 0)))(variables, carry, x)
+    got = jax.jit(jax.vmap(drqn.fused_apply, in_axes=(None, 0, 0)))(params, carry, x)
+    for w, g in zip(jax.tree.leaves(want), jax.tree.leaves(got)):
+        np.testing.assert_array_equal(g, w)
+
+
+def test_training_step_carries_no_per_gate_lstm_arrays():
+    # The joined gate parameters: the compiled step (its unrolled update included) holds the LSTM's
+    # recurrent kernel and its gradient as [H, 4H] arrays only, never four [H, H] ones.
+    size = 12  # unlike batch * seq_len (16) and the other layer widths
+    hp = HP._replace(hidden=(size, 8))
+    env = envs.make("cartpole", obs_mask="paper", max_steps=200)
+    agent = drqn.make_agent(envs.VectorEnv(env, 2), hp, drqn.DRQNHyper(seq_len=4))
+    state = jax.jit(agent.init)(jax.random.PRNGKey(0), ())
+    hlo = jax.jit(agent.step).lower(state).compile().as_text()
+    assert f"f32[{size},{4 * size}]" in hlo
+    assert f"f32[{size},{size}]" not in hlo
