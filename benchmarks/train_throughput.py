@@ -23,7 +23,7 @@ import time
 import jax
 import numpy as np
 
-from benchmarks._results import RESULTS_MD, write_section
+from benchmarks._results import RESULTS_MD, code_version, write_section
 from rpsr_jax.train import distributed, loop
 from rpsr_jax.train.config import from_dict, resolve
 
@@ -108,7 +108,7 @@ def record(json_paths, md_path: str = RESULTS_MD, note: str = "", section: str =
         json_paths = [json_paths]
     res = [json.load(open(p)) for p in json_paths]
     meta = res[0]["meta"]
-    rows = [r for x in res for r in x["rows"]]
+    rows = [{**r, "code": x["meta"].get("commit", "-")} for x in res for r in x["rows"]]
     json_path = ", ".join(f"`{p}`" for p in json_paths)
     incomplete = [p for p, x in zip(json_paths, res) if not x.get("complete", True)]
     lines = [
@@ -128,9 +128,9 @@ def record(json_paths, md_path: str = RESULTS_MD, note: str = "", section: str =
         lines += ["", note]
     lines += [
         "",
-        "| task | seeds | devices | envs/seed | updates/vector step | prepare s | first chunk (compile) s | env steps/s "
-        "| per seed | paper budget's training steps at this rate (projection) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| task | algo | code | seeds | devices | envs/seed | updates/vector step | prepare s | first chunk (compile) s "
+        "| env steps/s | per seed | paper budget's training steps at this rate (projection) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         steps = paper_budget_steps(r["task"])
@@ -140,7 +140,7 @@ def record(json_paths, md_path: str = RESULTS_MD, note: str = "", section: str =
             else "- (episodes end early)"
         )
         lines.append(
-            f"| {r['task']} | {r['seeds']} | {r.get('devices', 1)} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
+            f"| {r['task']} | {r.get('algo', '-')} | {r['code']} | {r['seeds']} | {r.get('devices', 1)} | {r.get('num_envs', 1)} | {r.get('replay_ratio', 1)} | "
             f"{r['prepare_s']:.1f} | {r['first_chunk_s']:.1f} | "
             f"{r['steps_per_s']:.0f} | {r['steps_per_s_per_seed']:.0f} | {proj} |"
         )
@@ -195,6 +195,7 @@ def main(argv=None):
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),
         "jax": jax.__version__,
+        "commit": code_version(),
         "overrides": overrides,
     }
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
