@@ -37,7 +37,7 @@ def test_table_row_with_compile_seconds():
 
 
 def test_checkout_must_be_a_project_checkout(tmp_path, capsys):
-    with pytest.raises(SystemExit) as e:
+    with pytest.raises(SystemExit, match="^2$") as e:
         memory.main(["--cases", "default", "--parts", "run", "--checkout", str(tmp_path), "--out", str(tmp_path / "o")])
     assert e.value.code == 2
     assert "no experiments/run.py there" in capsys.readouterr().err
@@ -46,7 +46,7 @@ def test_checkout_must_be_a_project_checkout(tmp_path, capsys):
 def test_checkout_measures_the_run_part_only(tmp_path, capsys):
     (tmp_path / "experiments").mkdir()
     (tmp_path / "experiments" / "run.py").write_text("")
-    with pytest.raises(SystemExit) as e:
+    with pytest.raises(SystemExit, match="^2$") as e:
         memory.main(["--cases", "default", "--checkout", str(tmp_path), "--out", str(tmp_path / "o")])
     assert e.value.code == 2
     assert "add --parts run" in capsys.readouterr().err

@@ -86,7 +86,7 @@ def test_make_errors(kwargs, match):
 
 
 def test_make_unknown_task_kwarg():
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'gravity'"):
         envs.make("reacher", gravity=3.0)
 
 

@@ -138,7 +138,7 @@ def test_welch_matches_closed_form():
     assert compare.welch(a, b, "less")["p"] == pytest.approx(1 - stats.t.sf(t, df))
     z = compare.welch([200, 200], [200, 200], "greater")
     assert z["p"] == 1.0 and z["diff"] == 0 and z["note"]
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="Welch's test needs n >= 2 per group, got 1 and 2"):
         compare.welch([1.0], [1.0, 2.0])
 
 

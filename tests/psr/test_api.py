@@ -38,9 +38,11 @@ def test_package_exports_only_the_documented_api():
     modules = {m.name for m in pkgutil.iter_modules(psr.__path__)}
     assert not modules & set(psr.__all__), modules & set(psr.__all__)
     assert callable(psr.refine) and psr.refine.__module__ == "rpsr_jax.psr.api"
-    with pytest.raises(ModuleNotFoundError):  # no module shadows the function refine
+    with pytest.raises(
+        ModuleNotFoundError, match="No module named 'rpsr_jax.psr.refine'"
+    ):  # no module shadows the function refine
         importlib.import_module("rpsr_jax.psr.refine")
-    with pytest.raises(AttributeError):
+    with pytest.raises(AttributeError, match="has no attribute 'no_such_name'"):
         psr.no_such_name  # noqa: B018
 
 

@@ -177,7 +177,7 @@ def test_refuses_flipped_bytes(tmp_path):
         for i in range(0, len(data), 7):
             data[i] ^= 0xFF
         f.write_bytes(bytes(data))
-    with pytest.raises(CheckpointError):
+    with pytest.raises(CheckpointError, match="checkpoint step 1 .* (corrupt|unreadable)"):
         Checkpointer(tmp_path, "h").restore(make_state())
 
 

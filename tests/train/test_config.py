@@ -3,6 +3,7 @@ task defaults, round trips, hashing."""
 
 import dataclasses
 import json
+import re
 
 import pytest
 
@@ -116,9 +117,8 @@ BAD = [
 
 @pytest.mark.parametrize("override,message", BAD, ids=[repr(b[0]) for b in BAD])
 def test_every_bad_value_names_field_value_and_allowed(override, message):
-    with pytest.raises(ValueError) as info:
+    with pytest.raises(ValueError, match=re.escape(message)):
         from_dict(override)
-    assert message in str(info.value)
 
 
 @pytest.mark.parametrize(
@@ -139,7 +139,7 @@ def test_every_bad_value_names_field_value_and_allowed(override, message):
     ],
 )
 def test_unknown_keys_are_named_with_allowed_keys(override, names):
-    with pytest.raises(ValueError) as info:
+    with pytest.raises(ValueError, match="unknown config key") as info:
         from_dict(override)
     msg = str(info.value)
     assert "unknown config key" in msg and "allowed keys" in msg
@@ -173,9 +173,9 @@ def test_direct_construction_is_range_checked_too():
 
 def test_configs_are_frozen_and_hashable():
     cfg = ExperimentConfig()
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(dataclasses.FrozenInstanceError, match="cannot assign to field 'seeds'"):
         cfg.seeds = 4  # type: ignore[misc]
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(dataclasses.FrozenInstanceError, match="cannot assign to field 'lr'"):
         cfg.algo.dqn.lr = 1.0  # type: ignore[misc]
     assert hash(cfg) == hash(ExperimentConfig()) and dataclasses.replace(cfg, seeds=5).seeds == 5
 

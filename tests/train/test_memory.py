@@ -78,7 +78,7 @@ def test_check_names_the_need_the_supply_and_the_remedies():
     cfg = resolve(from_dict({"seeds": 4}))
     memory.check(_estimate(), 6 * GiB, cfg)  # fits: nothing raised
     memory.check(_estimate(), None, cfg)  # unknown: nothing raised
-    with pytest.raises(memory.InsufficientMemory) as e:
+    with pytest.raises(memory.InsufficientMemory, match="needs about 5.4 GB") as e:
         memory.check(_estimate(), 3 * GiB, cfg)
     msg = str(e.value)
     assert "needs about 5.4 GB" in msg and "3.2 GB is available" in msg
