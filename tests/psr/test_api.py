@@ -1,5 +1,6 @@
 """The public API of rpsr_jax.psr (docs/psr.md): exports, input checks, conventions, read-out refit, save/load."""
 
+import dataclasses
 import importlib
 import json
 
@@ -189,9 +190,8 @@ def test_fit_is_the_2sr_plus_the_readout_refit(small):
     assert not np.allclose(m.W_1s, two.W_1s)
 
 
-def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
-    """The refit W_1s is the ridge solution on the filter's own states (NumPy, float64)."""
-    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+def _readout_ridge_f64(m, obs, act, lengths, reg):
+    """W_1s by NumPy in float64: the ridge solution (lambda = ``reg``) on ``m``'s own filter states."""
     from rpsr_jax.psr.filter import act_features
 
     states, _ = readout.pre_states(m, jnp.asarray(obs), jnp.asarray(act))
@@ -200,8 +200,50 @@ def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
     valid = np.arange(1, obs.shape[1])[None] < lengths[:, None]
     x = (q[..., :, None] * pa[:, 1:, None, :]).reshape(*q.shape[:2], -1)[valid]
     y = obs[:, 1:][valid].astype(np.float64)
-    w = np.linalg.solve(x.T @ x + SMALL.reg * np.eye(x.shape[1]), x.T @ y)
-    np.testing.assert_allclose(m.W_1s, w, rtol=2e-3, atol=2e-3 * np.abs(w).max())
+    return np.linalg.solve(x.T @ x + reg * np.eye(x.shape[1]), x.T @ y)
+
+
+# Measured: float32 against float64, 2.9e-6 of max |W_1s| at reg = 0.01 (the Gram matrix's
+# condition number is ~1e8), 9e-8 at reg = 1.
+READOUT_TOL = 2e-5
+
+
+def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
+    """The refit W_1s is the ridge solution on the filter's own states (NumPy, float64)."""
+    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+    w = _readout_ridge_f64(m, obs, act, lengths, SMALL.reg)
+    np.testing.assert_allclose(m.W_1s, w, rtol=0, atol=READOUT_TOL * np.abs(w).max())
+
+
+def test_readout_refit_solves_with_the_reg_it_is_given(small):
+    """`one_step_readout`'s ``reg`` is the ridge lambda of its solve, whatever its value."""
+    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+    want = {reg: _readout_ridge_f64(m, obs, act, lengths, reg) for reg in (0.0, 0.01, 1.0)}
+    refit = jax.jit(readout.one_step_readout)
+    for reg in (0.01, 1.0):
+        w = want[reg]
+        np.testing.assert_allclose(refit(m, obs, act, lengths, reg), w, rtol=0, atol=READOUT_TOL * np.abs(w).max())
+        # The check can fail: another lambda, or none (the ridge term dropped), is far outside it.
+        for other in set(want) - {reg}:
+            assert np.abs(want[other] - w).max() > 1e3 * READOUT_TOL * np.abs(w).max(), (reg, other)
+
+
+def test_psr_config_reg_reaches_the_fit(small):
+    """PSRConfig.reg is the filter's lambda, the read-out refit's and the 2SR's (no constant in its place)."""
+    obs, act, lengths, m = small["obs"], small["act"], small["lengths"], small["model"]
+    cfg = dataclasses.replace(SMALL, reg=1.0)
+    m1 = psr.fit(jax.random.key(0), obs, act, lengths, cfg)
+    assert float(m1.filter.reg) == 1.0 and float(m.filter.reg) == pytest.approx(SMALL.reg)
+    w = _readout_ridge_f64(m1, obs, act, lengths, 1.0)
+    np.testing.assert_allclose(m1.W_1s, w, rtol=0, atol=READOUT_TOL * np.abs(w).max())
+    # The same key draws the same feature maps; everything the 2SR solves for moves with lambda.
+    np.testing.assert_array_equal(np.asarray(m1.obs_map.V), np.asarray(m.obs_map.V))
+    for name in ("W_s2ex", "W_s2oo", "U_st"):
+        a, b = np.asarray(getattr(m1.filter, name)), np.asarray(getattr(m.filter, name))
+        assert np.abs(a - b).max() > 1e-2 * np.abs(b).max(), name
+    for name in ("W_h", "q0"):
+        a, b = np.asarray(getattr(m1, name)), np.asarray(getattr(m, name))
+        assert np.abs(a - b).max() > 1e-2 * np.abs(b).max(), name
 
 
 def test_pre_states_with_lengths_stop_after_the_longest_episode(small):

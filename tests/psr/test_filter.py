@@ -15,6 +15,7 @@ from jax.experimental import checkify
 
 from rpsr_jax.psr import filter as psr_filter
 from rpsr_jax.psr import reference as ref
+from tests.psr import _independent_reference as ind
 from tests.psr._helpers import SIZES, fitted_filters, random_feats, random_params, spd_solve_autodiff
 
 
@@ -427,3 +428,82 @@ def test_spd_solve_lapack_mapped_batches_call_lapack_matrix_by_matrix():
             np.testing.assert_allclose(got[a, b], want, rtol=1e-5, atol=1e-6 * np.abs(want).max())
     with pytest.raises(ValueError, match="batched"):
         linalg.spd_solve_lapack(g[0, 0], r[0, 0], batched="vmap")
+
+
+# ----------------------------------------------------------------------------
+# The independent reference (tests/psr/_independent_reference.py): written from
+# docs/method.md#filter alone, in operator form; the filter and the shipped reference
+# (rpsr_jax.psr.reference) must both agree with it.
+
+
+def _rel(got, want):
+    """max |got - want| over max |want|, per state, the worst state."""
+    got, want = np.atleast_2d(got), np.atleast_2d(want)
+    return (np.abs(got - want).max(1) / np.abs(want).max(1)).max()
+
+
+# Measured (float32 filter against float64): one step of random models from q0 2.6e-6, of fitted
+# ones along their stream 5.7e-7; the shipped float64 reference 1.5e-14.
+F32_STEP_TOL, F64_TOL = 1e-5, 1e-12
+
+
+def test_independent_reference_vec_is_the_pages_row_major_convention():
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=3), rng.normal(size=4)
+    np.testing.assert_array_equal(ind.vec(np.outer(x, y)), np.kron(x, y))  # vec(x^T y) = x (x) y
+    m = rng.normal(size=(3, 4))
+    np.testing.assert_array_equal(ind.unvec(ind.vec(m), 3, 4), m)
+    assert ind.unvec(np.arange(12.0), 3, 4)[1, 0] == 4.0
+
+
+@pytest.mark.parametrize("reg", [0.01, 1.0])
+def test_filter_and_shipped_reference_agree_with_the_independent_one_on_random_models(reg):
+    upd = jax.jit(psr_filter.filter_update)
+    for seed in range(6):
+        P, q0 = random_params(seed, **SIZES)
+        P = P._replace(reg=reg)
+        po, pa = random_feats(seed, 4, SIZES["k_o"], SIZES["k_a"])
+        # Four steps from q0. Larger states make C_oo^T C_oo dominate lambda I, and the float32 error grows
+        # with its condition number (2.6e-6 at |q0|, 8e-5 at 10 |q0|), whatever the code does.
+        qs = np.repeat(np.asarray(q0)[None], 4, axis=0)
+        for q, o, a in zip(qs, np.asarray(po), np.asarray(pa)):
+            want = ind.update(ind.as_dict(P), q, o, a)
+            assert _rel(upd(P, jnp.asarray(q, jnp.float32), o, a), want) < F32_STEP_TOL, (seed, q)
+            assert _rel(ref.filter_update_ref(P, q, o, a), want) < F64_TOL
+        batched = ref.filter_update_ref_batched(P, qs, np.asarray(po), np.asarray(pa))
+        want = np.stack([ind.update(ind.as_dict(P), q, o, a) for q, o, a in zip(qs, np.asarray(po), np.asarray(pa))])
+        assert _rel(batched, want) < F64_TOL
+
+
+def test_filter_update_solves_with_its_reg():
+    """FilterParams.reg is the lambda of step 4's solve: at 1.0 the filter follows the reference at 1.0, which is
+    far from the reference at 0.01 and at 0 (the ridge term dropped), so neither passes for it."""
+    upd = jax.jit(psr_filter.filter_update)
+    for seed in range(6):
+        P, q0 = random_params(seed, **SIZES)
+        po, pa = random_feats(seed, 1, SIZES["k_o"], SIZES["k_a"])
+        args = (np.asarray(q0), np.asarray(po[0]), np.asarray(pa[0]))
+        want = {reg: ind.update({**ind.as_dict(P), "reg": reg}, *args) for reg in (0.0, 0.01, 1.0)}
+        for reg in (0.01, 1.0):
+            assert _rel(upd(P._replace(reg=reg), q0, po[0], pa[0]), want[reg]) < F32_STEP_TOL, (seed, reg)
+        assert _rel(want[0.0], want[1.0]) > 100 * F32_STEP_TOL and _rel(want[0.01], want[1.0]) > 100 * F32_STEP_TOL
+
+
+def test_filter_and_shipped_reference_agree_with_the_independent_one_on_fitted_models(fitted):
+    """2SR-fitted filters along held-out streams (states at norm ~1): the shipped reference's scan equals the
+    independent scan, and the float32 update, fed its states, each next state; at reg 1.0 too, step by step."""
+    upd = jax.jit(jax.vmap(psr_filter.filter_update, in_axes=(None, 0, 0, 0)))
+    for f in fitted[:2]:
+        P, d = f["params"], ind.as_dict(f["params"])
+        for s in range(2):
+            po, pa = np.asarray(f["obs_feats"][s][:100], np.float64), np.asarray(f["act_feats"][s][:100], np.float64)
+            want = ind.scan(d, f["q0"], po, pa)
+            assert np.linalg.norm(want, axis=1).min() > 0.5, "trivial trajectory: the state collapsed"
+            assert _rel(ref.filter_scan_ref(P, np.asarray(f["q0"], np.float64), po, pa), want) < F64_TOL
+            one = upd(P, jnp.asarray(want[:-1], jnp.float32), jnp.asarray(po, jnp.float32), pa.astype(np.float32))
+            assert _rel(np.asarray(one), want[1:]) < F32_STEP_TOL
+            # reg = 1 from the same states (a whole scan at reg = 1 collapses to 0 on these filters)
+            want1 = np.stack([ind.update({**d, "reg": 1.0}, q, o, a) for q, o, a in zip(want[:-1], po, pa)])
+            one1 = upd(P._replace(reg=jnp.float32(1.0)), jnp.asarray(want[:-1], jnp.float32), po, pa)
+            assert _rel(np.asarray(one1), want1) < F32_STEP_TOL
+            assert _rel(want1, want[1:]) > 100 * F32_STEP_TOL
