@@ -279,6 +279,64 @@ def test_refine_validates_at_the_last_epoch_and_refits_the_readout(small):
     np.testing.assert_allclose(refined.W_1s, w, rtol=1e-4, atol=1e-5)
 
 
+def _schedule(val_init, val_loss, lr, tol, min_lr, max_epochs):
+    """docs/method.md#refinement's schedule replayed on a refinement's validation losses (check_every = 1).
+
+    Returns (the step size of each epoch run, epochs run, best validation loss, and for each epoch e > 0 the
+    epoch whose parameters epoch e starts from: -1 the input's, j those after epoch j).
+    """
+    best, best_at, prev, lrs, starts, at = val_init, -1, val_init, [], [], -1
+    for e in range(max_epochs):
+        lrs.append(lr)
+        if e > 0:
+            starts.append(at)
+        v, at = val_loss[e], e
+        if v > (1 + tol) * best:  # a rise: revert to the best, halve the step or stop
+            at, prev = best_at, best
+            if lr / 2 < min_lr:
+                break
+            lr /= 2
+            continue
+        if v < best:
+            best, best_at = v, e
+        if abs(v - prev) < tol * abs(prev):
+            break
+        prev = v
+    return lrs, len(lrs), best, starts
+
+
+@pytest.mark.parametrize(
+    "lr,min_lr",
+    [
+        (0.1, 0.0125),  # three rises and halvings, an improvement, a rise that would halve below min_lr: stop
+        (0.03, 1e-5),  # a rise, an improvement, four rises, a change < tol from the best after a revert: stop
+    ],
+)
+def test_refine_halves_and_reverts_on_a_rise_and_reports_its_step_sizes(small, lr, min_lr):
+    """One training trajectory (its loss in the history is then the loss of the parameters each epoch starts
+    from) and a check after every epoch, with step sizes large enough to overshoot: every branch of the
+    schedule, replayed from the validation losses by `_schedule`, and the best parameters returned."""
+    obs, act, lengths = (jnp.asarray(small[k][:11]) for k in ("obs", "act", "lengths"))
+    m = small["model"]
+    cfg = psr.RefineConfig(lr=lr, min_lr=min_lr, check_every=1, max_epochs=8)
+    refined, hist = bptt.refine_jit(m, obs, act, lengths, cfg)
+    n = int(hist.num_epochs)
+    tr, va, lrs = (np.asarray(x, np.float64) for x in (hist.train_loss, hist.val_loss, hist.lr))
+    want_lrs, want_n, want_best, starts = _schedule(float(hist.val_init), va, lr, cfg.tol, min_lr, cfg.max_epochs)
+    assert n == want_n < cfg.max_epochs  # stopped by the schedule, not by the epoch limit
+    np.testing.assert_allclose(lrs[:n], want_lrs, rtol=1e-6)
+    assert np.isnan(lrs[n:]).all() and np.isnan(va[n:]).all() and np.isnan(tr[n:]).all()
+    assert any(b < a for a, b in zip(want_lrs, want_lrs[1:])) and min(want_lrs) < lr  # it halved
+    # Each epoch starts where the schedule says: after a rise, from the best parameters (reverted).
+    loss_of = {j: tr[j + 1] for j in range(-1, n - 1)}  # the training loss of the parameters after epoch j
+    assert any(s != e - 1 for e, s in enumerate(starts, start=1)), "no revert happened"
+    for e, s in enumerate(starts, start=1):
+        np.testing.assert_allclose(tr[e], loss_of[s], rtol=1e-6, err_msg=f"epoch {e} starts from epoch {s}'s")
+    np.testing.assert_allclose(float(hist.best_val), want_best, rtol=1e-6)
+    losses, _ = bptt.horizon_losses(refined, obs[-10:], act[-10:], lengths[-10:])
+    np.testing.assert_allclose(np.mean(np.asarray(losses)), want_best, rtol=1e-4)  # the best is returned
+
+
 # ----------------------------------------------------------------------------
 # save / load
 
