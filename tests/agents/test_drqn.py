@@ -73,9 +73,9 @@ def test_cannot_sample_before_a_sequence_is_stored():
         srb.make_sequence_replay(3, 2, 4)
 
 
-def _net_and_params(d=3, hidden=(16, 8), n_actions=2):
+def _net_and_params(d=3, hidden=(16, 8), n_actions=2, seed=1):
     net = drqn.DRQNNetwork(hidden=hidden, n_actions=n_actions)
-    params = net.init(jax.random.PRNGKey(1), drqn.zero_carry(hidden[0]), jnp.zeros((d,)))
+    params = net.init(jax.random.PRNGKey(seed), drqn.zero_carry(hidden[0]), jnp.zeros((d,)))
     return net, params
 
 
@@ -131,15 +131,35 @@ def test_burn_in_warms_the_carry_and_zero_start_does_not():
 
 
 def test_td_target_bootstraps_through_truncation_not_termination():
-    net, params = _net_and_params()
-    seq = _random_seq(jax.random.PRNGKey(4), 5)
-    kw = dict(gamma=0.9, burn_in=0, hidden=16)
-    base = drqn.sequence_loss(net.apply, params, params, seq, **kw)
-    term = drqn.sequence_loss(net.apply, params, params, seq._replace(terminal=jnp.ones((5,))), **kw)
-    # With gamma = 0 the loss equals the terminal one: termination drops the bootstrap.
-    g0 = drqn.sequence_loss(net.apply, params, params, seq, gamma=0.0, burn_in=0, hidden=16)
-    np.testing.assert_allclose(term, g0, rtol=1e-6)
-    assert abs(float(base) - float(term)) > 1e-6
+    """An episode ends at step 2 of the sequence and the next starts at step 3. Truncated (terminal 0), step 2's
+    target bootstraps from Q_target of its stored next input, after the ended episode's carry; terminated
+    (terminal 1), it is the reward alone; the other steps bootstrap either way."""
+    net, online = _net_and_params()
+    _, target = _net_and_params(seed=7)
+    gamma, end = 0.9, 2
+    seq = _random_seq(jax.random.PRNGKey(4), 5, start_at=(end + 1,))
+    # The ended episode's last input, not the next episode's first.
+    seq = seq._replace(x_next=seq.x_next.at[end].set(seq.x[end] + 1.0))
+    kw = dict(gamma=gamma, burn_in=0, hidden=16)
+
+    def by_hand(terminal):
+        zero = drqn.zero_carry(16)
+        _, _, q = drqn.unroll(net.apply, online, zero, seq.x, seq.start)
+        _, carries, _ = drqn.unroll(net.apply, target, zero, seq.x, seq.start)
+        out = []
+        for t in range(5):
+            _, q_next = net.apply(target, jax.tree.map(lambda c: c[t], carries), seq.x_next[t])
+            y = seq.r[t] + gamma * (1.0 - terminal[t]) * jnp.max(q_next)
+            out.append((y - q[t, seq.a[t]]) ** 2)
+        return float(jnp.mean(jnp.stack(out)))
+
+    truncated = seq  # terminal 0 everywhere: the episode ending at `end` hit its time limit
+    terminated = seq._replace(terminal=seq.terminal.at[end].set(1.0))
+    got_trunc = float(drqn.sequence_loss(net.apply, online, target, truncated, **kw))
+    got_term = float(drqn.sequence_loss(net.apply, online, target, terminated, **kw))
+    np.testing.assert_allclose(got_trunc, by_hand(np.asarray(truncated.terminal)), rtol=1e-5)
+    np.testing.assert_allclose(got_term, by_hand(np.asarray(terminated.terminal)), rtol=1e-5)
+    assert abs(got_trunc - got_term) > 1e-3 * abs(got_trunc)
 
 
 def test_acting_carry_is_zero_at_every_episode_start_and_step_shapes():
