@@ -33,7 +33,7 @@ def random_policy_mean_return(num_episodes=1000):
     return float(jnp.mean(jnp.sum(eps.reward, axis=1)))
 
 
-# a learning run, opt-in for test time; tests/experiments/test_cli.py's real default run and tests/agents/test_input_norm.py run RPSR-DQN end to end in the default suite.
+# a learning run, opt-in for test time; the default suite's peer: test_rpsr_dqn_trains_in_chunks_and_improves_on_its_first_chunks.
 @pytest.mark.slow
 def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
     rand = random_policy_mean_return()
@@ -59,6 +59,42 @@ def test_rpsr_dqn_learns_cartpole_3x_random(tmp_path):
     assert any(not np.array_equal(params[k][0], params[k][1]) for k in enc)
     assert errors["explore_episodes"] == [300, 300]
     assert errors["explore_env_steps"][0] != errors["explore_env_steps"][1]
+
+
+# The default suite's RPSR-DQN training run: the loop's own programs (prepare, init, chunk) on one seed of
+# the default config made small (60 exploration episodes, no refinement, epsilon decayed over 1,500
+# updates), 30 chunks of 500 steps. Measured on this seed: the episodes finished in chunks 0-4 (epsilon
+# from 1 to 0.1) return 24 on average, those in chunks 25-29 58. About 10 s with the compilation cache
+# warm, 40-75 s cold on a shared 2-core CPU (most of it compiling the preparation and the chunk).
+SHORT = {
+    "seeds": 1,
+    "algo": {
+        "psr": {"explore_episodes": 60, "explore_max_len": 60, "refine": False},
+        "dqn": {"learning_starts_episodes": 5, "eps_decay_updates": 1500},
+    },
+    "train": {"chunk_steps": 500, "progress": False},
+}
+
+
+def test_rpsr_dqn_trains_in_chunks_and_improves_on_its_first_chunks():
+    cfg = resolve(from_dict(SHORT))
+    assert cfg.algo.name == "rpsr_dqn"  # the default algorithm
+    setup = loop.build(cfg)
+    k_prep, k_agent = loop.seed_keys(cfg.seed, cfg.seeds)
+    enc, _ = loop.make_prepare(setup)(k_prep)
+    state = loop.make_init(setup)(k_agent, enc)
+    chunk = loop.make_chunk(setup, cfg.train.chunk_steps)
+    returns, losses = [], []
+    for _ in range(30):
+        state, m = chunk(state)
+        done = np.asarray(m.done) > 0
+        returns.append(np.asarray(m.episode_return)[done])
+        losses.append(np.asarray(m.loss))
+    assert int(np.asarray(state.nonfinite_step).max()) == -1  # the filter state stayed finite
+    assert all(np.isfinite(x).all() for x in returns + losses)
+    assert int(np.asarray(state.dqn.updates).min()) > 10_000 and np.asarray(losses[-1]).mean() > 0
+    first, last = np.concatenate(returns[:5]).mean(), np.concatenate(returns[-5:]).mean()
+    assert last > 1.5 * first, (first, last)
 
 
 def test_refine_config_skips_padding_only_where_seeds_are_mapped(monkeypatch):

@@ -203,9 +203,8 @@ def _single_rollout(env, key, actions):
     return out
 
 
-# Reacher opt-in (-m slow) for test time (three MJX compiles, ~100 s cold); the default suite
-# auto-resets CartPole here; MJX Reacher episodes end at the time limit and reset inside the
-# training loop in test_cli.py::test_real_mjx_run_checkpoints_and_resumes.
+# Reacher and Swimmer opt-in (-m slow) for test time (three MJX compiles, ~100 s cold); the default
+# suite auto-resets CartPole here, through the VectorEnv every task shares.
 @pytest.mark.parametrize(
     "name",
     ["cartpole", pytest.param("reacher", marks=pytest.mark.slow), pytest.param("swimmer", marks=pytest.mark.slow)],

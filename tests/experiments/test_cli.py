@@ -199,9 +199,12 @@ def test_multirun_under_explicit_run_dir(tmp_path):
 # -- real training, tiny budget ---------------------------------------------
 
 
-# Real training runs in the default suite: the default algorithm (RPSR-DQN) with a
-# tiny budget and no refinement; resume and --multirun with the 1-frame DQN (no
-# filter to fit), which exercise the same CLI and run-directory code.
+# Real training runs through the CLI, each opt-in (-m slow) for test time: the default
+# algorithm (RPSR-DQN) with a tiny budget and no refinement; resume and --multirun with the
+# 1-frame DQN (no filter to fit), which exercise the same CLI and run-directory code. The
+# default suite trains RPSR-DQN in-process
+# (tests/agents/test_rpsr_dqn.py::test_rpsr_dqn_trains_in_chunks_and_improves_on_its_first_chunks)
+# and runs the CLI over the fake loop.
 DQN1 = ["algo=dqn_1frame"]
 
 
@@ -255,8 +258,8 @@ def test_real_multirun_two_values(tmp_path):
 
 
 # Opt-in (-m slow): two Reacher training compiles. The default suite round-trips an MJX state through the Checkpointer
-# (tests/train/test_checkpoint.py::test_mjx_env_state_round_trip) and resumes
-# CartPole runs through the CLI (test_real_resume_same_run_dir) and after SIGKILL.
+# (tests/train/test_checkpoint.py::test_mjx_env_state_round_trip) and kills and resumes a CartPole
+# run (tests/train/test_loop.py::test_sigkill_then_resume_equals_uninterrupted[dqn_kframes]).
 @pytest.mark.slow
 def test_real_mjx_run_checkpoints_and_resumes(tmp_path):
     # An MJX task through the whole CLI: its state (MJX data, zero-size contact

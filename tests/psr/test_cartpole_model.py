@@ -50,9 +50,9 @@ N_REFINE = 150
 
 # Opt-in (-m slow): fitting at 1,000 exploration episodes and the refinement take
 # minutes. The default suite checks the estimator on
-# the linear-Gaussian system (test_fit.py::test_model_models_linear_gaussian), that
-# refinement lowers the held-out horizon loss (test_fit.py) and, on CartPole,
-# RPSR-DQN's learning test, which asserts that refinement lowered the held-out error.
+# the linear-Gaussian system (test_fit.py::test_model_models_linear_gaussian) and that
+# refinement lowers the held-out horizon loss (test_fit.py); on CartPole, RPSR-DQN's
+# learning test (opt-in as well) asserts that refinement lowered the held-out error.
 pytestmark = pytest.mark.slow
 
 

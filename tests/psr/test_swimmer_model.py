@@ -46,8 +46,9 @@ from rpsr_jax.psr.filter import predict_horizon, predict_one_step
 from tests.psr._helpers import filter_states, ridge_r2
 
 # Opt-in (-m slow): fitting the model at the paper's exploration budget takes minutes.
-# The default suite checks the same estimator on CartPole
-# (test_cartpole_model.py) and the fit's properties on small data (test_fit.py).
+# The default suite checks the same estimator on the linear-Gaussian system
+# (test_fit.py::test_model_models_linear_gaussian) and the fit's properties on small data
+# (test_fit.py); test_cartpole_model.py, opt-in as well, checks it on CartPole.
 pytestmark = pytest.mark.slow
 
 MASK = [0, 1, 2]  # the paper's observed angles
