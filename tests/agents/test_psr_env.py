@@ -37,7 +37,8 @@ def test_observations_are_the_filter_states(fitted):
     out = psr.filter_episodes(model, raw.obs, raw.act, raw.lengths)
     mask = np.asarray(out.mask)
     assert mask.sum() > 8 * 5
-    np.testing.assert_allclose(np.asarray(ours.obs)[mask], np.asarray(out.states)[mask], rtol=2e-3, atol=2e-4)
+    # measured: 3.6e-4 of rtol 2e-3, atol 2e-4
+    np.testing.assert_allclose(np.asarray(ours.obs)[mask], np.asarray(out.states)[mask], rtol=1e-5, atol=1e-6)
 
     both = PSREnv(env, model, include_obs=True)
     assert both.observation_size == CFG.p + env.obs_size

@@ -142,13 +142,14 @@ def test_filter_episodes_states_are_init_then_update_and_predictions_predict(sma
     np.testing.assert_array_equal(out.mask, np.arange(t_max)[None] < lengths[:, None])
     i = int(np.argmin(lengths))  # an episode with padding
     q = psr.init(m, jnp.asarray(obs[i, 0]))
-    np.testing.assert_allclose(out.states[i, 0], q, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(out.states[i, 0], q, rtol=2e-6, atol=2e-7)
     for t in range(1, lengths[i]):
         q = psr.update(m, q, jnp.asarray(act[i, t]), jnp.asarray(obs[i, t]))
-        np.testing.assert_allclose(out.states[i, t], q, rtol=1e-3, atol=1e-4)
+        # measured (filter_episodes' scan against init/update, float32): 7.6e-4 of rtol 1e-3, atol 1e-4
+        np.testing.assert_allclose(out.states[i, t], q, rtol=1e-5, atol=1e-6)
         # the prediction of o_t made at t - 1 from the next action
         want = psr.predict(m, out.states[i, t - 1], jnp.asarray(act[i, t : t + 1]))[0]
-        np.testing.assert_allclose(out.predictions[i, t - 1], want, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(out.predictions[i, t - 1], want, rtol=4e-6, atol=4e-7)
     assert np.all(np.asarray(out.states[i, lengths[i] :]) == 0)
     assert np.all(np.asarray(out.predictions[i, lengths[i] - 1 :]) == 0)
     # embed_action + update_embedded is update
@@ -334,7 +335,7 @@ def test_refine_halves_and_reverts_on_a_rise_and_reports_its_step_sizes(small, l
         np.testing.assert_allclose(tr[e], loss_of[s], rtol=1e-6, err_msg=f"epoch {e} starts from epoch {s}'s")
     np.testing.assert_allclose(float(hist.best_val), want_best, rtol=1e-6)
     losses, _ = bptt.horizon_losses(refined, obs[-10:], act[-10:], lengths[-10:])
-    np.testing.assert_allclose(np.mean(np.asarray(losses)), want_best, rtol=1e-4)  # the best is returned
+    np.testing.assert_allclose(np.mean(np.asarray(losses)), want_best, rtol=2e-6)  # the best is returned
 
 
 # ----------------------------------------------------------------------------

@@ -51,7 +51,7 @@ def test_percentile_bandwidth_is_numpys_percentile_of_pairwise_distances(kw):
     xv = x[mask].astype(np.float64)
     d2 = ((xv[:, None, :] - xv[None, :, :]) ** 2).sum(-1)
     ref = np.sqrt(np.percentile(d2[np.triu_indices(len(xv), 1)], kw))
-    np.testing.assert_allclose(s, ref, rtol=1e-4)
+    np.testing.assert_allclose(s, ref, rtol=1e-6)
 
 
 def _feature_map(d, num_rff=300, k=7, seed=0):
@@ -100,7 +100,7 @@ def test_percentile_bandwidth_in_tiles_is_numpys_percentile(block_rows):
     mask = rng.random(700) < 0.3  # the subsample's valid rows fill only the first tiles
     args = (jax.random.PRNGKey(0), jnp.asarray(x), jnp.asarray(mask), 90.0, 1000)
     s = float(jax.jit(F.percentile_bandwidth, static_argnums=(3, 4, 5))(*args, block_rows))
-    np.testing.assert_allclose(s, _numpy_bandwidth(x, mask, 90.0), rtol=1e-4)
+    np.testing.assert_allclose(s, _numpy_bandwidth(x, mask, 90.0), rtol=1e-6)
     assert s == pytest.approx(float(F.percentile_bandwidth(*args, 10_000)), rel=3e-6)
 
 
@@ -150,7 +150,7 @@ def test_randomized_basis_of_rows_made_in_blocks_is_the_whole_matrixs():
     assert blocked.shape == whole.shape == (120, 6)
     np.testing.assert_allclose(np.asarray(blocked.T @ blocked), np.eye(6), atol=1e-5)
     # the same projector onto the top-6 subspace
-    np.testing.assert_allclose(np.asarray(blocked @ blocked.T), np.asarray(whole @ whole.T), atol=2e-4)
+    np.testing.assert_allclose(np.asarray(blocked @ blocked.T), np.asarray(whole @ whole.T), atol=2e-6)
 
 
 def test_fit_feature_map_temporaries_are_set_by_the_block_not_the_data():
@@ -187,7 +187,7 @@ def test_block_scales_of_unit_blocks_are_each_coordinates_inverse_std():
     got = np.asarray(F.block_scales(jnp.asarray(x, jnp.float32), jnp.asarray(mask), [1, 1, 1, 1]))
     sd = x[mask].std(0)
     want = np.where(sd > 0, 1.0 / np.where(sd > 0, sd, 1.0), 1.0)
-    np.testing.assert_allclose(got, want, rtol=1e-4)
+    np.testing.assert_allclose(got, want, rtol=1e-6)
 
 
 def test_feature_map_with_components_scaled_is_the_map_of_standardised_inputs():

@@ -219,7 +219,8 @@ def test_spd_solve_custom_vjp_matches_dense_solve_gradient(n, m, solve_name, unr
     dense = jax.value_and_grad(lambda c, b: loss(jnp.linalg.solve, c, b), argnums=(0, 1))(c, b)
     np.testing.assert_allclose(mine[0], dense[0], rtol=1e-4)
     for got, want in zip(mine[1], dense[1]):
-        np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()))
+        # measured: 9e-4 of rtol 1e-3, atol 1e-4 max|want| (the worst over the cases)
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6 * float(jnp.abs(want).max()))
     # the VJP is used: the jaxpr of the gradient holds no derivative of the factorization loop
     assert "custom_vjp_call" in str(
         jax.make_jaxpr(lambda c: solve(c, b[..., None] if m == 0 else b))(c.T @ c + jnp.eye(n))
@@ -400,7 +401,7 @@ def test_filter_bptt_gradient_same_with_or_without_the_solves_vjp():
             got, want = getattr(grads[name], f), getattr(grads["autodiff"], f)
             assert float(jnp.abs(want).max()) > 0, f
             np.testing.assert_allclose(
-                got, want, rtol=1e-3, atol=1e-4 * float(jnp.abs(want).max()), err_msg=f"{name} {f}"
+                got, want, rtol=4e-5, atol=4e-6 * float(jnp.abs(want).max()), err_msg=f"{name} {f}"
             )
 
 
