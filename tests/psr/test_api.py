@@ -1,5 +1,6 @@
 """The public API of rpsr_jax.psr (docs/psr.md): exports, input checks, conventions, read-out refit, save/load."""
 
+import dataclasses
 import importlib
 import json
 
@@ -38,9 +39,11 @@ def test_package_exports_only_the_documented_api():
     modules = {m.name for m in pkgutil.iter_modules(psr.__path__)}
     assert not modules & set(psr.__all__), modules & set(psr.__all__)
     assert callable(psr.refine) and psr.refine.__module__ == "rpsr_jax.psr.api"
-    with pytest.raises(ModuleNotFoundError):  # no module shadows the function refine
+    with pytest.raises(
+        ModuleNotFoundError, match="No module named 'rpsr_jax.psr.refine'"
+    ):  # no module shadows the function refine
         importlib.import_module("rpsr_jax.psr.refine")
-    with pytest.raises(AttributeError):
+    with pytest.raises(AttributeError, match="has no attribute 'no_such_name'"):
         psr.no_such_name  # noqa: B018
 
 
@@ -139,13 +142,14 @@ def test_filter_episodes_states_are_init_then_update_and_predictions_predict(sma
     np.testing.assert_array_equal(out.mask, np.arange(t_max)[None] < lengths[:, None])
     i = int(np.argmin(lengths))  # an episode with padding
     q = psr.init(m, jnp.asarray(obs[i, 0]))
-    np.testing.assert_allclose(out.states[i, 0], q, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(out.states[i, 0], q, rtol=2e-6, atol=2e-7)
     for t in range(1, lengths[i]):
         q = psr.update(m, q, jnp.asarray(act[i, t]), jnp.asarray(obs[i, t]))
-        np.testing.assert_allclose(out.states[i, t], q, rtol=1e-3, atol=1e-4)
+        # measured (filter_episodes' scan against init/update, float32): 7.6e-4 of rtol 1e-3, atol 1e-4
+        np.testing.assert_allclose(out.states[i, t], q, rtol=1e-5, atol=1e-6)
         # the prediction of o_t made at t - 1 from the next action
         want = psr.predict(m, out.states[i, t - 1], jnp.asarray(act[i, t : t + 1]))[0]
-        np.testing.assert_allclose(out.predictions[i, t - 1], want, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(out.predictions[i, t - 1], want, rtol=4e-6, atol=4e-7)
     assert np.all(np.asarray(out.states[i, lengths[i] :]) == 0)
     assert np.all(np.asarray(out.predictions[i, lengths[i] - 1 :]) == 0)
     # embed_action + update_embedded is update
@@ -187,9 +191,8 @@ def test_fit_is_the_2sr_plus_the_readout_refit(small):
     assert not np.allclose(m.W_1s, two.W_1s)
 
 
-def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
-    """The refit W_1s is the ridge solution on the filter's own states (NumPy, float64)."""
-    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+def _readout_ridge_f64(m, obs, act, lengths, reg):
+    """W_1s by NumPy in float64: the ridge solution (lambda = ``reg``) on ``m``'s own filter states."""
     from rpsr_jax.psr.filter import act_features
 
     states, _ = readout.pre_states(m, jnp.asarray(obs), jnp.asarray(act))
@@ -198,8 +201,50 @@ def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
     valid = np.arange(1, obs.shape[1])[None] < lengths[:, None]
     x = (q[..., :, None] * pa[:, 1:, None, :]).reshape(*q.shape[:2], -1)[valid]
     y = obs[:, 1:][valid].astype(np.float64)
-    w = np.linalg.solve(x.T @ x + SMALL.reg * np.eye(x.shape[1]), x.T @ y)
-    np.testing.assert_allclose(m.W_1s, w, rtol=2e-3, atol=2e-3 * np.abs(w).max())
+    return np.linalg.solve(x.T @ x + reg * np.eye(x.shape[1]), x.T @ y)
+
+
+# Measured: float32 against float64, 2.9e-6 of max |W_1s| at reg = 0.01 (the Gram matrix's
+# condition number is ~1e8), 9e-8 at reg = 1.
+READOUT_TOL = 2e-5
+
+
+def test_readout_refit_is_the_least_squares_fit_on_the_filter_states(small):
+    """The refit W_1s is the ridge solution on the filter's own states (NumPy, float64)."""
+    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+    w = _readout_ridge_f64(m, obs, act, lengths, SMALL.reg)
+    np.testing.assert_allclose(m.W_1s, w, rtol=0, atol=READOUT_TOL * np.abs(w).max())
+
+
+def test_readout_refit_solves_with_the_reg_it_is_given(small):
+    """`one_step_readout`'s ``reg`` is the ridge lambda of its solve, whatever its value."""
+    m, obs, act, lengths = small["model"], small["obs"], small["act"], small["lengths"]
+    want = {reg: _readout_ridge_f64(m, obs, act, lengths, reg) for reg in (0.0, 0.01, 1.0)}
+    refit = jax.jit(readout.one_step_readout)
+    for reg in (0.01, 1.0):
+        w = want[reg]
+        np.testing.assert_allclose(refit(m, obs, act, lengths, reg), w, rtol=0, atol=READOUT_TOL * np.abs(w).max())
+        # The check can fail: another lambda, or none (the ridge term dropped), is far outside it.
+        for other in set(want) - {reg}:
+            assert np.abs(want[other] - w).max() > 1e3 * READOUT_TOL * np.abs(w).max(), (reg, other)
+
+
+def test_psr_config_reg_reaches_the_fit(small):
+    """PSRConfig.reg is the filter's lambda, the read-out refit's and the 2SR's (no constant in its place)."""
+    obs, act, lengths, m = small["obs"], small["act"], small["lengths"], small["model"]
+    cfg = dataclasses.replace(SMALL, reg=1.0)
+    m1 = psr.fit(jax.random.key(0), obs, act, lengths, cfg)
+    assert float(m1.filter.reg) == 1.0 and float(m.filter.reg) == pytest.approx(SMALL.reg)
+    w = _readout_ridge_f64(m1, obs, act, lengths, 1.0)
+    np.testing.assert_allclose(m1.W_1s, w, rtol=0, atol=READOUT_TOL * np.abs(w).max())
+    # The same key draws the same feature maps; everything the 2SR solves for moves with lambda.
+    np.testing.assert_array_equal(np.asarray(m1.obs_map.V), np.asarray(m.obs_map.V))
+    for name in ("W_s2ex", "W_s2oo", "U_st"):
+        a, b = np.asarray(getattr(m1.filter, name)), np.asarray(getattr(m.filter, name))
+        assert np.abs(a - b).max() > 1e-2 * np.abs(b).max(), name
+    for name in ("W_h", "q0"):
+        a, b = np.asarray(getattr(m1, name)), np.asarray(getattr(m, name))
+        assert np.abs(a - b).max() > 1e-2 * np.abs(b).max(), name
 
 
 def test_pre_states_with_lengths_stop_after_the_longest_episode(small):
@@ -233,6 +278,64 @@ def test_refine_validates_at_the_last_epoch_and_refits_the_readout(small):
     # the one-step read-out is refit on the refined filter's states
     w = jax.jit(readout.one_step_readout)(refined, obs, act, lengths, SMALL.reg)
     np.testing.assert_allclose(refined.W_1s, w, rtol=1e-4, atol=1e-5)
+
+
+def _schedule(val_init, val_loss, lr, tol, min_lr, max_epochs):
+    """docs/method.md#refinement's schedule replayed on a refinement's validation losses (check_every = 1).
+
+    Returns (the step size of each epoch run, epochs run, best validation loss, and for each epoch e > 0 the
+    epoch whose parameters epoch e starts from: -1 the input's, j those after epoch j).
+    """
+    best, best_at, prev, lrs, starts, at = val_init, -1, val_init, [], [], -1
+    for e in range(max_epochs):
+        lrs.append(lr)
+        if e > 0:
+            starts.append(at)
+        v, at = val_loss[e], e
+        if v > (1 + tol) * best:  # a rise: revert to the best, halve the step or stop
+            at, prev = best_at, best
+            if lr / 2 < min_lr:
+                break
+            lr /= 2
+            continue
+        if v < best:
+            best, best_at = v, e
+        if abs(v - prev) < tol * abs(prev):
+            break
+        prev = v
+    return lrs, len(lrs), best, starts
+
+
+@pytest.mark.parametrize(
+    "lr,min_lr",
+    [
+        (0.1, 0.0125),  # three rises and halvings, an improvement, a rise that would halve below min_lr: stop
+        (0.03, 1e-5),  # a rise, an improvement, four rises, a change < tol from the best after a revert: stop
+    ],
+)
+def test_refine_halves_and_reverts_on_a_rise_and_reports_its_step_sizes(small, lr, min_lr):
+    """One training trajectory (its loss in the history is then the loss of the parameters each epoch starts
+    from) and a check after every epoch, with step sizes large enough to overshoot: every branch of the
+    schedule, replayed from the validation losses by `_schedule`, and the best parameters returned."""
+    obs, act, lengths = (jnp.asarray(small[k][:11]) for k in ("obs", "act", "lengths"))
+    m = small["model"]
+    cfg = psr.RefineConfig(lr=lr, min_lr=min_lr, check_every=1, max_epochs=8)
+    refined, hist = bptt.refine_jit(m, obs, act, lengths, cfg)
+    n = int(hist.num_epochs)
+    tr, va, lrs = (np.asarray(x, np.float64) for x in (hist.train_loss, hist.val_loss, hist.lr))
+    want_lrs, want_n, want_best, starts = _schedule(float(hist.val_init), va, lr, cfg.tol, min_lr, cfg.max_epochs)
+    assert n == want_n < cfg.max_epochs  # stopped by the schedule, not by the epoch limit
+    np.testing.assert_allclose(lrs[:n], want_lrs, rtol=1e-6)
+    assert np.isnan(lrs[n:]).all() and np.isnan(va[n:]).all() and np.isnan(tr[n:]).all()
+    assert any(b < a for a, b in zip(want_lrs, want_lrs[1:])) and min(want_lrs) < lr  # it halved
+    # Each epoch starts where the schedule says: after a rise, from the best parameters (reverted).
+    loss_of = {j: tr[j + 1] for j in range(-1, n - 1)}  # the training loss of the parameters after epoch j
+    assert any(s != e - 1 for e, s in enumerate(starts, start=1)), "no revert happened"
+    for e, s in enumerate(starts, start=1):
+        np.testing.assert_allclose(tr[e], loss_of[s], rtol=1e-6, err_msg=f"epoch {e} starts from epoch {s}'s")
+    np.testing.assert_allclose(float(hist.best_val), want_best, rtol=1e-6)
+    losses, _ = bptt.horizon_losses(refined, obs[-10:], act[-10:], lengths[-10:])
+    np.testing.assert_allclose(np.mean(np.asarray(losses)), want_best, rtol=2e-6)  # the best is returned
 
 
 # ----------------------------------------------------------------------------
