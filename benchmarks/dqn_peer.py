@@ -42,7 +42,8 @@ How: persistent compilation cache off, the backend started by a trivial program 
 process the peer cold and ours cold (each first call from a fresh ``jit``: tracing, compilation and the
 run, "compile included"), then ``--repeats`` rounds of both, the order alternating each round (steady
 state; the median is reported). Rates are all seeds' env steps over the wall time, divided by the devices;
-ratio = ours / peer (below 1: ours is slower).
+ratio = ours / peer (below 1: ours is slower), of the medians and, less sensitive to a shared machine's
+load, of each round's two adjacent runs (their median and every round's).
 
     python -m benchmarks.dqn_peer --seeds 8 --steps 40000 --devices 1 --repeats 3 --record
     python -m benchmarks.dqn_peer --record --from-json benchmarks/results/dqn_peer_cpu.json
@@ -175,14 +176,23 @@ def _mesh(seeds: int, devices: int):
     return distributed.seed_mesh(seeds, devices) if devices > 1 else None
 
 
+def make_peer_train(cfg, total_timesteps: int) -> tuple[Callable[[jax.Array], dict], dict]:
+    """PureJaxRL's ``jax.vmap(make_train(config))`` on ``cfg``'s work, and the config.
+
+    The returned function maps keys ``[S, 2]`` to PureJaxRL's ``{"runner_state", "metrics"}`` with a leading
+    seed axis; its ``QNetwork`` has ``cfg.algo.dqn.hidden`` widths.
+    """
+    peer = load_peer()
+    config = peer_config(cfg, total_timesteps)
+    # make_train looks QNetwork up when train is traced, which is after this in every use here.
+    peer.QNetwork = functools.partial(PeerQNetwork, hidden=tuple(int(h) for h in cfg.algo.dqn.hidden))
+    return jax.vmap(peer.make_train(dict(config))), config
+
+
 def build_peer(cfg, total_timesteps: int, devices: int, window: int) -> Callable[[], Run]:
     """The peer, ``jax.jit(jax.vmap(train))`` (``over_devices`` where ``devices`` > 1): ``run()`` trains every
     seed once."""
-    peer = load_peer()
-    config = peer_config(cfg, total_timesteps)
-    # make_train looks QNetwork up when train is traced: on the first call, with this in place.
-    peer.QNetwork = functools.partial(PeerQNetwork, hidden=tuple(int(h) for h in cfg.algo.dqn.hidden))
-    train = jax.vmap(peer.make_train(config))
+    train, config = make_peer_train(cfg, total_timesteps)
     mesh = _mesh(cfg.seeds, devices)
     train_vjit = jax.jit(train if mesh is None else distributed.over_devices(train, mesh))
     rngs = jax.random.split(jax.random.PRNGKey(config["SEED"]), config["NUM_SEEDS"])
@@ -294,6 +304,10 @@ def measure(cfg, steps: int, devices: int, chunk_steps: int, repeats: int, log=p
     peer, ours = rows
     rates = ("compile_included_steps_per_s_per_device", "steady_steps_per_s_per_device")
     ratio = {"peer": {k: (ours[k] / peer[k] if ours[k] and peer[k] else None) for k in rates}}
+    # each round's two runs are adjacent in time: their ratio sees the same machine load
+    paired = [p / o for p, o in zip(steady["peer"], steady["ours"])]
+    ratio["peer"]["steady_paired"] = paired
+    ratio["peer"]["steady_paired_median"] = statistics.median(paired) if paired else None
     return {"rows": rows, "ratio": ratio}
 
 
@@ -327,6 +341,12 @@ def table(res: dict) -> list[str]:
             f"| ours / {_LABELS[peer]} | | | | | {f(q['compile_included_steps_per_s_per_device'], '.2f')} | | "
             f"{f(q['steady_steps_per_s_per_device'], '.2f')} | | |"
         )
+        if q.get("steady_paired"):
+            each = ", ".join(format(v, ".2f") for v in q["steady_paired"])
+            lines.append(
+                f"| ours / {_LABELS[peer]}, each round's adjacent pair (median; rounds {each}) | | | | | | | "
+                f"{f(q['steady_paired_median'], '.2f')} | | |"
+            )
     return lines
 
 
