@@ -380,7 +380,12 @@ def record(json_path: str, md_path: str = RESULTS_MD, note: str = "") -> None:
 def _commit() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+        outputs = [":(exclude)benchmarks/RESULTS.md", ":(exclude)benchmarks/results"]  # what a run writes
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *outputs],
+            capture_output=True,
+            text=True,
+        )
         return out.stdout.strip() + (" (with uncommitted changes)" if dirty.stdout.strip() else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
