@@ -142,7 +142,8 @@ def _programs(steps: int):
     setup = loop.build(cfg)
     per_device = cfg.seeds // len(jax.devices())
     k_prep, _ = loop.seed_keys(cfg.seed, per_device)
-    models, _ = jax.jit(jax.vmap(setup.spec.prepare))(k_prep)
+    prep = jax.jit(setup.spec.prepare)  # one seed at a time: vmapped, the fit's LAPACK calls would batch
+    models = jax.tree.map(lambda *x: jnp.stack(x), *[prep(k)[0] for k in k_prep])
     av = jnp.asarray(setup.env.action_values)
     filters = jax.vmap(lambda m: psr.compile_filter(m, av))(models)
     env = setup.env.without_time_limit()
@@ -223,7 +224,9 @@ def measure(rounds: int, steps: int, checkout: str | None) -> dict:
     import numpy as np
 
     progs, args, sizes, check = _programs(steps)
+    print(f"models and streams ready: {sizes}", flush=True)
     ref_err = _check(progs, args, check)
+    print(f"compiled and checked: one-step error against float64 {ref_err:.1e}", flush=True)
     for p in progs.values():
         jax.block_until_ready(p(*args))
     times = {v: [] for v in progs}
@@ -250,6 +253,7 @@ def measure(rounds: int, steps: int, checkout: str | None) -> dict:
                 "fraction_of_matmul": fl / per_update / 1e9 / peak,
             }
         )
+    print("counting the training chunk's HLO instructions", flush=True)
     hlo = [{"code": code_version(), "instructions": hlo_count(".")}]
     if checkout:
         hlo.append({"code": code_version(checkout), "instructions": hlo_count(checkout)})
