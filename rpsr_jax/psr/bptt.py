@@ -55,6 +55,11 @@ class RefineConfig:
       growth: > 1: each prefix length about ``growth`` times the last, in multiples of chunk.
       block_rows: padded steps whose random features are made at once when the trajectories' frozen features
         are precomputed; sets that step's memory, not its results.
+      batch: training trajectories per Adam step. 1: one step per trajectory, in their order (the paper's
+        method). B > 1: each step the mean gradient of B trajectories (their losses those of B = 1, vmapped);
+        the training trajectories are sorted by length once and cut into ceil(N_train / B) batches of similar
+        lengths (the least padding), visited in an order shuffled every epoch by a fixed key. A batch unrolls
+        the shortest prefix length that holds its longest trajectory's valid states.
     """
 
     lr: float = 1e-4
@@ -68,11 +73,12 @@ class RefineConfig:
     chunk: int = 5
     growth: float = 1.25
     block_rows: int = BLOCK_ROWS
+    batch: int = 1
 
     def __post_init__(self):
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 0:
             raise ValueError(f"RefineConfig.chunk must be an int >= 0, got {self.chunk!r}")
-        for name in ("max_epochs", "num_val", "check_every", "block_rows"):
+        for name in ("max_epochs", "num_val", "check_every", "block_rows", "batch"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"RefineConfig.{name} must be a positive int, got {v!r}")
@@ -310,6 +316,60 @@ def traj_loss_and_grad(
     return jax.lax.switch(idx, [nothing] + [branch(s) for s in steps], tp)
 
 
+def batch_loss_and_grad(
+    model: RPSRModel, tp: Trainable, d: TrajData, chunk: int = 0, growth: float = 2.0
+) -> tuple[jax.Array, Trainable]:
+    """Summed loss and mean gradient of a batch of trajectories ``d`` ([B, ...]), vmapped over the batch.
+
+    Each trajectory's loss is that of :func:`traj_loss_and_grad`; the gradient
+    is the mean over the batch's trajectories with a valid state (zeros where
+    none has one). ``chunk`` > 0: one ``lax.switch`` for the batch, unrolling
+    the shortest of :func:`prefix_steps` that holds its longest trajectory's
+    valid states; the states past a shorter trajectory's end are masked out
+    of its loss.
+    """
+    n_valid = jnp.sum(d.mask > 0, axis=1)  # [B]
+    n_ok = jnp.maximum(jnp.sum(n_valid > 0), 1).astype(d.targets.dtype)
+
+    def reduce(losses, grads):
+        return jnp.sum(losses), jax.tree.map(lambda g: jnp.sum(g, axis=0) / n_ok, grads)
+
+    def unroll(s):
+        def run(p):
+            loss = jax.value_and_grad(lambda q, dd: _traj_loss(model, q, _prefix(dd, s), 0, skip=False))
+            return reduce(*jax.vmap(loss, in_axes=(None, 0))(p, d))
+
+        return run
+
+    t = d.obs_feats.shape[1]
+    if chunk <= 0:
+        return unroll(t)(tp)
+    steps = prefix_steps(t, chunk, growth)
+
+    def nothing(p):
+        return jnp.zeros((), d.targets.dtype), jax.tree.map(jnp.zeros_like, p)
+
+    n_max = jnp.max(n_valid)
+    idx = jnp.where(n_max > 0, 1 + jnp.sum(jnp.asarray(steps[:-1]) < n_max - 1), 0)
+    return jax.lax.switch(idx, [nothing] + [unroll(s) for s in steps], tp)
+
+
+def length_batches(train: TrajData, usable: jax.Array, batch: int) -> TrajData:
+    """``train``'s trajectories sorted by valid length and cut into ceil(N / batch) batches, [nb, batch, ...].
+
+    Trajectories without a valid state (``usable`` False) go last; the last
+    batch is filled up with trajectories whose mask is zeroed (no loss, no gradient).
+    """
+    n = usable.shape[0]
+    nb = -(-n // batch)
+    lens = jnp.where(usable, jnp.sum(train.mask > 0, axis=1), jnp.iinfo(jnp.int32).max)
+    order = jnp.concatenate([jnp.argsort(lens, stable=True), jnp.zeros((nb * batch - n,), jnp.int32)])
+    ok = jnp.concatenate([usable[order[:n]], jnp.zeros((nb * batch - n,), bool)])
+    d = jax.tree.map(lambda x: x[order], train)
+    d = d._replace(mask=d.mask * ok[:, None].astype(d.mask.dtype))
+    return jax.tree.map(lambda x: x.reshape((nb, batch) + x.shape[1:]), d)
+
+
 def horizon_losses(model: RPSRModel, obs, act, lengths) -> tuple[jax.Array, jax.Array]:
     """Per-trajectory horizon loss of docs/method.md#refinement and number of valid t. -> ([N], [N])."""
     d = prepare(model, obs, act, lengths)
@@ -328,7 +388,7 @@ def refine_bptt(
     """BPTT refinement of W_h, W_s2ex, W_s2oo, q0 (docs/method.md#refinement); W_1s untouched.
 
     One Adam step per training trajectory (trajectories without a valid t are
-    skipped), validation on the last `num_val` trajectories every
+    skipped; ``config.batch`` B > 1: one per batch of B, the mean gradient), validation on the last `num_val` trajectories every
     `check_every` epochs and after the last epoch, with the halve-and-revert /
     stop schedule; the best parameters are returned. The schedule compares
     sums over the validation trajectories; the history reports means
@@ -371,6 +431,29 @@ def refine_bptt(
         (tp, opt), losses = jax.lax.scan(step, (tp, opt), (train, usable))
         return tp, opt, jnp.sum(losses) / n_usable
 
+    if cfg.batch > 1:
+        batches = length_batches(train, usable, cfg.batch)
+        n_batches = batches.mask.shape[0]
+
+        def epoch_batched(tp, opt, lr, e):
+            def step(carry, i):
+                tp, opt = carry
+                d = jax.tree.map(lambda x: x[i], batches)
+                loss, g = batch_loss_and_grad(model, tp, d, cfg.chunk, cfg.growth)
+                upd, opt1 = adam.update(g, opt, tp)
+                tp1 = jax.tree.map(lambda p, u: p - lr * u, tp, upd)
+                ok = jnp.any(d.mask > 0)
+                return (_tree_where(ok, tp1, tp), _tree_where(ok, opt1, opt)), loss
+
+            order = jax.random.permutation(jax.random.fold_in(jax.random.key(0), e), n_batches)
+            (tp, opt), losses = jax.lax.scan(step, (tp, opt), order)
+            return tp, opt, jnp.sum(losses) / n_usable
+
+    else:
+
+        def epoch_batched(tp, opt, lr, e):
+            return epoch(tp, opt, lr)
+
     tp0 = trainable(model)
     v0 = val_loss(tp0)
     e_max = cfg.max_epochs
@@ -394,7 +477,7 @@ def refine_bptt(
 
     def body(s):
         e = s["e"]
-        tp, opt, tr = epoch(s["tp"], s["opt"], s["lr"])
+        tp, opt, tr = epoch_batched(s["tp"], s["opt"], s["lr"], e)
         check = ((e + 1) % cfg.check_every == 0) | (e + 1 == e_max)
         v = jax.lax.cond(check, val_loss, lambda _: jnp.float32(jnp.nan), tp)
         rise = check & (v > s["best_val"] * (1.0 + cfg.tol))

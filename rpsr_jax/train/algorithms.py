@@ -87,7 +87,11 @@ def refine_config(cfg: ExperimentConfig) -> psr.RefineConfig:
     if pc.refine_growth is not None:
         schedule["growth"] = float(pc.refine_growth)
     return psr.RefineConfig(
-        lr=float(pc.refine_lr), max_epochs=int(pc.refine_epochs), block_rows=int(pc.block_rows), **schedule
+        lr=float(pc.refine_lr),
+        max_epochs=int(pc.refine_epochs),
+        block_rows=int(pc.block_rows),
+        batch=int(pc.refine_batch),
+        **schedule,
     )
 
 

@@ -397,6 +397,12 @@ class PSRConfigSpec(_Checked):
         lo=1.0,
         lo_open=True,
     )
+    refine_batch: int = _f(
+        1,
+        help="training episodes per Adam step of refinement (psr.RefineConfig.batch): 1 is the paper's one step "
+        "an episode; B > 1 takes the mean gradient of B episodes of similar length, ceil(N / B) steps an epoch",
+        lo=1,
+    )
     # Sets the preparation's memory, not its results (beyond float32 rounding).
     block_rows: int = _f(
         1024,
