@@ -20,8 +20,9 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
+from rpsr_jax.train import algorithms
 from rpsr_jax.train import config as C
-from rpsr_jax.train.config import EnvConfig, ExperimentConfig, from_dict, to_dict
+from rpsr_jax.train.config import EnvConfig, ExperimentConfig, from_dict, resolve, to_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
@@ -107,6 +108,7 @@ def test_yaml_holds_no_option_values():
             "unknown config key(s) algo.kframes at algo; allowed keys: ['dqn', 'name', 'psr', 'psr_input']",
         ),
         ("algo.psr.explore_max_len=5", "algo.psr.explore_max_len must be an int >= 21"),
+        ("algo.psr.refine_batch=0", "algo.psr.refine_batch must be an int >= 1, got 0"),
         ("resume=true", "holds no run to resume"),
     ],
 )
@@ -128,6 +130,15 @@ def test_an_algorithms_own_options(tmp_path):
     assert r.returncode == 0, r.stderr
     cfg = from_dict(json.loads((tmp_path / "out" / "config.json").read_text())["config"])
     assert cfg.algo.drqn.seq_len == 3 and set(to_dict(cfg)["algo"]) == {"name", "dqn", "drqn"}
+
+
+def test_refine_batch_is_accepted_and_reaches_refinement(tmp_path):
+    r = cli(["algo.psr.refine_batch=16", "--cfg", "job"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "refine_batch: 16" in r.stdout, r.stdout
+    cfg = resolve(from_dict({"algo": {"psr": {"refine_batch": 16}}}))
+    assert algorithms.refine_config(cfg).batch == 16
+    assert algorithms.refine_config(resolve(from_dict({}))).batch == 1
 
 
 def test_help_points_to_the_reference(tmp_path):

@@ -294,6 +294,85 @@ def test_traj_loss_and_grad_prefix_equals_the_full_unroll():
             assert all(float(jnp.abs(x).max()) == 0 for x in jax.tree.leaves(f["prefix"](d)[1]))
 
 
+def test_refine_batch_lowers_heldout_horizon_loss(lg):
+    """RefineConfig.batch > 1: the mean-gradient steps lower the held-out loss too, and every epoch runs."""
+    d = lg
+    o, a, l = (jnp.asarray(x[:60]) for x in (d["obs"], d["act"], d["lengths"]))
+    refined, hist = psr.refine(d["model"], o, a, l, psr.RefineConfig(max_epochs=10, check_every=5, lr=1e-3, batch=8))
+    te = d["te"]
+    before, n = bptt.horizon_losses(d["model"], d["obs"][te], d["act"][te], d["lengths"][te])
+    after, _ = bptt.horizon_losses(refined, d["obs"][te], d["act"][te], d["lengths"][te])
+    assert int(hist.num_epochs) == 10 and np.all(np.isfinite(hist.train_loss))
+    assert float(hist.best_val) < float(hist.val_init)
+    assert float(after.sum()) < float(before.sum())
+
+
+def test_refine_batch_one_is_the_default_refinement(lg):
+    """batch=1 takes the per-trajectory steps of the default config: the same history and parameters, bit for bit."""
+    d = lg
+    o, a, l = (jnp.asarray(x[:30]) for x in (d["obs"], d["act"], d["lengths"]))
+    kw = dict(max_epochs=5, check_every=5, lr=1e-3)
+    assert psr.RefineConfig(**kw) == psr.RefineConfig(**kw, batch=1)
+    m_1, h_1 = bptt.refine_jit(d["model"], o, a, l, psr.RefineConfig(**kw, batch=1))
+    m_d, h_d = jax.jit(lambda *x: bptt.refine_bptt(*x, psr.RefineConfig(**kw)))(d["model"], o, a, l)
+    for x, y in zip(jax.tree.leaves((m_1, h_1)), jax.tree.leaves((m_d, h_d))):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # a batch of 2 is another refinement
+    m_2, _ = bptt.refine_jit(d["model"], o, a, l, psr.RefineConfig(**kw, batch=2))
+    assert not np.allclose(m_2.W_h, m_1.W_h)
+
+
+def test_batch_loss_and_grad_is_the_mean_of_the_per_trajectory_ones(lg):
+    """The vmapped batch's loss is the sum and its gradient the mean over the trajectories with a valid state
+    of traj_loss_and_grad's, whatever the batch's lengths, with the prefix skip or one unroll."""
+    from rpsr_jax.psr.bptt import batch_loss_and_grad, prepare, trainable, traj_loss_and_grad
+
+    d = lg
+    model = d["model"]
+    idx = np.argsort(d["lengths"][:40])[[0, 5, 20, 39, 30]]  # the shortest, the longest and some between
+    batch = prepare(model, *(jnp.asarray(x[idx]) for x in (d["obs"], d["act"], d["lengths"])))
+    batch = batch._replace(mask=batch.mask.at[1].set(0.0))  # one trajectory without a valid state
+    n_valid = np.asarray(batch.mask.sum(axis=1))
+    assert n_valid[1] == 0 and len(set(n_valid)) == 5
+    tp = trainable(model)
+    one = jax.jit(lambda dd: traj_loss_and_grad(model, tp, dd, 0))
+    per = [one(jax.tree.map(lambda x: x[i], batch)) for i in range(5)]
+    want_l = sum(float(x[0]) for x in per)
+    want_g = jax.tree.map(lambda *g: sum(np.asarray(x, np.float64) for x in g) / 4, *[x[1] for x in per])
+    for chunk, growth in ((0, 2.0), (5, 2.0)):
+        got_l, got_g = jax.jit(lambda dd: batch_loss_and_grad(model, tp, dd, chunk, growth))(batch)
+        np.testing.assert_allclose(got_l, want_l, rtol=1e-5, err_msg=str(chunk))
+        for x, y in zip(jax.tree.leaves(got_g), jax.tree.leaves(want_g)):
+            np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5 * float(np.abs(y).max()), err_msg=str(chunk))
+    # a batch of trajectories without a valid state: no loss, zero gradient
+    empty = batch._replace(mask=jnp.zeros_like(batch.mask))
+    got_l, got_g = jax.jit(lambda dd: batch_loss_and_grad(model, tp, dd, 5))(empty)
+    assert float(got_l) == 0 and all(float(jnp.abs(x).max()) == 0 for x in jax.tree.leaves(got_g))
+
+
+def test_length_batches_sort_by_length_and_put_the_unusable_last():
+    from rpsr_jax.psr.bptt import TrajData, length_batches
+
+    lens = np.array([5, 0, 2, 9, 2, 7, 0])
+    n, t = len(lens), 10
+    mask = (np.arange(t)[None, :] < lens[:, None]).astype(np.float32)
+    ids = np.broadcast_to(np.arange(n, dtype=np.float32)[:, None, None], (n, t, 1))
+    d = TrajData(obs_feats=ids, act_feats=ids, fut_act_feats=ids, targets=ids, mask=jnp.asarray(mask))
+    b = length_batches(jax.tree.map(jnp.asarray, d), jnp.asarray(lens > 0), 3)
+    assert b.mask.shape == (3, 3, t)  # ceil(7 / 3) batches of 3
+    order = np.asarray(b.obs_feats[:, :, 0, 0]).reshape(-1).astype(int)
+    valid = np.asarray(b.mask.sum(axis=-1)).reshape(-1)
+    # stable sort by length, the trajectories without a valid state and the filling after them, masked out
+    np.testing.assert_array_equal(order[:7], [2, 4, 0, 5, 3, 1, 6])
+    np.testing.assert_array_equal(valid, [2, 2, 5, 7, 9, 0, 0, 0, 0])
+
+
+def test_refine_config_rejects_bad_batch():
+    for bad in (0, -3, 2.0, True):
+        with pytest.raises(ValueError, match="RefineConfig.batch"):
+            psr.RefineConfig(batch=bad)
+
+
 def test_refine_config_rejects_bad_growth():
     for bad in (1.0, 0.5, -2, True):
         with pytest.raises(ValueError, match="RefineConfig.growth"):

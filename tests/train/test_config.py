@@ -65,6 +65,7 @@ BAD = [
     ({"algo": {"psr": {"refine": 0.5}}}, "algo.psr.refine must be a bool"),
     ({"algo": {"psr": {"refine_epochs": -1}}}, "algo.psr.refine_epochs must be an int >= 5 or None"),
     ({"algo": {"psr": {"refine_lr": -1e-3}}}, "algo.psr.refine_lr must be"),
+    ({"algo": {"psr": {"refine_batch": 0}}}, "algo.psr.refine_batch must be an int >= 1, got 0"),
     ({"algo": {"dqn": {"hidden": [40, 0]}}}, "algo.dqn.hidden must be a non-empty list of ints >= 1"),
     ({"algo": {"dqn": {"hidden": []}}}, "algo.dqn.hidden must be"),
     ({"algo": {"dqn": {"hidden": 40}}}, "algo.dqn.hidden must be"),
