@@ -400,7 +400,10 @@ class PSRConfigSpec(_Checked):
     refine_batch: int = _f(
         1,
         help="training episodes per Adam step of refinement (psr.RefineConfig.batch): 1 is the paper's one step "
-        "an episode; B > 1 takes the mean gradient of B episodes of similar length, ceil(N / B) steps an epoch",
+        "an episode; B > 1 takes the mean gradient of B episodes of similar length, ceil(N / B) steps an epoch; "
+        "on the CartPole paper budget with 8 seeds (results/cartpole_refine_batch_cpu/b16, a 2-core CPU shared "
+        "with other work) B = 16 prepared in 1191 s of 1680 s wall, validation loss 2.073 -> 0.341 (mean of "
+        "seeds), last-25 mean 163.7 +- 21.3, best running mean 195.6 +- 4.4 (95 % CI)",
         lo=1,
     )
     # Sets the preparation's memory, not its results (beyond float32 rounding).
@@ -900,6 +903,10 @@ def config_hash(cfg: ExperimentConfig) -> str:
         for part in parents:
             node = node[part]
         node.pop(leaf, None)
+    # the default refine_batch (1) is left out: configs that do not set it keep their hash
+    psr_node = d.get("algo", {}).get("psr", {})
+    if psr_node.get("refine_batch") == 1:
+        psr_node.pop("refine_batch")
     blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

@@ -297,6 +297,9 @@ def test_config_hash_fixed_value():
         config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True, "memory_check": False}}))
         == "f62f170b203f092b"
     )
+    # refine_batch changes the hash only where it is not the default
+    assert config_hash(from_dict({"seeds": 3, "algo": {"psr": {"refine_batch": 1}}})) == "f62f170b203f092b"
+    assert config_hash(from_dict({"seeds": 3, "algo": {"psr": {"refine_batch": 16}}})) != "f62f170b203f092b"
 
 
 def test_unknown_task_without_defaults(monkeypatch):
