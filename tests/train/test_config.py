@@ -66,6 +66,7 @@ BAD = [
     ({"algo": {"psr": {"refine": 0.5}}}, "algo.psr.refine must be a bool"),
     ({"algo": {"psr": {"refine_epochs": -1}}}, "algo.psr.refine_epochs must be an int >= 5 or None"),
     ({"algo": {"psr": {"refine_lr": -1e-3}}}, "algo.psr.refine_lr must be"),
+    ({"algo": {"psr": {"refine_batch": 0}}}, "algo.psr.refine_batch must be an int >= 1, got 0"),
     ({"algo": {"dqn": {"hidden": [40, 0]}}}, "algo.dqn.hidden must be a non-empty list of ints >= 1"),
     ({"algo": {"dqn": {"hidden": []}}}, "algo.dqn.hidden must be"),
     ({"algo": {"dqn": {"hidden": 40}}}, "algo.dqn.hidden must be"),
@@ -296,6 +297,9 @@ def test_config_hash_fixed_value():
         config_hash(from_dict({"seeds": 3, "train": {"cpu_devices": 1, "dry_run": True, "memory_check": False}}))
         == "f62f170b203f092b"
     )
+    # refine_batch changes the hash only where it is not the default
+    assert config_hash(from_dict({"seeds": 3, "algo": {"psr": {"refine_batch": 1}}})) == "f62f170b203f092b"
+    assert config_hash(from_dict({"seeds": 3, "algo": {"psr": {"refine_batch": 16}}})) != "f62f170b203f092b"
 
 
 def test_unknown_task_without_defaults(monkeypatch):
