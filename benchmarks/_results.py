@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import datetime
+import json
 import os
 import platform
+import shlex
 import subprocess
+import sys
 
 RESULTS_MD = "benchmarks/RESULTS.md"
 
@@ -53,3 +57,28 @@ def machine() -> str:
     except (OSError, StopIteration):
         pass
     return f"{model}, {os.cpu_count()} cores"
+
+
+def run_meta(module: str, argv=None, **extra) -> dict:
+    """A benchmark run's provenance: the command (``python -m module`` and ``argv``, default the process's),
+    date, machine, jax, code version, and ``extra`` (its settings)."""
+    import jax
+
+    return {
+        "command": shlex.join(["python", "-m", module, *(sys.argv[1:] if argv is None else argv)]),
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "machine": machine(),
+        "jax": jax.__version__,
+        "commit": code_version(),
+        **extra,
+    }
+
+
+def save_and_print(res: dict, out: str, lines: list[str], record=None) -> None:
+    """Writes ``res`` as JSON to ``out``, prints the table ``lines``, then ``record(out)`` if given."""
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    with open(out, "w") as f:
+        json.dump(res, f, indent=2)
+    print("\n" + "\n".join(lines))
+    if record is not None:
+        record(out)

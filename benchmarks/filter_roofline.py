@@ -34,16 +34,14 @@ Prints a table, writes JSON (``--out``); ``--record`` writes RESULTS.md's sectio
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import re
-import shlex
 import subprocess
 import sys
 import time
 
-from benchmarks._results import code_version, machine, provenance, write_section
+from benchmarks._results import code_version, provenance, run_meta, save_and_print, write_section
 
 SECTION = "## Filter roofline"
 OUT = "benchmarks/results/filter_roofline_cpu.json"
@@ -319,22 +317,8 @@ def main(argv=None) -> None:
 
     jax.config.update("jax_enable_compilation_cache", False)
     res = measure(args.rounds, args.steps, args.checkout)
-    res["meta"] = {
-        "command": shlex.join(
-            ["python", "-m", "benchmarks.filter_roofline", *(sys.argv[1:] if argv is None else argv)]
-        ),
-        "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "machine": machine(),
-        "jax": jax.__version__,
-        "commit": code_version(),
-        "rounds": args.rounds,
-    }
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(res, f, indent=2)
-    print("\n" + "\n".join(table(res)))
-    if args.record:
-        record(args.out)
+    res["meta"] = run_meta("benchmarks.filter_roofline", argv, rounds=args.rounds)
+    save_and_print(res, args.out, table(res), record if args.record else None)
 
 
 if __name__ == "__main__":

@@ -27,16 +27,14 @@ writes RESULTS.md's section from it.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import shlex
 import subprocess
 import sys
 import tempfile
 import time
 
-from benchmarks._results import code_version, machine, provenance, write_section
+from benchmarks._results import provenance, run_meta, save_and_print, write_section
 
 SECTION = "## Gymnasium wrapper latency"
 OUT = "benchmarks/results/gym_wrapper_latency_cpu.json"
@@ -186,7 +184,6 @@ def main(argv=None) -> None:
     if args.child:
         json.dump(_child(args.child, args.model, args.rounds, args.steps), sys.stdout)
         return
-    import jax
 
     with tempfile.TemporaryDirectory() as tmp:
         model_path = os.path.join(tmp, "model.npz")
@@ -197,23 +194,8 @@ def main(argv=None) -> None:
             out = subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True).stdout
             res["modes"].append(json.loads(out))
             print(f"{mode}: " + json.dumps(res["modes"][-1]["median_us_per_step"]), flush=True)
-    res["meta"] = {
-        "command": shlex.join(
-            ["python", "-m", "benchmarks.gym_wrapper_latency", *(sys.argv[1:] if argv is None else argv)]
-        ),
-        "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "machine": machine(),
-        "jax": jax.__version__,
-        "commit": code_version(),
-        "rounds": args.rounds,
-        "steps": args.steps,
-    }
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(res, f, indent=2)
-    print("\n" + "\n".join(table(res)))
-    if args.record:
-        record(args.out)
+    res["meta"] = run_meta("benchmarks.gym_wrapper_latency", argv, rounds=args.rounds, steps=args.steps)
+    save_and_print(res, args.out, table(res), record if args.record else None)
 
 
 if __name__ == "__main__":

@@ -18,14 +18,10 @@ section from it.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
-import shlex
-import sys
 import time
 
-from benchmarks._results import code_version, machine, provenance, write_section
+from benchmarks._results import provenance, run_meta, save_and_print, write_section
 
 SECTION = "## Threefry lowering"
 OUT = "benchmarks/results/threefry_lowering_cpu.json"
@@ -145,23 +141,8 @@ def main(argv=None) -> None:
 
     jax.config.update("jax_enable_compilation_cache", False)
     res = {"algos": [measure(a, args.rounds, args.chunks) for a in args.algos.split(",") if a]}
-    res["meta"] = {
-        "command": shlex.join(
-            ["python", "-m", "benchmarks.threefry_lowering", *(sys.argv[1:] if argv is None else argv)]
-        ),
-        "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "machine": machine(),
-        "jax": jax.__version__,
-        "commit": code_version(),
-        "rounds": args.rounds,
-        "chunks": args.chunks,
-    }
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(res, f, indent=2)
-    print("\n" + "\n".join(table(res)))
-    if args.record:
-        record(args.out)
+    res["meta"] = run_meta("benchmarks.threefry_lowering", argv, rounds=args.rounds, chunks=args.chunks)
+    save_and_print(res, args.out, table(res), record if args.record else None)
 
 
 if __name__ == "__main__":
