@@ -136,10 +136,10 @@ def _condition_on_obs(
     v = solve(g, rhs)  # G is SPD (lam > 0)
     # 5.-6. project the shifted future and read the new state.
     # v contracted with U_efo's middle axis, as U_efo's axes transposed times v: XLA hoists
-    # the transpose out of refinement's scans (U_efo is frozen there), where the einsum over
-    # the middle axis it replaced made XLA copy the transposed basis at every step, forward
-    # and backward (benchmarks/RESULTS.md, "Preparation parts", part obsproj). The training
-    # step's scan (the agent's, vmapped over seeds) still copies it at every step.
+    # the transpose out of refinement's scans (U_efo is frozen there), where an einsum over
+    # the middle axis makes XLA copy the transposed basis at every step, forward and backward
+    # (benchmarks/RESULTS.md, "Preparation parts", part obsproj). The training step does not
+    # run this: it uses the model's `Filter` (`compile_filter`), with U_efo folded in.
     u_t = jnp.transpose(params.U_efo.reshape(k_fo, k_o, k_efo), (0, 2, 1))  # [K_fo, K_efo, K_o]
     a = u_t @ v  # [K_fo, K_efo]
     return (a @ c_efo_fa).reshape(-1) @ params.U_st
