@@ -39,19 +39,19 @@ def _check(model, action_values, held):
     f = psr.compile_filter(model, action_values)
     assert f.num_actions == action_values.shape[0]
     out = psr.filter_episodes(model, held.obs, held.act, held.lengths)
-    P = ref._np(model.filter)
-    upd = jax.jit(lambda q, i, o: f.update(q, i, o))
-    worst_model, worst_ref = _rel(f.init(held.obs[0, 0]), np.asarray(out.states[0, 0])), 0.0
-    for n in range(held.obs.shape[0]):
-        for t in range(1, int(held.lengths[n])):
-            q = out.states[n, t - 1]
-            i, o = held.act_index[n, t], held.obs[n, t]
-            got = upd(q, i, o)
-            worst_model = max(worst_model, _rel(got, np.asarray(psr.update(model, q, held.act[n, t], o), np.float64)))
-            po = np.asarray(psr_filter.obs_features(model, o))
-            pa = np.asarray(psr_filter.act_features(model, held.act[n, t]))
-            worst_ref = max(worst_ref, _rel(got, ref.filter_update_ref(P, np.asarray(q), po, pa)))
-        # the whole stream from the compiled filter's own states
+    # every step of every episode from the model's own state before it, in one call each
+    n_t = [(n, t) for n in range(held.obs.shape[0]) for t in range(1, int(held.lengths[n]))]
+    ns, ts = (np.array(x) for x in zip(*n_t))
+    q, i, a, o = out.states[ns, ts - 1], held.act_index[ns, ts], held.act[ns, ts], held.obs[ns, ts]
+    got = np.asarray(jax.jit(jax.vmap(lambda q, i, o: f.update(q, i, o)))(q, i, o), np.float64)
+    model_step = jax.jit(jax.vmap(lambda q, a, o: psr_filter.model_update(model, q, o, a)))
+    want = np.asarray(model_step(q, a, o), np.float64)
+    worst_model = max(_rel(f.init(held.obs[0, 0]), np.asarray(out.states[0, 0])), _rel(got, want))
+    po = np.asarray(jax.vmap(lambda o: psr_filter.obs_features(model, o))(o))
+    pa = np.asarray(jax.vmap(lambda a: psr_filter.act_features(model, a))(a))
+    P, qs = ref._np(model.filter), np.asarray(q)
+    worst_ref = max(_rel(got[k], ref.filter_update_ref(P, qs[k], po[k], pa[k])) for k in range(len(n_t)))
+    for n in range(held.obs.shape[0]):  # the whole stream from the compiled filter's own states
         t_n = int(held.lengths[n])
         states = f.scan(f.init(held.obs[n, 0]), held.act_index[n, 1:t_n], held.obs[n, 1:t_n])
         assert _rel(states, np.asarray(out.states[n, 1:t_n], np.float64)) < 1e-4
@@ -60,8 +60,13 @@ def _check(model, action_values, held):
     assert worst_ref < 1e-5
 
 
-def test_compiled_filter_is_the_models_update_cartpole():
-    _check(*_model_and_episodes("cartpole"))
+@pytest.fixture(scope="module")
+def cartpole():
+    return _model_and_episodes("cartpole")
+
+
+def test_compiled_filter_is_the_models_update_cartpole(cartpole):
+    _check(*cartpole)
 
 
 @pytest.mark.slow  # MuJoCo exploration compiles for minutes; the default suite's peer: the CartPole test above
@@ -70,16 +75,16 @@ def test_compiled_filter_is_the_models_update_mujoco(task):
     _check(*_model_and_episodes(task))
 
 
-def test_compiled_filter_under_jit_and_vmap_over_models():
-    model, av, held = _model_and_episodes("cartpole")
+def test_compiled_filter_under_jit_and_vmap_over_models(cartpole):
+    model, av, held = cartpole
     models = jax.tree.map(lambda x: jnp.stack([x, x]), model)
     fs = jax.vmap(lambda m: psr_filter.compile_filter(m, av))(models)
     q = jax.jit(jax.vmap(lambda f, o: f.init(o)))(fs, jnp.stack([held.obs[0, 0], held.obs[1, 0]]))
     np.testing.assert_array_equal(q[0], psr.compile_filter(model, av).init(held.obs[0, 0]))
 
 
-def test_compile_filter_refuses_bad_input():
-    model, av, _ = _model_and_episodes("cartpole")
+def test_compile_filter_refuses_bad_input(cartpole):
+    model, av, _ = cartpole
     with pytest.raises(ValueError, match=r"compile_filter: actions must be \[A, d_a=1\]"):
         psr.compile_filter(model, av[:, 0])
     with pytest.raises(ValueError, match=r"compile_filter: actions must be \[A, d_a=1\].*got shape \(0, 1\)"):
