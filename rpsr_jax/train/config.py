@@ -401,9 +401,10 @@ class PSRConfigSpec(_Checked):
         1,
         help="training episodes per Adam step of refinement (psr.RefineConfig.batch): 1 is the paper's one step "
         "an episode; B > 1 takes the mean gradient of B episodes of similar length, ceil(N / B) steps an epoch; "
-        "on the CartPole paper budget with 8 seeds (results/cartpole_refine_batch_cpu/b16, a 2-core CPU shared "
-        "with other work) B = 16 prepared in 1191 s of 1680 s wall, validation loss 2.073 -> 0.341 (mean of "
-        "seeds), last-25 mean 163.7 +- 21.3, best running mean 195.6 +- 4.4 (95 % CI)",
+        "on the CartPole paper budget with 8 seeds (results/cartpole_refine_batch_cpu) B = 16 ended refinement at "
+        "a higher validation loss than B = 1 (mean of seeds 0.341 against 0.196) and with lower returns (last-25 "
+        "mean 163.7 against 183.6, two-sided Welch p = 0.08; best running mean 195.6 against 199.9, p = 0.05); "
+        "their preparation times, on a shared CPU, were not measured side by side",
         lo=1,
     )
     # Sets the preparation's memory, not its results (beyond float32 rounding).
