@@ -5,7 +5,8 @@ Three kinds, each checked from exit codes and the files written:
 * parsing and validation (no trainer needed): bad overrides fail before any
   work with the field named on stderr; an existing run dir is refused;
 * directories with a stand-in trainer (``fake_loop``): the default run dir,
-  ``--multirun`` subdirs, no Hydra clutter in the working directory;
+  ``--multirun`` subdirs, no Hydra clutter in the working directory (these
+  and the refusals are the calls of one child process);
 * real training with a tiny budget through ``rpsr_jax.train.loop.train``.
 """
 
@@ -15,6 +16,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import yaml
@@ -39,19 +41,16 @@ TINY = [
 TINY_PSR = ["algo.psr.explore_episodes=60", "algo.psr.explore_max_len=40", "algo.psr.refine=false"]
 
 
-def cli(args, cwd, fake=False, timeout=600):
+def _child_env():
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=os.pathsep.join([str(ROOT), str(HERE)]))
     env.pop("HYDRA_FULL_ERROR", None)
-    if fake:
-        code = (
-            "import sys, fake_loop; fake_loop.install(); "
-            f"sys.argv = ['run'] + {list(args)!r}; "
-            "from experiments.run import main; main()"
-        )
-        cmd = [sys.executable, "-c", code]
-    else:
-        cmd = [sys.executable, "-m", "experiments.run", *args]
-    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    return env
+
+
+def cli(args, cwd, timeout=600):
+    """``python -m experiments.run *args`` in ``cwd``, with the real trainer."""
+    cmd = [sys.executable, "-m", "experiments.run", *args]
+    return subprocess.run(cmd, cwd=cwd, env=_child_env(), capture_output=True, text=True, timeout=timeout)
 
 
 def read_rows(run_dir):
@@ -81,54 +80,102 @@ def test_yaml_holds_no_option_values():
     assert sorted(p.name for p in CONFIGS.iterdir() if p.suffix == ".yaml") == ["config.yaml"]
 
 
-# -- parsing and validation: no trainer ------------------------------------
+# -- calls over the stand-in trainer -----------------------------------------
 
+REFUSALS = [
+    ("seeds=a", "seeds must be an int >= 1, got 'a'"),
+    ("seeds=0", "seeds must be an int >= 1, got 0"),
+    ("seeds=2.5", "seeds must be an int >= 1, got 2.5"),
+    ("resume=maybe", "resume must be a bool (true or false), got 'maybe'"),
+    ("algo.dqn.lr=-1", "algo.dqn.lr must be a finite float > 0"),
+    ("algo.dqn.hidden=40", "algo.dqn.hidden must be a non-empty list of ints >= 1 or None, got 40"),
+    ("env.obs_mask=half", "env.obs_mask must be one of"),
+    ("+algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr at algo.dqn; allowed keys: ['batch_size'"),
+    ("algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr"),
+    (
+        "env=pong",
+        "env must be one of ['cartpole', 'popgym', 'reacher', 'swimmer'] (the options of the config group env), got 'pong'",
+    ),
+    ("env.name=pong", "env.name must be one of ['cartpole', 'swimmer', 'reacher', 'popgym'], got 'pong'"),
+    ("algo=ppo", "algo must be one of ['dqn_1frame', 'dqn_full', 'dqn_kframes', 'drqn', 'rpsp', 'rpsr_dqn']"),
+    ("algo.name=drqn", "algo.name must be 'rpsr_dqn', the algorithm selected"),
+    (
+        "algo.kframes.k=2",
+        "unknown config key(s) algo.kframes at algo; allowed keys: ['dqn', 'missing_obs', 'name', 'psr', 'psr_input']",
+    ),
+    ("algo.psr.explore_max_len=5", "algo.psr.explore_max_len must be an int >= 21"),
+    ("algo.psr.refine_batch=0", "algo.psr.refine_batch must be an int >= 1, got 0"),
+    ("resume=true", "holds no run to resume"),
+]
 
-@pytest.mark.parametrize(
-    "override,message",
-    [
-        ("seeds=a", "seeds must be an int >= 1, got 'a'"),
-        ("seeds=0", "seeds must be an int >= 1, got 0"),
-        ("seeds=2.5", "seeds must be an int >= 1, got 2.5"),
-        ("resume=maybe", "resume must be a bool (true or false), got 'maybe'"),
-        ("algo.dqn.lr=-1", "algo.dqn.lr must be a finite float > 0"),
-        ("algo.dqn.hidden=40", "algo.dqn.hidden must be a non-empty list of ints >= 1 or None, got 40"),
-        ("env.obs_mask=half", "env.obs_mask must be one of"),
-        ("+algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr at algo.dqn; allowed keys: ['batch_size'"),
-        ("algo.dqn.lrr=3", "unknown config key(s) algo.dqn.lrr"),
-        (
-            "env=pong",
-            "env must be one of ['cartpole', 'popgym', 'reacher', 'swimmer'] (the options of the config group env), got 'pong'",
-        ),
-        ("env.name=pong", "env.name must be one of ['cartpole', 'swimmer', 'reacher', 'popgym'], got 'pong'"),
-        ("algo=ppo", "algo must be one of ['dqn_1frame', 'dqn_full', 'dqn_kframes', 'drqn', 'rpsp', 'rpsr_dqn']"),
-        ("algo.name=drqn", "algo.name must be 'rpsr_dqn', the algorithm selected"),
-        (
-            "algo.kframes.k=2",
-            "unknown config key(s) algo.kframes at algo; allowed keys: ['dqn', 'missing_obs', 'name', 'psr', 'psr_input']",
-        ),
-        ("algo.psr.explore_max_len=5", "algo.psr.explore_max_len must be an int >= 21"),
-        ("algo.psr.refine_batch=0", "algo.psr.refine_batch must be an int >= 1, got 0"),
-        ("resume=true", "holds no run to resume"),
+# Every CLI call over the stand-in trainer (``fake_loop``), by name: its calls in order, made in a
+# directory of the name's own. One child process makes them all (``fake_loop.run_calls``): a
+# process per call would import the CLI each time.
+FAKE_CALLS = {
+    **{f"refuse {override}": [[override]] for override, _ in REFUSALS},
+    "bad value": [["train.episodes=0"]],
+    "own options": [
+        ["algo=dqn_kframes", "algo.kframes.k=0"],
+        ["algo=dqn_kframes", "algo.drqn.seq_len=3"],
+        ["algo=drqn", "algo.drqn.seq_len=3", "run_dir=out", "train.episodes=2", "seeds=1"],
     ],
-)
-def test_bad_override_fails_before_any_work(tmp_path, override, message):
-    r = cli([override], tmp_path, fake=True)
+    "existing run dir": [
+        ["run_dir=out", "train.episodes=2", "seeds=1"],
+        ["run_dir=out", "train.episodes=3", "seeds=1"],
+    ],
+    "overwrite": [
+        ["run_dir=out", "train.episodes=2", "seeds=1"],
+        ["run_dir=out", "train.episodes=4", "seeds=1", "overwrite=true"],
+    ],
+    "default run dir": [
+        ["env=reacher", "seeds=2", "train.episodes=5", "algo.dqn.lr=3e-4", "algo.dqn.hidden=[8,4]"],
+    ],
+    "multirun": [["--multirun", "seeds=1,2", "train.episodes=3"]],
+    "multirun run_dir": [["--multirun", "run_dir=sweep", "env=cartpole,reacher", "train.episodes=2", "seeds=1"]],
+}
+
+
+@pytest.fixture(scope="module")
+def fake(tmp_path_factory):
+    """FAKE_CALLS' name -> (its directory, its calls' results: returncode, stdout, stderr)."""
+    root = tmp_path_factory.mktemp("fake_calls")
+    calls, spans = [], {}
+    for i, (name, argvs) in enumerate(FAKE_CALLS.items()):
+        cwd = root / f"call{i}"
+        cwd.mkdir()
+        spans[name] = (cwd, len(calls), len(argvs))
+        calls += [[str(cwd), argv] for argv in argvs]
+    (root / "calls.json").write_text(json.dumps(calls))
+    code = "import fake_loop, sys; fake_loop.run_calls(*sys.argv[1:])"
+    p = subprocess.run(
+        [sys.executable, "-c", code, str(root / "calls.json"), str(root / "results.json")],
+        cwd=root,
+        env=_child_env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    results = [SimpleNamespace(**r) for r in json.loads((root / "results.json").read_text())]
+    return {name: (cwd, results[i : i + n]) for name, (cwd, i, n) in spans.items()}
+
+
+@pytest.mark.parametrize("override,message", REFUSALS)
+def test_bad_override_fails_before_any_work(fake, override, message):
+    cwd, (r,) = fake[f"refuse {override}"]
     assert r.returncode == 2, r.stderr
     assert message in r.stderr, r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("error: ")
     assert "Traceback" not in r.stderr
-    assert list(tmp_path.iterdir()) == []  # nothing written, no hydra clutter
+    assert list(cwd.iterdir()) == []  # nothing written, no hydra clutter
 
 
-def test_an_algorithms_own_options(tmp_path):
-    r = cli(["algo=dqn_kframes", "algo.kframes.k=0"], tmp_path, fake=True)
-    assert r.returncode == 2 and "algo.kframes.k must be an int >= 1, got 0" in r.stderr
-    r = cli(["algo=dqn_kframes", "algo.drqn.seq_len=3"], tmp_path, fake=True)
-    assert r.returncode == 2 and "unknown config key(s) algo.drqn at algo" in r.stderr
-    r = cli(["algo=drqn", "algo.drqn.seq_len=3", "run_dir=out", "train.episodes=2", "seeds=1"], tmp_path, fake=True)
-    assert r.returncode == 0, r.stderr
-    cfg = from_dict(json.loads((tmp_path / "out" / "config.json").read_text())["config"])
+def test_an_algorithms_own_options(fake):
+    cwd, (bad, other, drqn) = fake["own options"]
+    assert bad.returncode == 2 and "algo.kframes.k must be an int >= 1, got 0" in bad.stderr
+    assert other.returncode == 2 and "unknown config key(s) algo.drqn at algo" in other.stderr
+    assert drqn.returncode == 0, drqn.stderr
+    cfg = from_dict(json.loads((cwd / "out" / "config.json").read_text())["config"])
     assert cfg.algo.drqn.seq_len == 3 and set(to_dict(cfg)["algo"]) == {"name", "dqn", "drqn"}
 
 
@@ -149,35 +196,31 @@ def test_help_points_to_the_reference(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_bad_value_exits_2_with_error_prefix(tmp_path):
-    r = cli(["train.episodes=0"], tmp_path, fake=True)
+def test_bad_value_exits_2_with_error_prefix(fake):
+    _, (r,) = fake["bad value"]
     assert r.returncode == 2
     assert r.stderr.strip().splitlines()[-1] == "error: train.episodes must be an int >= 1 or None, got 0"
 
 
-def test_refuses_existing_run_dir_unless_overwrite(tmp_path):
-    r = cli(["run_dir=out", "train.episodes=2", "seeds=1"], tmp_path, fake=True)
+def test_refuses_existing_run_dir_unless_overwrite(fake):
+    def episodes(cwd):
+        return from_dict(json.loads((cwd / "out" / "config.json").read_text())["config"]).train.episodes
+
+    cwd, (first_run, again) = fake["existing run dir"]
+    assert first_run.returncode == 0, first_run.stderr
+    assert again.returncode == 2
+    assert "exists and is not empty" in again.stderr and "overwrite=true" in again.stderr
+    assert episodes(cwd) == 2 and len(read_rows(cwd / "out")) == 2  # the refused call wrote nothing
+    cwd, (first_run, overwritten) = fake["overwrite"]
+    assert first_run.returncode == 0 and overwritten.returncode == 0, overwritten.stderr
+    assert episodes(cwd) == 4 and len(read_rows(cwd / "out")) == 4
+
+
+def test_default_run_dir_and_overrides_reach_the_config(fake):
+    cwd, (r,) = fake["default run dir"]
     assert r.returncode == 0, r.stderr
-    first = (tmp_path / "out" / "config.json").read_text()
-    r = cli(["run_dir=out", "train.episodes=2", "seeds=1"], tmp_path, fake=True)
-    assert r.returncode == 2
-    assert "exists and is not empty" in r.stderr and "overwrite=true" in r.stderr
-    assert (tmp_path / "out" / "config.json").read_text() == first
-    r = cli(["run_dir=out", "train.episodes=4", "seeds=1", "overwrite=true"], tmp_path, fake=True)
-    assert r.returncode == 0, r.stderr
-    assert len(read_rows(tmp_path / "out")) == 4
-
-
-# -- directories with the stand-in trainer ----------------------------------
-
-
-def test_default_run_dir_and_overrides_reach_the_config(tmp_path):
-    r = cli(
-        ["env=reacher", "seeds=2", "train.episodes=5", "algo.dqn.lr=3e-4", "algo.dqn.hidden=[8,4]"], tmp_path, fake=True
-    )
-    assert r.returncode == 0, r.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]  # no outputs/, .hydra, logs
-    (run,) = list((tmp_path / "runs").iterdir())
+    assert sorted(p.name for p in cwd.iterdir()) == ["runs"]  # no outputs/, .hydra, logs
+    (run,) = list((cwd / "runs").iterdir())
     assert run.name.startswith("reacher-rpsr_dqn-")
     cfg = from_dict(yaml.safe_load((run / "config.yaml").read_text()))
     assert (cfg.env.name, cfg.seeds, cfg.train.episodes) == ("reacher", 2, 5)
@@ -188,22 +231,22 @@ def test_default_run_dir_and_overrides_reach_the_config(tmp_path):
     assert f"run directory: runs/{run.name}" in r.stdout
 
 
-def test_multirun_one_subdir_per_job(tmp_path):
-    r = cli(["--multirun", "seeds=1,2", "train.episodes=3"], tmp_path, fake=True)
+def test_multirun_one_subdir_per_job(fake):
+    cwd, (r,) = fake["multirun"]
     assert r.returncode == 0, r.stderr
-    (sweep,) = list((tmp_path / "runs").iterdir())
+    (sweep,) = list((cwd / "runs").iterdir())
     jobs = sorted(p for p in sweep.iterdir() if p.is_dir())
     assert [p.name for p in jobs] == ["0-cartpole-rpsr_dqn", "1-cartpole-rpsr_dqn"]
     for job, seeds in zip(jobs, (1, 2)):
         assert from_dict(json.loads((job / "config.json").read_text())["config"]).seeds == seeds
         assert {row["seed"] for row in read_rows(job)} == {str(s) for s in range(seeds)}
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]
+    assert sorted(p.name for p in cwd.iterdir()) == ["runs"]
 
 
-def test_multirun_under_explicit_run_dir(tmp_path):
-    r = cli(["--multirun", "run_dir=sweep", "env=cartpole,reacher", "train.episodes=2", "seeds=1"], tmp_path, fake=True)
+def test_multirun_under_explicit_run_dir(fake):
+    cwd, (r,) = fake["multirun run_dir"]
     assert r.returncode == 0, r.stderr
-    names = sorted(p.name for p in (tmp_path / "sweep").iterdir() if p.is_dir())
+    names = sorted(p.name for p in (cwd / "sweep").iterdir() if p.is_dir())
     assert names == ["0-cartpole-rpsr_dqn", "1-reacher-rpsr_dqn"]
 
 
