@@ -18,7 +18,8 @@ from tests.psr._helpers import linear_gaussian
 
 @pytest.fixture(scope="module")
 def small():
-    obs, act, lengths, _ = linear_gaussian(1, 24, 20, min_len=8)
+    # test_missing_obs.py's data: the same fit program, compiled once for both.
+    obs, act, lengths, _ = linear_gaussian(3, 40, 30, min_len=12)
     model = psr.fit(jax.random.key(0), obs, act, lengths, SMALL)
     return dict(obs=obs, act=act, lengths=lengths, model=model)
 
@@ -322,7 +323,7 @@ def _schedule(val_init, val_loss, lr, tol, min_lr, max_epochs):
     "lr,min_lr",
     [
         (0.1, 0.0125),  # three rises and halvings, an improvement, a rise that would halve below min_lr: stop
-        (0.03, 1e-5),  # a rise, an improvement, four rises, a change < tol from the best after a revert: stop
+        (0.05, 1e-5),  # two rises, an improvement, three rises, a change < tol from the best after a revert: stop
     ],
 )
 def test_refine_halves_and_reverts_on_a_rise_and_reports_its_step_sizes(small, lr, min_lr):

@@ -23,10 +23,12 @@ SMALL = {"explore_episodes": 40, "explore_max_len": 60, "refine": False}
 
 
 def _model_and_episodes(task: str):
-    cfg = resolve(from_dict({"env": {"name": task}, "seeds": 1, "algo": {"psr": SMALL}}))
+    # Two seeds prepared as a run prepares them: on CartPole, tests/agents/test_dqn_agent.py's program.
+    cfg = resolve(from_dict({"env": {"name": task}, "seeds": 2, "algo": {"psr": SMALL}}))
     setup = loop.build(cfg)
-    k_prep, _ = loop.seed_keys(cfg.seed, 1)
-    model, _ = jax.jit(setup.spec.prepare)(k_prep[0])
+    k_prep, _ = loop.seed_keys(cfg.seed, cfg.seeds)
+    models, _ = loop.make_prepare(setup)(k_prep)
+    model = jax.tree.map(lambda x: x[0], models)
     held = random_episodes(setup.env.without_time_limit(), jax.random.key(7), 4, 60)
     return model, setup.env.action_values, held
 
