@@ -327,16 +327,17 @@ def test_refine_batch_lowers_heldout_horizon_loss(lg):
 def test_refine_batch_one_is_the_default_refinement(lg):
     """batch=1 takes the per-trajectory steps of the default config: the same history and parameters, bit for bit."""
     d = lg
-    o, a, l = (jnp.asarray(x[:30]) for x in (d["obs"], d["act"], d["lengths"]))
-    kw = dict(max_epochs=5, check_every=5, lr=1e-3)
+    o, a, l = (jnp.asarray(x[:60]) for x in (d["obs"], d["act"], d["lengths"]))
+    # The configs and data of the two tests above, so their compiled refinements serve here.
+    kw = dict(max_epochs=10, check_every=5, lr=1e-3)
     assert psr.RefineConfig(**kw) == psr.RefineConfig(**kw, batch=1)
-    m_1, h_1 = bptt.refine_jit(d["model"], o, a, l, psr.RefineConfig(**kw, batch=1))
-    m_d, h_d = jax.jit(lambda *x: bptt.refine_bptt(*x, psr.RefineConfig(**kw)))(d["model"], o, a, l)
+    m_1, h_1 = psr.refine(d["model"], o, a, l, psr.RefineConfig(**kw, batch=1))
+    m_d, h_d = psr.refine(d["model"], o, a, l, psr.RefineConfig(**kw))
     for x, y in zip(jax.tree.leaves((m_1, h_1)), jax.tree.leaves((m_d, h_d))):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    # a batch of 2 is another refinement
-    m_2, _ = bptt.refine_jit(d["model"], o, a, l, psr.RefineConfig(**kw, batch=2))
-    assert not np.allclose(m_2.W_h, m_1.W_h)
+    # a batch of 8 is another refinement
+    m_8, _ = psr.refine(d["model"], o, a, l, psr.RefineConfig(**kw, batch=8))
+    assert not np.allclose(m_8.W_h, m_1.W_h)
 
 
 def test_batch_loss_and_grad_is_the_mean_of_the_per_trajectory_ones(lg):
