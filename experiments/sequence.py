@@ -13,6 +13,12 @@ turn from the repository root, its log (``log``) starting with one line (``# sta
 GNU ``time -v``'s report. A leading ``python`` in a command is this interpreter. A run
 that fails is reported and the next one starts.
 
+A run stopped before its end (a killed process, a machine's session over) is resumed, not
+started again: where its directory holds a checkpoint, its command's ``overwrite=true``
+becomes ``resume=true``, so training goes on from the last checkpoint (``train.checkpoint_every``;
+the preparation is in the first). Its log is appended to, each invocation after its own
+``# started`` line.
+
 Exit status: 0 when every run is finished or ran, 1 when one failed, 2 for bad arguments.
 """
 
@@ -28,6 +34,7 @@ import subprocess
 import sys
 
 from experiments.pages.description import ROOT, DescriptionError, Run, expand, load, rel
+from rpsr_jax.train.results import CHECKPOINTS
 
 TIME_V = ("/usr/bin/time", "-v")
 
@@ -47,11 +54,29 @@ def _header() -> str:
     return f"# started {now} on {model}, {os.cpu_count()} cores, commit {commit}\n"
 
 
-def start(run: Run, wrap: tuple[str, ...]) -> int:
-    """Runs ``run`` from the repository root under ``wrap`` (e.g. GNU time -v), its output in its log."""
+# A command's replacement of its run directory, and the same command continuing it from its last checkpoint.
+OVERWRITE, RESUME = "overwrite=true", "resume=true"
+
+
+def resumable(run: Run) -> bool:
+    """Whether ``run``'s directory holds a checkpoint to resume from (a step orbax has finished writing)."""
+    ckpts = run.run_dir / CHECKPOINTS
+    return ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir())
+
+
+def command(run: Run) -> list[str]:
+    """``run``'s command line: a leading ``python`` is this interpreter; ``overwrite=true`` is ``resume=true``
+    where the run is resumable."""
     argv = [sys.executable, *run.argv[1:]] if run.argv[:1] == ("python",) else list(run.argv)
+    return [RESUME if a == OVERWRITE else a for a in argv] if resumable(run) else argv
+
+
+def start(run: Run, wrap: tuple[str, ...]) -> int:
+    """Runs ``command(run)`` from the repository root under ``wrap`` (e.g. GNU time -v), its output appended
+    to its log."""
+    argv = command(run)
     run.log.parent.mkdir(parents=True, exist_ok=True)
-    with open(run.log, "w") as log:
+    with open(run.log, "a") as log:
         log.write(_header())
         log.flush()
         return subprocess.run([*wrap, *argv], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
@@ -98,10 +123,11 @@ def main(argv: list[str] | None = None) -> int:
         if run.finished:
             print(f"finished: {run.name}")
             continue
+        again = resumable(run)
         if args.dry_run:
-            print(f"would run: {run.name}: {shlex.join(run.argv)} > {rel(run.log)}")
+            print(f"would {'resume' if again else 'run'}: {run.name}: {shlex.join(command(run))} >> {rel(run.log)}")
             continue
-        print(f"running: {run.name} (log {rel(run.log)})", flush=True)
+        print(f"{'resuming' if again else 'running'}: {run.name} (log {rel(run.log)})", flush=True)
         code = start(run, wrap)
         if code != 0:
             print(f"failed: {run.name}: exit status {code}, see {rel(run.log)}", file=sys.stderr)

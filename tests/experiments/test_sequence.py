@@ -72,6 +72,42 @@ def test_finished_runs_are_skipped_and_the_others_run_once(folder, capsys):
     assert (folder / "logs" / "s0.3-a.log").stat().st_mtime_ns == stamp
 
 
+# A stand-in that prints the settings it was given and finishes its run.
+ARGS = (
+    "python -c \"import pathlib, sys; print('given', *sys.argv[2:]); p = pathlib.Path(sys.argv[1]); "
+    "p.mkdir(parents=True, exist_ok=True); (p / 'summary.json').write_text('{{}}')\" {run} seeds=2 overwrite=true"
+)
+RESUMING = f"""
+[[sequence]]
+name = "r"
+command = '''{ARGS}'''
+run = "runs/r-{{x}}"
+log = "logs/r-{{x}}.log"
+grid.x = ["a", "b", "c"]
+"""
+
+
+def test_a_stopped_run_resumes_from_its_checkpoint_its_log_appended(tmp_path, capsys):
+    folder = tmp_path / "demo"
+    folder.mkdir()
+    (folder / "results.toml").write_text(RESUMING)
+    (folder / "runs" / "r-a" / "checkpoints" / "20").mkdir(parents=True)  # stopped after a checkpoint
+    (folder / "runs" / "r-b" / "checkpoints" / "10.orbax-checkpoint-tmp-7").mkdir(parents=True)  # none written
+    (folder / "logs").mkdir()
+    (folder / "logs" / "r-a.log").write_text("# started earlier\nthe first invocation\n")
+    assert sequence.main([str(folder), "--dry-run"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in out] == ["would resume", "would run", "would run"]
+    assert "seeds=2 resume=true >> " in out[0] and "seeds=2 overwrite=true >> " in out[1]
+    assert sequence.main([str(folder), "--no-time"]) == 0
+    out = capsys.readouterr().out
+    assert "resuming: runs/r-a" in out and "running: runs/r-b" in out and "running: runs/r-c" in out
+    log = (folder / "logs" / "r-a.log").read_text().splitlines()
+    assert log[:2] == ["# started earlier", "the first invocation"]
+    assert log[2].startswith("# started ") and log[3] == "given seeds=2 resume=true"
+    assert (folder / "logs" / "r-b.log").read_text().splitlines()[1:] == ["given seeds=2 overwrite=true"]
+
+
 def test_dry_run_lists_and_runs_nothing(folder, capsys):
     assert sequence.main([str(folder), "--dry-run", "--only", "s0.3-*"]) == 0
     out = capsys.readouterr().out.splitlines()
