@@ -417,10 +417,34 @@ def _open(cfg, run_dir: pathlib.Path) -> tuple[_Run, int | None]:
     return _Run(cfg, setup, seeds, mesh, nproc, run_dir, rd, top, ckpt, programs, k_prep, k_agent, t_start), latest
 
 
+def preparation_plan(cfg, num_seeds: int, cpu_devices: int) -> str:
+    """The line a fresh run prints before its preparation: what it fits, how much, and where.
+
+    ``cpu_devices``: the host CPU devices preparing (``memory.Estimate.prepare_devices``; 0 on an
+    accelerator, where the seeds are prepared at once). The preparation is one compiled program, so
+    nothing more is printed until it ends.
+    """
+    episodes, max_len = train_algorithms.explore_budget(cfg)
+    explore = f"exploration ({episodes} random-policy episodes a seed, at most {max_len} steps each)"
+    work = []
+    if hasattr(cfg.algo, "psr"):  # a filter: RPSR-DQN, RPSP
+        pc = cfg.algo.psr
+        work = [explore, "the filter's two-stage regression"]
+        if pc.refine:
+            per = "episode" if pc.refine_batch == 1 else f"{pc.refine_batch} episodes"
+            work.append(f"its refinement (at most {pc.refine_epochs} epochs of one Adam step per {per})")
+    elif cfg.algo.dqn.input_norm == "explore":
+        work = [f"{explore} for the input scale"]
+    where = f"on {cpu_devices} CPU device(s), a device's one after the other" if cpu_devices else "at once"
+    if not work:
+        return f"preparing {num_seeds} seed(s): nothing to fit"
+    return f"preparing {num_seeds} seed(s) {where}: {', '.join(work)}; nothing more is printed until it ends"
+
+
 def _prepare(run: _Run):
     """A fresh run: every seed's preparation and initial state, checkpointed as step 0."""
     t0 = time.time()
-    print(f"preparing {len(run.seeds)} seed(s): exploration, encoder fit and refinement", flush=True)
+    print(preparation_plan(run.cfg, len(run.seeds), run.programs.estimate.prepare_devices), flush=True)
     prepared, report = run.programs.prepare(run.k_prep)
     state = run.programs.init(run.k_agent, prepared)
     jax.block_until_ready(state)
