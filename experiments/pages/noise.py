@@ -50,12 +50,19 @@ def log_lines(desc: Description) -> list[str]:
         )
         if log.stem in shared:
             notes.append(f"`{log.stem}`: {shared[log.stem]}.")
-        if starts > 1:
+        earlier = ", ".join(walls[:-1]) or "no GNU time record"
+        if starts > 1 and "\nresumed " in text:
+            notes.append(
+                f"`logs/{log.stem}.log` holds {starts} invocations of the same command, the later resuming the run "
+                "from its last checkpoint (`experiments.sequence`): the files under `runs/` are the whole run's, the "
+                f"wall time and peak above the last invocation's (the earlier: {earlier})."
+            )
+        elif starts > 1:
             notes.append(
                 f"`logs/{log.stem}.log` holds {starts} invocations of the same command, the later one started by "
                 "the run script re-reading itself after an edit while it ran; with `overwrite=true` each replaced "
                 "the run directory, so the files under `runs/` are the last one's, and so are the wall time and "
-                f"peak above (the earlier: {', '.join(walls[:-1]) or 'no GNU time record'})."
+                f"peak above (the earlier: {earlier})."
             )
     return rows + ([""] + notes if notes else [])
 

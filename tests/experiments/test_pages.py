@@ -3,12 +3,14 @@
 import json
 import pathlib
 import tomllib
+import types
 
 import pytest
 
 from experiments.pages import __main__ as pages_cli
 from experiments.pages import blocks, description
 from experiments.pages.description import DescriptionError
+from experiments.pages.noise import log_lines
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -108,3 +110,19 @@ def test_the_timings_latest_row_skips_reverted_runs():
     row, summary = blocks.latest_timing(folder)
     assert row == [r for r in rows if not r.get("reverted", False)][-1]
     assert summary["wall_seconds"] > 0
+
+
+def test_a_log_of_a_resumed_run_says_the_run_is_whole_and_the_wall_its_last_invocations(tmp_path):
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "runs" / "r").mkdir(parents=True)
+    (tmp_path / "runs" / "r" / "summary.json").write_text("{}")
+    first = "# started t0 on cpu, 2 cores, commit a\nrun directory: runs/r\n"
+    again = "# started t1 on cpu, 2 cores, commit b\nrun directory: runs/r\nresumed runs/r at chunk 110\n"
+    wall = "\tElapsed (wall clock) time (h:mm:ss or m:ss): {}\n"
+    (tmp_path / "logs" / "r.log").write_text(first + again + wall.format("40:00.00"))
+    rows = log_lines(types.SimpleNamespace(folder=tmp_path, page={}))
+    assert rows[2] == "| `r` | t0 on cpu, 2 cores, commit a | 40:00.00 | — |"
+    assert "holds 2 invocations of the same command, the later resuming the run from its last checkpoint" in rows[-1]
+    assert "(the earlier: no GNU time record)" in rows[-1] and "overwrite=true" not in rows[-1]
+    (tmp_path / "logs" / "r.log").write_text(first + wall.format("1:00.00") + first + wall.format("40:00.00"))
+    assert "with `overwrite=true` each replaced" in log_lines(types.SimpleNamespace(folder=tmp_path, page={}))[-1]
