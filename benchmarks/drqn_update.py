@@ -65,7 +65,7 @@ def _filled(state, key, capacity: int):
 
 
 def _rows(algo: str, seeds: int, updates: int):
-    """``{row: (program, args, flops)}`` for ``algo``'s learner at the CPU default config."""
+    """``({row: (program, args)}, flops of one update)`` for ``algo``'s learner at the CPU default config."""
     import jax
     import jax.numpy as jnp
 
@@ -103,15 +103,13 @@ def _rows(algo: str, seeds: int, updates: int):
         rows["sample"] = (sample, (state.learner, keys))
         return rows, flops(algo, hp.batch_size, obs_dim, hp.hidden[0], n_act)
     dh = cfg.algo.drqn
-    length = dh.burn_in + dh.seq_len
-    rows["sample"] = (scanned(lambda ls, k: srb.sample(ls.replay, k, hp.batch_size, length)), (state.learner, keys))
     size = int(hp.hidden[0])
+
+    def batch_of(ls, k):  # the learner's sample: batch_size sequences of burn_in + seq_len steps
+        return srb.sample(ls.replay, k, hp.batch_size, dh.burn_in + dh.seq_len)
 
     def online(params, seq):  # the online network's unroll over one sequence: [T, A]
         return drqn.unroll(drqn.fused_apply, params, drqn.zero_carry(size, seq.x.dtype), seq.x, seq.start)[2]
-
-    def batch_of(ls, k):
-        return srb.sample(ls.replay, k, hp.batch_size, length)
 
     def fwd_bwd(ls, k):
         seqs = batch_of(ls, k)
@@ -130,7 +128,12 @@ def _rows(algo: str, seeds: int, updates: int):
 
         return jax.lax.scan(step, jnp.zeros((hp.batch_size, size), xs.dtype), xs)[0]
 
-    parts = (("sample + unroll fwd+bwd", fwd_bwd), ("sample + unroll fwd", fwd), ("sample + LSTM products", products))
+    parts = (
+        ("sample", batch_of),
+        ("sample + unroll fwd+bwd", fwd_bwd),
+        ("sample + unroll fwd", fwd),
+        ("sample + LSTM products", products),
+    )
     for name, fn in parts:
         rows[name] = (scanned(fn), (state.learner, keys))
     return rows, flops(algo, hp.batch_size, obs_dim, size, n_act, dh.seq_len)

@@ -435,9 +435,9 @@ def preparation_plan(cfg, num_seeds: int, cpu_devices: int) -> str:
             work.append(f"its refinement (at most {pc.refine_epochs} epochs of one Adam step per {per})")
     elif cfg.algo.dqn.input_norm == "explore":
         work = [f"{explore} for the input scale"]
-    where = f"on {cpu_devices} CPU device(s), a device's one after the other" if cpu_devices else "at once"
     if not work:
         return f"preparing {num_seeds} seed(s): nothing to fit"
+    where = f"on {cpu_devices} CPU device(s), a device's one after the other" if cpu_devices else "at once"
     return f"preparing {num_seeds} seed(s) {where}: {', '.join(work)}; nothing more is printed until it ends"
 
 
