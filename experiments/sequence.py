@@ -16,7 +16,8 @@ that fails is reported and the next one starts.
 A run stopped before its end (a killed process, a machine's session over) is resumed, not
 started again: where its directory holds a checkpoint, its command's ``overwrite=true``
 becomes ``resume=true``, so training goes on from the last checkpoint (``train.checkpoint_every``;
-the preparation is in the first). Its log is appended to, each invocation after its own
+the preparation is in the first), or the preparation from its own last one where it is checkpointed
+in parts (``train.prepare_checkpoint_every``). Its log is appended to, each invocation after its own
 ``# started`` line.
 
 Exit status: 0 when every run is finished or ran, 1 when one failed, 2 for bad arguments.
@@ -34,7 +35,7 @@ import subprocess
 import sys
 
 from experiments.pages.description import ROOT, DescriptionError, Run, expand, load, rel
-from rpsr_jax.train.results import CHECKPOINTS
+from rpsr_jax.train.results import CHECKPOINTS, PREPARE_CHECKPOINTS
 
 TIME_V = ("/usr/bin/time", "-v")
 
@@ -59,9 +60,10 @@ OVERWRITE, RESUME = "overwrite=true", "resume=true"
 
 
 def resumable(run: Run) -> bool:
-    """Whether ``run``'s directory holds a checkpoint to resume from (a step orbax has finished writing)."""
-    ckpts = run.run_dir / CHECKPOINTS
-    return ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir())
+    """Whether ``run``'s directory holds a checkpoint to resume from (a step orbax has finished writing), of
+    its training or of its preparation in parts (``train.prepare_checkpoint_every``)."""
+    dirs = (run.run_dir / CHECKPOINTS, run.run_dir / PREPARE_CHECKPOINTS)
+    return any(d.is_dir() and any(p.name.isdigit() for p in d.iterdir()) for d in dirs)
 
 
 def command(run: Run) -> list[str]:

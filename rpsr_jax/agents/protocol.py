@@ -121,6 +121,25 @@ def make_agent(venv, learner: Learner) -> Agent:
     return Agent(init=init, step=step)
 
 
+class PrepareParts(NamedTuple):
+    """A preparation in parts, for a loop that checkpoints and reports between them
+    (``train.prepare_checkpoint_every``), each a pure function of one seed.
+
+    ``start(key) -> carry``; ``advance(carry) -> carry``: one more block of the preparation's long loop
+    (a carry already finished is returned as it is); ``position(carry) -> (units done, finished)``;
+    ``finish(carry) -> (prepared, report)``. ``finish`` after ``advance`` until every seed is finished
+    gives ``prepare(key)``'s prepared parameters and report (tests/train/test_prepare_parts.py).
+    ``total``: the units at most; ``unit``: what one is, for progress lines.
+    """
+
+    start: Callable[[jax.Array], Any]
+    advance: Callable[[Any], Any]
+    position: Callable[[Any], tuple[jax.Array, jax.Array]]
+    finish: Callable[[Any], tuple[Any, Any]]
+    total: int
+    unit: str
+
+
 class AlgoSpec(NamedTuple):
     """An algorithm as the training loop sees it.
 
@@ -130,12 +149,15 @@ class AlgoSpec(NamedTuple):
     ``report`` is a pytree of per-seed arrays written to the run directory.
     ``make_learner(venv, encoder, hyper) -> Learner`` builds the learner
     (``None``: the DQN on ``encoder``'s state, ``dqn_agent.make_learner``).
+    ``prepare_parts(every) -> PrepareParts``: the same preparation in parts of ``every`` units of its
+    long loop (RPSR-DQN's and RPSP's: refinement epochs); None where it has none.
     """
 
     name: str
     encoder: Encoder
     prepare: Callable[[jax.Array], tuple[Any, Any]]
     make_learner: Callable[..., Learner] | None = None
+    prepare_parts: Callable[[int], PrepareParts] | None = None
 
 
 def no_prepare(key: jax.Array):

@@ -326,10 +326,10 @@ def make(
     explore_episodes: int,
     explore_max_len: int,
 ):
-    """``(encoder, prepare, make_learner)`` for ``algorithms.AlgoSpec``: RPSR-DQN's prepare
-    (``rpsr_dqn.make``, the same arguments), RPSP's agent with ``rh``."""
-    encoder, prepare = rpsr_dqn.make(
+    """``(encoder, prepare, make_learner, prepare_parts)`` for ``algorithms.AlgoSpec``: RPSR-DQN's prepare
+    and its parts (``rpsr_dqn.make``, the same arguments), RPSP's agent with ``rh``."""
+    encoder, prepare, parts = rpsr_dqn.make(
         env, fit, refine, explore_episodes=explore_episodes, explore_max_len=explore_max_len
     )
     fut_len = int(fit.fut_len)
-    return encoder, prepare, lambda venv, encoder, hp: make_learner(venv, hp, rh, fut_len)
+    return encoder, prepare, lambda venv, encoder, hp: make_learner(venv, hp, rh, fut_len), parts

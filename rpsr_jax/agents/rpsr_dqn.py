@@ -26,7 +26,9 @@ import jax.numpy as jnp
 from rpsr_jax import psr
 from rpsr_jax.agents.encoders import psr_encoder, split_flag
 from rpsr_jax.agents.input_norm import Normalized, feature_stats, standardized
+from rpsr_jax.agents.protocol import PrepareParts
 from rpsr_jax.envs.rollout import random_episode_sets
+from rpsr_jax.psr import bptt, readout
 
 # Rows of window data kept for the fit when the padded batch is much larger
 # than the windows it holds (random CartPole episodes are short: docs/method.md#features).
@@ -123,12 +125,18 @@ class Stages(NamedTuple):
       fit: ``(k_fit, data) -> model``: ``psr.fit``.
       refine: ``(model, data) -> (model, psr.RefineHistory)``: ``psr.refine``; None without refinement.
       errors: ``(model, held) -> dict``: :func:`prediction_errors`.
+      refine_start, refine_epochs, refine_result: ``refine`` in parts (``make``'s ``parts``):
+        ``(model, data) -> state``, ``(model, data, state, epochs) -> state`` and
+        ``(model, data, state) -> (model, psr.RefineHistory)``.
     """
 
     explore: Callable
     fit: Callable
     refine: Callable | None
     errors: Callable
+    refine_start: Callable
+    refine_epochs: Callable
+    refine_result: Callable
 
 
 def stages(
@@ -169,7 +177,24 @@ def stages(
         obs, present = filt(held.obs)
         return prediction_errors(model, obs, held.act, held.lengths, present)
 
-    return Stages(explore, fit_stage, None if refine is None else refine_stage, errors)
+    # refine_stage in parts (psr.bptt's refine_start, refine_epochs and refine_result, then the read-out's refit)
+    def refine_start(model, data):
+        obs, present = filt(data.obs)
+        return bptt.refine_start(model, obs, data.act, data.lengths, refine, present)
+
+    def refine_epochs(model, data, state, epochs):
+        obs, present = filt(data.obs)
+        return bptt.refine_epochs(model, obs, data.act, data.lengths, state, epochs, refine, present)
+
+    def refine_result(model, data, state):  # psr.refine's end: the one-step read-out refit on the refined filter
+        obs, present = filt(data.obs)
+        refined, hist = bptt.refine_result(model, state)
+        reg, rows = refined.filter.reg, refine.block_rows
+        return readout.with_one_step_readout(refined, obs, data.act, data.lengths, reg, rows, present), hist
+
+    return Stages(
+        explore, fit_stage, None if refine is None else refine_stage, errors, refine_start, refine_epochs, refine_result
+    )
 
 
 def make(
@@ -183,7 +208,7 @@ def make(
     input_norm: bool = False,
     flagged: bool = False,
 ):
-    """``(encoder, prepare)`` for RPSR-DQN on ``env``.
+    """``(encoder, prepare, parts)`` for RPSR-DQN on ``env``.
 
     Args:
       fit: the PSR fit (``psr.fit``); refine: the BPTT refinement (``psr.refine``), None for none.
@@ -199,11 +224,14 @@ def make(
 
     ``prepare(key) -> (params, report)`` for one seed runs :func:`stages` in turn; ``report``
     holds the exploration counts and the prediction errors before/after refinement.
+    ``parts(every) -> protocol.PrepareParts``: the same preparation with its refinement in blocks of
+    ``every`` epochs (``bptt.refine_epochs``); None without refinement.
     """
     st = stages(env, fit, refine, explore_episodes=explore_episodes, explore_max_len=explore_max_len, flagged=flagged)
     n_explore = int(explore_episodes)
+    encoder = psr_encoder(psr_input, flagged)
 
-    def prepare(key):
+    def explored(key):
         data, held, k_fit = st.explore(key)
         model = st.fit(k_fit, data)
         report = {
@@ -212,10 +240,12 @@ def make(
             "usable_windows": usable_windows(data.lengths, fit.past_len, fit.fut_len),
             "usable_episodes": jnp.sum(data.lengths >= fit.past_len + fit.fut_len + 1),
         }
-        if st.refine is None:
+        return data, held, model, report
+
+    def finished(data, held, model, report, refined=None, hist=None):
+        if refined is None:
             report["before_refine"] = st.errors(model, held)
         else:
-            refined, hist = st.refine(model, data)
             # both models' errors as one computation (lax.map), compiled once
             both = jax.lax.map(lambda m: st.errors(m, held), jax.tree.map(lambda *m: jnp.stack(m), model, refined))
             report["before_refine"], report["after_refine"] = (jax.tree.map(lambda e: e[i], both) for i in (0, 1))
@@ -227,5 +257,27 @@ def make(
             return Normalized(model, feature_stats(encoder, model, data, env.action_values)), report
         return model, report
 
-    encoder = psr_encoder(psr_input, flagged)
-    return (standardized(encoder) if input_norm else encoder), prepare
+    def prepare(key):
+        data, held, model, report = explored(key)
+        if st.refine is None:
+            return finished(data, held, model, report)
+        return finished(data, held, model, report, *st.refine(model, data))
+
+    def parts(every: int) -> PrepareParts:
+        def start(key):
+            data, held, model, report = explored(key)
+            return dict(data=data, held=held, model=model, report=report, refine=st.refine_start(model, data))
+
+        def advance(carry):
+            return dict(carry, refine=st.refine_epochs(carry["model"], carry["data"], carry["refine"], every))
+
+        def position(carry):
+            return carry["refine"]["e"], carry["refine"]["done"] | (carry["refine"]["e"] >= refine.max_epochs)
+
+        def finish(carry):
+            refined, hist = st.refine_result(carry["model"], carry["data"], carry["refine"])
+            return finished(carry["data"], carry["held"], carry["model"], dict(carry["report"]), refined, hist)
+
+        return PrepareParts(start, advance, position, finish, int(refine.max_epochs), "refinement epochs")
+
+    return (standardized(encoder) if input_norm else encoder), prepare, (None if refine is None else parts)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Annotated, NamedTuple
+from typing import Annotated, Any, Callable, NamedTuple
 
 import chex
 import jax
@@ -507,6 +507,70 @@ def _schedule_step(s: dict, tp: Trainable, opt, tr, v, check, cfg: RefineConfig)
     )
 
 
+class _Refinement(NamedTuple):
+    """What refinement's epochs need of the data: the precomputed features split, the epoch and the validation."""
+
+    epoch: Callable  # (tp, opt, lr, e) -> (tp, opt, mean training loss)
+    val_loss: Callable  # tp -> summed validation loss
+    n_val: jax.Array  # validation trajectories with a window (the history's means divide by it)
+    adam: Any
+
+
+def _refinement(model: RPSRModel, obs, act, lengths, cfg: RefineConfig, present) -> _Refinement:
+    n = obs.shape[0]
+    if n <= cfg.num_val:
+        raise ValueError(f"refine needs more than RefineConfig.num_val={cfg.num_val} trajectories, got {n}")
+    data = prepare(model, obs, act, lengths, cfg.block_rows, present)
+    train = jax.tree.map(lambda x: x[: n - cfg.num_val], data)
+    val = jax.tree.map(lambda x: x[n - cfg.num_val :], data)
+    usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]
+    n_usable = jnp.maximum(jnp.sum(usable), 1)
+    n_val = jnp.maximum(jnp.sum(jnp.sum(val.mask, axis=1) > 0), 1).astype(jnp.float32)
+    adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
+    epoch = _epoch_fn(model, train, usable, n_usable, adam, cfg)
+
+    def val_loss(tp):
+        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.chunk))(val))
+
+    return _Refinement(epoch, val_loss, n_val, adam)
+
+
+def _run_epochs(r: _Refinement, s: dict, stop, cfg: RefineConfig) -> dict:
+    """The schedule's state ``s`` after its epochs up to ``stop`` (or until it stops)."""
+
+    def cond(s):
+        return (s["e"] < stop) & ~s["done"]
+
+    def body(s):
+        e = s["e"]
+        tp, opt, tr = r.epoch(s["tp"], s["opt"], s["lr"], e)
+        check = ((e + 1) % cfg.check_every == 0) | (e + 1 == cfg.max_epochs)
+        v = jax.lax.cond(check, r.val_loss, lambda _: jnp.float32(jnp.nan), tp)
+        return _schedule_step(s, tp, opt, tr, v, check, cfg)
+
+    extra = {k: s[k] for k in ("v0", "n_val")}  # carried beside the loop, not through it
+    loop = jax.lax.while_loop(cond, body, {k: v for k, v in s.items() if k not in extra})
+    return dict(loop, **extra)
+
+
+def _result(model: RPSRModel, s: dict) -> tuple[RPSRModel, RefineHistory]:
+    hist = RefineHistory(
+        train_loss=s["tr"],
+        val_loss=s["va"] / s["n_val"],
+        lr=s["lrs"],
+        val_init=s["v0"] / s["n_val"],
+        best_val=s["best_val"] / s["n_val"],
+        num_epochs=s["e"],
+    )
+    return with_trainable(model, s["best"]), hist
+
+
+def _start(model: RPSRModel, r: _Refinement, cfg: RefineConfig) -> dict:
+    tp0 = trainable(model)
+    v0 = r.val_loss(tp0)
+    return dict(_schedule_state(tp0, v0, r.adam, cfg), v0=v0, n_val=r.n_val)
+
+
 def refine_bptt(
     model: RPSRModel,
     obs: jax.Array,
@@ -523,6 +587,7 @@ def refine_bptt(
     stop schedule; the best parameters are returned. The schedule compares
     sums over the validation trajectories; the history reports means
     (`RefineHistory`), the same decisions. Jittable (config static) and vmappable.
+    `refine_start`, `refine_epochs` and `refine_result` run the same refinement in parts.
 
     Args:
       model: fitted RPSRModel.
@@ -533,44 +598,32 @@ def refine_bptt(
     Returns:
       (refined model, RefineHistory).
     """
-    cfg = config
-    n = obs.shape[0]
-    if n <= cfg.num_val:
-        raise ValueError(f"refine needs more than RefineConfig.num_val={cfg.num_val} trajectories, got {n}")
-    data = prepare(model, obs, act, lengths, cfg.block_rows, present)
-    train = jax.tree.map(lambda x: x[: n - cfg.num_val], data)
-    val = jax.tree.map(lambda x: x[n - cfg.num_val :], data)
-    usable = jnp.sum(train.mask, axis=1) > 0  # [N_train]
-    n_usable = jnp.maximum(jnp.sum(usable), 1)
-    n_val = jnp.maximum(jnp.sum(jnp.sum(val.mask, axis=1) > 0), 1).astype(jnp.float32)
-    adam = optax.scale_by_adam(b1=cfg.b1, b2=cfg.b2)
-    epoch = _epoch_fn(model, train, usable, n_usable, adam, cfg)
+    r = _refinement(model, obs, act, lengths, config, present)
+    return _result(model, _run_epochs(r, _start(model, r, config), config.max_epochs, config))
 
-    def val_loss(tp):
-        return jnp.sum(jax.vmap(lambda d: _traj_loss(model, tp, d, cfg.chunk))(val))
 
-    def cond(s):
-        return (s["e"] < cfg.max_epochs) & ~s["done"]
+def refine_start(model: RPSRModel, obs, act, lengths, config: RefineConfig = RefineConfig(), present=None) -> dict:
+    """`refine_bptt` in parts, for a refinement that is checkpointed or reported on between them: the
+    schedule's state before the first epoch (a dict of arrays; ``"e"`` the epochs run, ``"done"`` stopped).
 
-    def body(s):
-        e = s["e"]
-        tp, opt, tr = epoch(s["tp"], s["opt"], s["lr"], e)
-        check = ((e + 1) % cfg.check_every == 0) | (e + 1 == cfg.max_epochs)
-        v = jax.lax.cond(check, val_loss, lambda _: jnp.float32(jnp.nan), tp)
-        return _schedule_step(s, tp, opt, tr, v, check, cfg)
+    ``refine_result(model, refine_epochs(model, ..., refine_start(model, ...), config.max_epochs, ...))``
+    is ``refine_bptt(model, ...)`` in three programs: the same refined parameters, step sizes and epochs, bit
+    for bit; the history's mean losses within float32 rounding (tests/psr/test_api.py)."""
+    return _start(model, _refinement(model, obs, act, lengths, config, present), config)
 
-    tp0 = trainable(model)
-    v0 = val_loss(tp0)
-    s = jax.lax.while_loop(cond, body, _schedule_state(tp0, v0, adam, cfg))
-    hist = RefineHistory(
-        train_loss=s["tr"],
-        val_loss=s["va"] / n_val,
-        lr=s["lrs"],
-        val_init=v0 / n_val,
-        best_val=s["best_val"] / n_val,
-        num_epochs=s["e"],
-    )
-    return with_trainable(model, s["best"]), hist
+
+def refine_epochs(
+    model: RPSRModel, obs, act, lengths, state: dict, epochs: int, config: RefineConfig = RefineConfig(), present=None
+) -> dict:
+    """``state`` (`refine_start`'s) after up to ``epochs`` more epochs: fewer where the schedule stops or
+    ``config.max_epochs`` is reached. The same ``model`` and trajectories as `refine_start`'s."""
+    r = _refinement(model, obs, act, lengths, config, present)
+    return _run_epochs(r, state, jnp.minimum(state["e"] + epochs, config.max_epochs), config)
+
+
+def refine_result(model: RPSRModel, state: dict) -> tuple[RPSRModel, RefineHistory]:
+    """The refined model and its history from the schedule's ``state`` (`refine_epochs`'), as `refine_bptt` returns."""
+    return _result(model, state)
 
 
 refine_jit = jax.jit(refine_bptt, static_argnames=("config",))  # BPTT alone, jitted

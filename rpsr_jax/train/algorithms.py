@@ -103,14 +103,14 @@ def rpsr_dqn_flagged(cfg: ExperimentConfig) -> bool:
 
 def rpsr_dqn(cfg: ExperimentConfig, env) -> AlgoSpec:
     """RPSR-DQN: explore, fit, refine, then the DQN on the filter's state."""
-    encoder, prepare = rpsr_dqn_agent.make(
+    encoder, prepare, parts = rpsr_dqn_agent.make(
         env,
         **_prepare_args(cfg),
         psr_input=str(cfg.algo.psr_input),
         input_norm=cfg.algo.dqn.input_norm == "explore",
         flagged=rpsr_dqn_flagged(cfg),
     )
-    return AlgoSpec(cfg.algo.name, encoder, prepare)
+    return AlgoSpec(cfg.algo.name, encoder, prepare, prepare_parts=parts)
 
 
 def dqn_1frame(cfg: ExperimentConfig, env) -> AlgoSpec:

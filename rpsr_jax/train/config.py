@@ -169,6 +169,7 @@ _HASH_EXCLUDED = (
     "train.dry_run",
     "train.memory_check",
     "train.prepare_on",
+    "train.prepare_checkpoint_every",  # the same results (tests/train/test_prepare_parts.py)
 )
 
 
@@ -710,6 +711,14 @@ class TrainConfig(_Checked):
     )
     chunk_steps: int = _f(1000, help="vector steps per jitted chunk (between progress updates)", lo=1)
     checkpoint_every: int = _f(10, help="chunks between checkpoints", lo=1)
+    prepare_checkpoint_every: int = _f(
+        0,
+        help="refinement epochs between checkpoints of the preparation, each with a progress line, so that a "
+        "stopped run resumes (resume=true) inside its preparation; the same results as 0, where the preparation "
+        "is one program (faster to compile) and is not checkpointed. Only for a refining algorithm (RPSR-DQN, "
+        "RPSP) prepared where it trains (train.prepare_on=default)",
+        lo=0,
+    )
     progress: bool = _f(True, help="show a progress bar")
     devices: Optional[int] = _f(
         None, help="devices the seeds are split over (a divisor of seeds); None: the most that divide them evenly", lo=1
@@ -973,6 +982,11 @@ def resolve(cfg: ExperimentConfig) -> ExperimentConfig:
     """
     if not isinstance(cfg, ExperimentConfig):
         raise TypeError(f"resolve expects an ExperimentConfig, got {type(cfg).__name__}")
+    if cfg.train.prepare_checkpoint_every > 0 and cfg.train.prepare_on == "cpu":
+        raise ValueError(
+            "train.prepare_checkpoint_every needs the preparation where the run trains (train.prepare_on=default); "
+            "with train.prepare_on=cpu it is one program: set train.prepare_checkpoint_every=0"
+        )
     if cfg.env.name == "popgym" and cfg.env.task is None:
         raise ValueError(f"env.task must be set with env=popgym: one of {list(_POPGYM_TASKS)}")
     table = TASK_DEFAULTS.get(cfg.env.name)

@@ -21,6 +21,7 @@ import dataclasses
 import os
 import pathlib
 import re
+import shutil
 import time
 import warnings
 from typing import Any, NamedTuple
@@ -122,10 +123,49 @@ def make_chunk(setup: Setup, chunk_steps: int, mesh=None):
     return jax.jit(distributed.spread(jax.vmap(run, axis_name=SEED_AXIS_NAME), mesh), donate_argnums=0)
 
 
+class PartsPrograms(NamedTuple):
+    """A preparation in parts (``train.prepare_checkpoint_every``: ``protocol.PrepareParts``), compiled over seeds."""
+
+    start: Any  # keys[S] -> carry
+    advance: Any  # carry -> carry (donated)
+    position: Any  # carry -> (units done [S], finished [S])
+    finish: Any  # carry -> (prepared, report)
+    total: int
+    unit: str
+
+
+def prepare_parts(setup: Setup):
+    """The run's preparation in parts (``protocol.PrepareParts``) where ``train.prepare_checkpoint_every``
+    asks for them and the algorithm has them (a refinement to cut into blocks of epochs), else None."""
+    every = setup.cfg.train.prepare_checkpoint_every
+    return setup.spec.prepare_parts(every) if every > 0 and setup.spec.prepare_parts is not None else None
+
+
+def _compile_parts(parts, mesh, k_prep) -> tuple[PartsPrograms, memory.ProgramMemory]:
+    """``parts`` compiled over seeds for these keys, and the largest of its programs' memory."""
+
+    def over(fn, donate=False):
+        return jax.jit(distributed.spread(over_seeds(fn), mesh), donate_argnums=0 if donate else ())
+
+    start = over(parts.start).lower(k_prep).compile()
+    carry = start.out_info
+    compiled = PartsPrograms(
+        start,
+        over(parts.advance, donate=True).lower(carry).compile(),
+        over(parts.position).lower(carry).compile(),
+        over(parts.finish).lower(carry).compile(),
+        parts.total,
+        parts.unit,
+    )
+    mems = [memory.ProgramMemory.of(c) for c in (compiled.start, compiled.advance, compiled.finish)]
+    most = {f.name: max(getattr(m, f.name) for m in mems) for f in dataclasses.fields(memory.ProgramMemory)}
+    return compiled, memory.ProgramMemory(**most)
+
+
 class Programs(NamedTuple):
     """A run's programs compiled ahead of time, and what they need of the host's memory."""
 
-    prepare: Any  # keys[S] -> (prepared, report); None where a resumed run skips it
+    prepare: Any  # keys[S] -> (prepared, report), or PartsPrograms; None where a resumed run skips it
     init: Any  # (keys[S], prepared) -> RunState
     chunk: Any  # RunState -> (RunState, metrics)
     estimate: Any  # memory.Estimate
@@ -143,16 +183,22 @@ def compile_programs(
     cfg = setup.cfg
     t0 = time.time()
     prepare = make_prepare(setup, mesh)
+    parts = prepare_parts(setup) if with_prepare else None
     prep_c = prep_mem = None
     with cpu_threefry_unrolled() if unrolled_threefry else contextlib.nullcontext():
         if with_prepare and cfg.train.prepare_on == "cpu":
             prep_c = distributed.PrepareOnCPU(setup.spec.prepare, len(k_prep), mesh)
             prep_mem = memory.ProgramMemory.of(prep_c.compile(k_prep))
+        elif parts is not None:
+            prep_c, prep_mem = _compile_parts(parts, mesh, k_prep)
         elif with_prepare:
             prep_c = prepare.lower(k_prep).compile()
             prep_mem = memory.ProgramMemory.of(prep_c)
         # the prepared parameters' shapes and placement as init receives them
-        prep_info = (prep_c if isinstance(prep_c, jax.stages.Compiled) else prepare.lower(k_prep)).out_info[0]
+        if isinstance(prep_c, PartsPrograms):
+            prep_info = prep_c.finish.out_info[0]
+        else:
+            prep_info = (prep_c if isinstance(prep_c, jax.stages.Compiled) else prepare.lower(k_prep)).out_info[0]
         init_c = make_init(setup, mesh).lower(k_agent, prep_info).compile()
         chunk_c = make_chunk(setup, cfg.train.chunk_steps, mesh).lower(init_c.out_info).compile()
     seconds = time.time() - t0
@@ -422,7 +468,8 @@ def preparation_plan(cfg, num_seeds: int, cpu_devices: int) -> str:
 
     ``cpu_devices``: the host CPU devices preparing (``memory.Estimate.prepare_devices``; 0 on an
     accelerator, where the seeds are prepared at once). The preparation is one compiled program, so
-    nothing more is printed until it ends.
+    nothing more is printed until it ends, unless ``train.prepare_checkpoint_every`` cuts a refinement
+    into parts (``_prepare_in_parts``).
     """
     episodes, max_len = train_algorithms.explore_budget(cfg)
     explore = f"exploration ({episodes} random-policy episodes a seed, at most {max_len} steps each)"
@@ -438,23 +485,66 @@ def preparation_plan(cfg, num_seeds: int, cpu_devices: int) -> str:
     if not work:
         return f"preparing {num_seeds} seed(s): nothing to fit"
     where = f"on {cpu_devices} CPU device(s), a device's one after the other" if cpu_devices else "at once"
-    return f"preparing {num_seeds} seed(s) {where}: {', '.join(work)}; nothing more is printed until it ends"
+    every = cfg.train.prepare_checkpoint_every
+    if every > 0 and hasattr(cfg.algo, "psr") and cfg.algo.psr.refine:
+        then = f"a line and a checkpoint after the fit and every {every} refinement epochs"
+    else:
+        then = "nothing more is printed until it ends"
+    return f"preparing {num_seeds} seed(s) {where}: {', '.join(work)}; {then}"
 
 
 def _prepare(run: _Run):
-    """A fresh run: every seed's preparation and initial state, checkpointed as step 0."""
+    """A fresh run: every seed's preparation and initial state, checkpointed as step 0. A preparation in parts
+    (``PartsPrograms``) is checkpointed after each, and resumed from its last one (``resume=true``)."""
     t0 = time.time()
     print(preparation_plan(run.cfg, len(run.seeds), run.programs.estimate.prepare_devices), flush=True)
-    prepared, report = run.programs.prepare(run.k_prep)
+    before = 0.0  # a preparation resumed from its parts' checkpoint: the run's time up to it
+    if isinstance(run.programs.prepare, PartsPrograms):
+        (prepared, report), before = _prepare_in_parts(run)
+    else:
+        prepared, report = run.programs.prepare(run.k_prep)
     state = run.programs.init(run.k_agent, prepared)
     jax.block_until_ready(state)
     del prepared
     memory.release_freed_memory()
-    prep_seconds = run.programs.seconds + time.time() - t0
+    prep_seconds = before + run.programs.seconds + time.time() - t0
     print(f"prepared in {prep_seconds:.1f} s, compile included", flush=True)
-    tally = _Tally([0] * len(run.seeds), 0, prep_seconds, 0.0, None, run.t_start)
+    tally = _Tally([0] * len(run.seeds), 0, prep_seconds, before, 0 if before else None, run.t_start)
     run.ckpt.save(0, (state, report), tally.meta())
+    shutil.rmtree(run.rd.prepare_checkpoint_dir, ignore_errors=True)  # step 0 holds what they led to
     return state, report, tally
+
+
+def _prepare_in_parts(run: _Run):
+    """``(prepared, report)`` from the preparation's parts, each checkpointed under
+    ``RunDir.prepare_checkpoint_dir`` with a progress line; a resumed run starts from the last
+    one. Also returns the run's time up to that checkpoint (0 for a fresh start)."""
+    pp = run.programs.prepare
+    ckpt = Checkpointer(run.rd.prepare_checkpoint_dir, run.rd.config_hash)
+    step = ckpt.latest_step() if run.cfg.resume else None
+    before = 0.0
+    if step is None:
+        step, carry = 0, pp.start(run.k_prep)
+        ckpt.save(0, carry, {"elapsed_seconds": time.time() - run.t_start})
+    else:
+        target = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), pp.start.out_info)
+        carry, step, extra = ckpt.restore(target)
+        carry = distributed.put(carry, run.mesh)
+        before = float(extra["elapsed_seconds"])
+        print(f"resumed the preparation of {run.run_dir} at its checkpoint {step}", flush=True)
+    while True:
+        done, finished = (np.asarray(x) for x in pp.position(carry))
+        left = "" if finished.all() else f"; checkpoint {step} in {ckpt.directory}"
+        print(
+            f"preparation: {pp.unit} {done.min()} to {done.max()} of at most {pp.total} a seed, "
+            f"{int(finished.sum())} of {finished.size} seeds done{left}",
+            flush=True,
+        )
+        if finished.all():
+            return pp.finish(carry), before
+        carry = pp.advance(carry)
+        step += 1
+        ckpt.save(step, carry, {"elapsed_seconds": before + time.time() - run.t_start})
 
 
 def _restore(run: _Run):

@@ -48,6 +48,7 @@ EPISODES_CSV = "episodes.csv"
 SUMMARY_JSON = "summary.json"
 FILTER_ERRORS_JSON = "filter_errors.json"
 CHECKPOINTS = "checkpoints"
+PREPARE_CHECKPOINTS = "prepare_checkpoints"  # a preparation in parts (train.prepare_checkpoint_every)
 
 
 class RunDirError(RuntimeError):
@@ -152,6 +153,10 @@ class RunDir:
     @property
     def checkpoint_dir(self) -> Path:
         return self.path / CHECKPOINTS
+
+    @property
+    def prepare_checkpoint_dir(self) -> Path:
+        return self.path / PREPARE_CHECKPOINTS
 
     @property
     def episodes_csv(self) -> Path:

@@ -93,11 +93,15 @@ def test_a_stopped_run_resumes_from_its_checkpoint_its_log_appended(tmp_path, ca
     (folder / "results.toml").write_text(RESUMING)
     (folder / "runs" / "r-a" / "checkpoints" / "20").mkdir(parents=True)  # stopped after a checkpoint
     (folder / "runs" / "r-b" / "checkpoints" / "10.orbax-checkpoint-tmp-7").mkdir(parents=True)  # none written
+    (folder / "runs" / "r-c" / "prepare_checkpoints" / "3").mkdir(parents=True)  # inside its preparation
     (folder / "logs").mkdir()
     (folder / "logs" / "r-a.log").write_text("# started earlier\nthe first invocation\n")
     assert sequence.main([str(folder), "--dry-run"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in out] == ["would resume", "would run", "would run"]
+    assert [line.split(":")[0] for line in out] == ["would resume", "would run", "would resume"]
+    (folder / "runs" / "r-c" / "prepare_checkpoints" / "3").rmdir()
+    assert sequence.main([str(folder), "--dry-run", "--only", "r-c"]) == 0
+    assert capsys.readouterr().out.startswith("would run: runs/r-c")
     assert "seeds=2 resume=true >> " in out[0] and "seeds=2 overwrite=true >> " in out[1]
     assert sequence.main([str(folder), "--no-time"]) == 0
     out = capsys.readouterr().out

@@ -367,6 +367,32 @@ def test_refine_reverts_and_halves_on_a_nan_validation_loss(small):
         np.testing.assert_array_equal(got, want)
 
 
+def test_refine_in_parts_is_refine_bptt(small):
+    """refine_start, then refine_epochs in blocks of 4 (one stopped early by max_epochs), then refine_result:
+    refine_bptt's parameters, step sizes and epochs, each bit for bit (the schedule decides on sums computed
+    alike); the history's mean losses within float32 rounding (how a mean divides is the compiler's). A block
+    on a finished state adds nothing."""
+    obs, act, lengths = (jnp.asarray(small[k]) for k in ("obs", "act", "lengths"))
+    m = small["model"]
+    cfg = psr.RefineConfig(max_epochs=9, check_every=2)
+    want_m, want_h = bptt.refine_jit(m, obs, act, lengths, cfg)
+    start = jax.jit(bptt.refine_start, static_argnames="config")
+    epochs = jax.jit(bptt.refine_epochs, static_argnames=("config", "epochs"))
+    s = start(m, obs, act, lengths, config=cfg)
+    seen = [int(s["e"])]
+    for _ in range(4):
+        s = epochs(m, obs, act, lengths, s, epochs=4, config=cfg)
+        seen.append(int(s["e"]))
+    assert seen == [0, 4, 8, 9, 9]  # the last block ran no epoch
+    got_m, got_h = bptt.refine_result(m, s)
+    for a, b in zip(jax.tree.leaves(got_m), jax.tree.leaves(want_m)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for name in ("lr", "num_epochs"):
+        np.testing.assert_array_equal(np.asarray(getattr(got_h, name)), np.asarray(getattr(want_h, name)), name)
+    for name in ("train_loss", "val_loss", "val_init", "best_val"):
+        np.testing.assert_allclose(getattr(got_h, name), getattr(want_h, name), rtol=1e-6, err_msg=name)
+
+
 # ----------------------------------------------------------------------------
 # save / load
 

@@ -108,6 +108,7 @@ BAD = [
     ({"train": {"env_steps": -5}}, "train.env_steps must be an int >= 1 or None, got -5"),
     ({"train": {"chunk_steps": 0}}, "train.chunk_steps must be an int >= 1"),
     ({"train": {"checkpoint_every": 0}}, "train.checkpoint_every must be an int >= 1"),
+    ({"train": {"prepare_checkpoint_every": -1}}, "train.prepare_checkpoint_every must be an int >= 0"),
     ({"train": {"progress": "sometimes"}}, "train.progress must be a bool"),
     ({"train": {"devices": 3}, "seeds": 4}, "train.devices must be a divisor of seeds (4)"),
     ({"train": {"devices": 0}}, "train.devices must be an int >= 1 or None, got 0"),

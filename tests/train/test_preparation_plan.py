@@ -24,6 +24,10 @@ def test_the_plan_follows_the_settings():
     unrefined = _plan({"algo": {"name": "rpsp", "psr": {"refine": False}}}, 8, 0)
     assert unrefined.startswith("preparing 8 seed(s) at once: exploration (")
     assert "two-stage regression;" in unrefined and "refinement" not in unrefined
+    parts = _plan({"train": {"prepare_checkpoint_every": 10}})
+    assert parts.endswith("; a line and a checkpoint after the fit and every 10 refinement epochs")
+    unrefined_parts = _plan({"algo": {"psr": {"refine": False}}, "train": {"prepare_checkpoint_every": 10}})
+    assert unrefined_parts.endswith("; nothing more is printed until it ends")  # nothing to cut into parts
 
 
 def test_a_frame_baseline_fits_nothing_or_only_its_input_scale():
