@@ -374,7 +374,7 @@ def test_refine_in_parts_is_refine_bptt(small):
     on a finished state adds nothing."""
     obs, act, lengths = (jnp.asarray(small[k]) for k in ("obs", "act", "lengths"))
     m = small["model"]
-    cfg = psr.RefineConfig(max_epochs=9, check_every=2)
+    cfg = psr.RefineConfig(max_epochs=9, check_every=2, chunk=0)  # one unroll: the least to compile
     want_m, want_h = bptt.refine_jit(m, obs, act, lengths, cfg)
     start = jax.jit(bptt.refine_start, static_argnames="config")
     epochs = jax.jit(bptt.refine_epochs, static_argnames=("config", "epochs"))
