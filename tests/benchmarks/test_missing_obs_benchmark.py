@@ -3,9 +3,14 @@
 import functools
 import json
 
+import pytest
+
 from benchmarks import _results, missing_obs
 
 
+# three fits and two refinements compiled (about 70 s on 2 cores): opt-in (-m slow) for test time; the default
+# suite tests the methods it compares in tests/psr/test_missing_obs.py and tests/agents/test_missing_obs_agent.py.
+@pytest.mark.slow
 def test_missing_obs_benchmark_writes_json_table_and_section(tmp_path, monkeypatch, capsys):
     md = tmp_path / "RESULTS.md"
     monkeypatch.setattr(missing_obs, "write_section", functools.partial(_results.write_section, md_path=str(md)))

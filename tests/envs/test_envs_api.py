@@ -349,9 +349,10 @@ def test_random_episode_sets_hold_each_keys_episodes():
         random_episode_sets(env, (ka, kb), (6, 0), 40)
 
 
-# Reacher's runs by default (one MJX compile, ~25 s cold); Swimmer's is opt-in (-m slow) for test time, and
-# test_random_episodes_mujoco_without_time_limit runs both.
-@pytest.mark.parametrize("name", ["reacher", pytest.param("swimmer", marks=pytest.mark.slow)])
+# Both opt-in (-m slow) for test time: Reacher's rollout compiles for about 70 s on 2 busy cores. The default
+# suite rolls out CartPole through the same random_episodes (test_random_episodes_vmapped_over_seeds_and_truncation)
+# and steps both MuJoCo tasks against MuJoCo (tests/envs/test_envs_parity_f32.py).
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) for n in ("reacher", "swimmer")])
 def test_random_episodes_mujoco(name):
     env = envs.make(name, max_steps=6)
     ep = jax.device_get(random_episodes(env, jax.random.PRNGKey(2), 3, 10))

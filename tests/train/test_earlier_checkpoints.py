@@ -25,7 +25,11 @@ def _rows(path: Path):
         return [tuple(r.values()) for r in csv.DictReader(f)]
 
 
-@pytest.mark.parametrize("algo", ["dqn_1frame", "drqn", "rpsp"])
+# RPSP's run by default: its checkpoint maps the most fields (test_earlier_paths_map_the_learners_fields_under_learner
+# tests the mapping of all three); the other two resume runs are opt-in (-m slow) for test time (about 30 and 40 s).
+@pytest.mark.parametrize(
+    "algo", [pytest.param("dqn_1frame", marks=pytest.mark.slow), pytest.param("drqn", marks=pytest.mark.slow), "rpsp"]
+)
 def test_a_run_checkpointed_before_the_agent_protocol_resumes_to_the_same_episodes(tmp_path, algo):
     src = FIXTURES / algo
     run_dir = tmp_path / algo
