@@ -716,7 +716,8 @@ class TrainConfig(_Checked):
         help="refinement epochs between checkpoints of the preparation, each with a progress line, so that a "
         "stopped run resumes (resume=true) inside its preparation; the same results as 0, where the preparation "
         "is one program (faster to compile) and is not checkpointed. Only for a refining algorithm (RPSR-DQN, "
-        "RPSP) prepared where it trains (train.prepare_on=default)",
+        "RPSP) prepared where it trains (train.prepare_on=default). A resume with 0 past such checkpoints is "
+        "refused: it would prepare from the start and delete them",
         lo=0,
     )
     progress: bool = _f(True, help="show a progress bar")

@@ -38,7 +38,7 @@ from rpsr_jax.train import algorithms as train_algorithms
 from rpsr_jax.train import distributed, memory
 from rpsr_jax.train.checkpoint import Checkpointer
 from rpsr_jax.train.config import ALGORITHMS, config_hash, resolve
-from rpsr_jax.train.results import RunDir, check_run_dir
+from rpsr_jax.train.results import RunDir, RunDirError, check_run_dir
 from rpsr_jax.train.xla import cpu_threefry_unrolled, over_seeds
 
 
@@ -435,6 +435,21 @@ def train(cfg, run_dir) -> dict:
     return _finish(run, state, report_host, tally)
 
 
+def _check_unused_prepare_checkpoints(directory: pathlib.Path, cfg) -> None:
+    """Raises RunDirError where a resumed run would prepare in one program past its preparation's checkpoints
+    (``train.prepare_checkpoint_every=0``), which it deletes once training starts."""
+    if cfg.train.prepare_checkpoint_every > 0 or not directory.is_dir() or not any(directory.iterdir()):
+        return
+    step = Checkpointer(directory, config_hash(cfg)).latest_step()
+    if step is not None:
+        raise RunDirError(
+            f"resume=true: {directory} holds the preparation's checkpoint {step}, which "
+            f"train.prepare_checkpoint_every=0 would not use (it prepares in one program, then deletes them); "
+            f"resume with train.prepare_checkpoint_every=E, any E > 0 (the results do not depend on E), to "
+            f"continue from it, or delete {directory} to prepare from the start"
+        )
+
+
 def _open(cfg, run_dir: pathlib.Path) -> tuple[_Run, int | None]:
     """Checks the run directory, compiles the programs, creates the directory and its checkpointer;
     also returns the last checkpoint's step where ``cfg.resume`` finds one."""
@@ -448,6 +463,8 @@ def _open(cfg, run_dir: pathlib.Path) -> tuple[_Run, int | None]:
     check_run_dir(rd_path, cfg)  # refused before compiling; nothing is written until the preflight passes
     ckpt = Checkpointer(RunDir(rd_path, cfg).checkpoint_dir, config_hash(cfg)) if cfg.resume else None
     latest = ckpt.latest_step() if ckpt is not None else None
+    if latest is None and cfg.resume:
+        _check_unused_prepare_checkpoints(RunDir(rd_path, cfg).prepare_checkpoint_dir, cfg)
     setup = build(cfg)
     k_prep, k_agent = run_keys(cfg, seeds, mesh)
     t_start = time.time()

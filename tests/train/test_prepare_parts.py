@@ -84,3 +84,19 @@ def test_preparation_in_parts_stopped_then_resumed_equals_one_program(tmp_path, 
         np.testing.assert_array_equal(a[name], b[name], name)
     summary = json.loads((parts / "summary.json").read_text())
     assert summary["resumed_at_chunk"] == 0 and summary["wall_seconds"] > summary["wall_seconds_this_process"]
+
+
+def test_a_resume_that_would_not_use_the_preparations_checkpoints_is_refused(tmp_path):
+    """resume=true with train.prepare_checkpoint_every=0 past a preparation's checkpoints would prepare from the
+    start and delete them: refused before compiling, the checkpoints kept."""
+    from rpsr_jax.train.checkpoint import Checkpointer
+    from rpsr_jax.train.results import RunDir, RunDirError
+
+    run_dir = tmp_path / "run"
+    rd = RunDir.create(run_dir, _cfg(run_dir, 10))
+    Checkpointer(rd.prepare_checkpoint_dir, rd.config_hash).save(3, {"x": np.zeros(2)}, {"elapsed_seconds": 1.0})
+    with pytest.raises(
+        RunDirError, match=r"holds the preparation's checkpoint 3, which train.prepare_checkpoint_every=0"
+    ):
+        loop.train(_cfg(run_dir, 0, resume=True), run_dir)
+    assert Checkpointer(rd.prepare_checkpoint_dir, rd.config_hash).latest_step() == 3
